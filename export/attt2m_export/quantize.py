@@ -1,0 +1,84 @@
+"""Weight-only int8: large fp32 weights are stored as int8 with fp32 scales, and three plain ops
+(Cast -> Mul -> Reshape) in the graph turn them back into fp32. Those ops read only initializers,
+so onnxruntime folds them once when the session is created; all arithmetic stays fp32.
+
+Scales (symmetric, w ~= q * scale, q in [-127, 127]):
+- MatMul weight W (K, N): one scale per output column and per block of `block` rows of K.
+  One scale per whole column (block = K) cost too much on MiniLM (word cosine 0.9979 at 64 tokens);
+  block 64 keeps sentence and word cosine >= 0.999 (measured: export/tests/test_text_encoder.py).
+- Gather table E (V, D): one scale per row (one id's vector).
+
+(`onnxruntime.quantization.quantize_dynamic` also quantises the activations: on MiniLM that cost
+sentence cosine 0.94-0.98, see /work/shared/notes/text-encoder.md.)
+"""
+from __future__ import annotations
+
+import numpy as np
+import onnx
+from onnx import helper, numpy_helper
+
+BLOCK = 64
+
+
+def quantize_blocks(w: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
+    """W (K, N) -> q int8 (K/block, block, N), scale f32 (K/block, 1, N)."""
+    K, N = w.shape
+    if K % block:
+        raise ValueError(f"MatMul weight of shape {w.shape}: K={K} is not a multiple of block={block}")
+    wb = w.reshape(K // block, block, N)
+    return _symmetric(wb, axis=1)
+
+
+def quantize_rows(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """E (V, D) -> q int8 (V, D), scale f32 (V, 1)."""
+    return _symmetric(e, axis=1)
+
+
+def _symmetric(w: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    amax = np.abs(w).max(axis=axis, keepdims=True).astype(np.float32)
+    scale = np.where(amax > 0, amax / 127.0, 1.0).astype(np.float32)
+    q = np.clip(np.rint(w / scale), -127, 127).astype(np.int8)
+    return q, scale
+
+
+def quantize_weights_int8(model: onnx.ModelProto, block: int = BLOCK,
+                          min_elements: int = 16384) -> onnx.ModelProto:
+    """Replace every 2-D fp32 initializer with >= min_elements entries that feeds a MatMul (as B)
+    or a Gather (as data) by its int8 form + a dequantising Cast/Mul(/Reshape). Returns a new model."""
+    model = onnx.ModelProto.FromString(model.SerializeToString())
+    graph = model.graph
+    inits = {t.name: t for t in graph.initializer}
+    chosen: dict[str, str] = {}  # initializer name -> "MatMul" | "Gather"
+    for node in graph.node:
+        if node.op_type not in ("MatMul", "Gather"):
+            continue
+        name = node.input[1] if node.op_type == "MatMul" else node.input[0]
+        t = inits.get(name)
+        if t is None or t.data_type != onnx.TensorProto.FLOAT or len(t.dims) != 2:
+            continue
+        if int(np.prod(t.dims)) < min_elements:
+            continue
+        if chosen.get(name, node.op_type) != node.op_type:
+            raise ValueError(f"initializer {name!r} is used both as a MatMul weight and a Gather table")
+        chosen[name] = node.op_type
+
+    new_nodes = []
+    for name, op in chosen.items():
+        w = numpy_helper.to_array(inits[name])
+        q, scale = quantize_blocks(w, block) if op == "MatMul" else quantize_rows(w)
+        graph.initializer.remove(inits[name])
+        graph.initializer.extend([numpy_helper.from_array(q, f"{name}_int8"),
+                                  numpy_helper.from_array(scale, f"{name}_scale")])
+        new_nodes.append(helper.make_node("Cast", [f"{name}_int8"], [f"{name}_q"], to=onnx.TensorProto.FLOAT))
+        if op == "MatMul":
+            graph.initializer.append(numpy_helper.from_array(np.array(w.shape, np.int64), f"{name}_shape"))
+            new_nodes.append(helper.make_node("Mul", [f"{name}_q", f"{name}_scale"], [f"{name}_blocks"]))
+            new_nodes.append(helper.make_node("Reshape", [f"{name}_blocks", f"{name}_shape"], [name]))
+        else:
+            new_nodes.append(helper.make_node("Mul", [f"{name}_q", f"{name}_scale"], [name]))
+    # Prepend: the dequantised weights must exist before any node reads them (topological order).
+    nodes = new_nodes + list(graph.node)
+    del graph.node[:]
+    graph.node.extend(nodes)
+    onnx.checker.check_model(model)
+    return model
