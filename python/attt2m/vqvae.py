@@ -1,0 +1,192 @@
+"""Stage 1: the BPST VQ-VAE (paper Sec. 3.2, Eq. 3-4).
+
+x_norm (B, T, D) -> [BPST spatial transformer] -> f_s (B, T, (n+1) W) -> TCN_enc (x4 down in time)
+-> F_st (B, T/4, D_C) -> EMA codebook C (K x D_C, dead-code reset) -> TCN_dec (x4 up) -> x_hat (B, T, D).
+With `VQConfig.bpst = False` the TCN reads the D-dim vectors directly (the "w/o BPST" baseline, AS4).
+
+Loss (Eq. 3): L = L_rec + alpha L_vel + beta L_com, with L1 reconstruction, L1 on the local-velocity
+dims (the true velocities of the HumanML3D vector), and commitment ||F_st - sg[C]||^2. L_emb is
+carried out by the EMA codebook update (as T2M-GPT / the paper's [47] do) rather than by a gradient.
+"""
+from __future__ import annotations
+
+import torch
+import torch.distributed as dist
+import torch.nn as nn
+import torch.nn.functional as F
+
+from attt2m.bpst import BPST
+from attt2m.config import VQConfig
+
+__all__ = ["VQVAE", "VQConfig", "QuantizeEMAReset"]
+
+
+def get_skel(name: str):
+    from attt2m.skeleton import get_skeleton
+
+    return get_skeleton(name)
+
+
+class ResBlock(nn.Module):
+    def __init__(self, width: int, dilation: int):
+        super().__init__()
+        self.conv1 = nn.Conv1d(width, width, 3, padding=dilation, dilation=dilation)
+        self.conv2 = nn.Conv1d(width, width, 1)
+
+    def forward(self, x):                                            # x (B, C, T)
+        return x + self.conv2(F.relu(self.conv1(F.relu(x))))
+
+
+def res_stack(width: int, depth: int) -> nn.Sequential:
+    return nn.Sequential(*[ResBlock(width, 3 ** d) for d in reversed(range(depth))])   # dilations ..., 9, 3, 1
+
+
+class TCNEncoder(nn.Module):
+    """(B, C_in, T) -> (B, D_C, T / 2^down_t)."""
+
+    def __init__(self, c_in: int, width: int, code_dim: int, depth: int, down_t: int):
+        super().__init__()
+        layers = [nn.Conv1d(c_in, width, 3, padding=1), nn.ReLU()]
+        for _ in range(down_t):
+            layers += [nn.Conv1d(width, width, 4, stride=2, padding=1), res_stack(width, depth)]
+        layers += [nn.Conv1d(width, code_dim, 3, padding=1)]
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, x):
+        return self.net(x)
+
+
+class TCNDecoder(nn.Module):
+    """(B, D_C, M) -> (B, D, M * 2^down_t)."""
+
+    def __init__(self, code_dim: int, width: int, c_out: int, depth: int, down_t: int):
+        super().__init__()
+        layers = [nn.Conv1d(code_dim, width, 3, padding=1), nn.ReLU()]
+        for _ in range(down_t):
+            layers += [res_stack(width, depth), nn.Upsample(scale_factor=2, mode="nearest"),
+                       nn.Conv1d(width, width, 3, padding=1)]
+        layers += [nn.Conv1d(width, width, 3, padding=1), nn.ReLU(), nn.Conv1d(width, c_out, 3, padding=1)]
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, x):
+        return self.net(x)
+
+
+class QuantizeEMAReset(nn.Module):
+    """EMA codebook C (K, D_C) with reset of codes whose EMA count falls below 1.
+    Under torch.distributed the EMA statistics are summed over ranks and resets come from rank 0."""
+
+    def __init__(self, K: int, dim: int, decay: float):
+        super().__init__()
+        self.K, self.dim, self.decay = K, dim, decay
+        self.register_buffer("codebook", torch.zeros(K, dim))
+        self.register_buffer("code_sum", torch.zeros(K, dim))
+        self.register_buffer("code_count", torch.zeros(K))
+        self.register_buffer("initted", torch.zeros((), dtype=torch.bool))
+
+    def _random_rows(self, x, n):                                    # x (N, D_C) -> (n, D_C)
+        reps = (n + x.shape[0] - 1) // x.shape[0]
+        xr = x.repeat(reps, 1) if reps > 1 else x
+        xr = xr + torch.randn_like(xr) * (0.01 / max(self.dim, 1) ** 0.5) if reps > 1 else xr
+        out = xr[torch.randperm(xr.shape[0], device=x.device)[:n]].contiguous()
+        if dist.is_available() and dist.is_initialized():
+            dist.broadcast(out, src=0)
+        return out
+
+    def quantize(self, x):                                           # x (N, D_C) -> codes (N,)
+        d = (x.pow(2).sum(1, keepdim=True) - 2 * x @ self.codebook.t() + self.codebook.pow(2).sum(1)[None])
+        return d.argmin(1)
+
+    def dequantize(self, codes):                                     # codes (...) -> (..., D_C)
+        return F.embedding(codes, self.codebook)
+
+    @torch.no_grad()
+    def _init(self, x):                                              # first batch seeds the codebook
+        init = self._random_rows(x, self.K)
+        self.codebook.copy_(init)
+        self.code_sum.copy_(init)
+        self.code_count.fill_(1.0)
+        self.initted.fill_(True)
+
+    @torch.no_grad()
+    def _update(self, x, codes):                                     # EMA update + dead-code reset
+        onehot = F.one_hot(codes, self.K).type(x.dtype)              # (N, K)
+        code_sum, code_count = onehot.t() @ x, onehot.sum(0)         # (K, D_C), (K,)
+        if dist.is_available() and dist.is_initialized():
+            dist.all_reduce(code_sum)
+            dist.all_reduce(code_count)
+        self.code_sum.mul_(self.decay).add_(code_sum, alpha=1 - self.decay)
+        self.code_count.mul_(self.decay).add_(code_count, alpha=1 - self.decay)
+        usage = (self.code_count >= 1.0).unsqueeze(1).type(x.dtype)  # (K, 1)
+        updated = self.code_sum / self.code_count.clamp(min=1e-8).unsqueeze(1)
+        random = self._random_rows(x, self.K)
+        self.codebook.copy_(usage * updated + (1 - usage) * random)
+        return code_count
+
+    def forward(self, x):                                            # x (N, D_C)
+        if self.training:
+            if not bool(self.initted):
+                self._init(x.detach())
+            codes = self.quantize(x.detach())
+            x_q = self.dequantize(codes)                             # the codebook before this update
+            counts = self._update(x.detach(), codes)
+            prob = counts / counts.sum().clamp(min=1)
+        else:
+            codes = self.quantize(x)
+            x_q = self.dequantize(codes)
+            prob = torch.bincount(codes, minlength=self.K).type(x.dtype) / max(codes.numel(), 1)
+        perplexity = torch.exp(-(prob * torch.log(prob + 1e-7)).sum())
+        commit = F.mse_loss(x, x_q.detach())
+        x_q = x + (x_q - x).detach()                                 # straight-through
+        return x_q, codes, commit, perplexity
+
+
+class VQVAE(nn.Module):
+    def __init__(self, cfg: VQConfig, skel=None):
+        super().__init__()
+        self.cfg = cfg
+        skel = skel or get_skel(cfg.skeleton)
+        self.skel_name, self.n_joints, self.feature_dim = skel.name, skel.n_joints, skel.feature_dim
+        J, D = skel.n_joints, skel.feature_dim
+        self.vel_slice = slice(4 + 9 * (J - 1), 4 + 9 * (J - 1) + 3 * J)   # local velocities
+        self.frames_per_code = 2 ** cfg.down_t
+        if cfg.bpst:
+            self.spatial = BPST(skel, cfg.spatial_width, cfg.spatial_layers, cfg.spatial_heads,
+                                cfg.spatial_ffn, cfg.dropout)
+            c_in = self.spatial.out_dim
+        else:
+            self.spatial = None
+            c_in = D
+        self.encoder = TCNEncoder(c_in, cfg.width, cfg.code_dim, cfg.depth, cfg.down_t)
+        self.quantizer = QuantizeEMAReset(cfg.codebook_size, cfg.code_dim, cfg.ema_decay)
+        self.decoder = TCNDecoder(cfg.code_dim, cfg.width, D, cfg.depth, cfg.down_t)
+
+    def _check(self, x):
+        if x.dim() != 3 or x.shape[-1] != self.feature_dim:
+            raise ValueError(f"VQVAE expects (B, T, {self.feature_dim}) features, got {tuple(x.shape)}")
+        if x.shape[1] % self.frames_per_code:
+            raise ValueError(f"VQVAE: T = {x.shape[1]} frames is not a multiple of {self.frames_per_code}")
+
+    def features(self, x):                                          # x (B, T, D) -> F_st (B, T/4, D_C)
+        self._check(x)
+        f = self.spatial(x) if self.spatial is not None else x       # (B, T, C_in)
+        return self.encoder(f.transpose(1, 2)).transpose(1, 2)
+
+    def encode(self, x_norm):                                        # (B, T, D) -> codes (B, T/4)
+        F_st = self.features(x_norm)
+        B, M, _ = F_st.shape
+        return self.quantizer.quantize(F_st.reshape(B * M, -1)).view(B, M)
+
+    def decode(self, codes):                                         # codes (B, M) -> x_norm (B, 4M, D)
+        z = self.quantizer.dequantize(codes)                         # (B, M, D_C)
+        return self.decoder(z.transpose(1, 2)).transpose(1, 2)
+
+    def forward(self, x):                                            # x (B, T, D)
+        F_st = self.features(x)
+        B, M, C = F_st.shape
+        z, codes, commit, perplexity = self.quantizer(F_st.reshape(B * M, C))
+        x_hat = self.decoder(z.view(B, M, C).transpose(1, 2)).transpose(1, 2)  # (B, T, D)
+        rec = F.l1_loss(x_hat, x)
+        vel = F.l1_loss(x_hat[..., self.vel_slice], x[..., self.vel_slice])
+        loss = rec + self.cfg.alpha_vel * vel + self.cfg.beta_commit * commit
+        return x_hat, {"loss": loss, "rec": rec, "vel": vel, "commit": commit, "perplexity": perplexity}

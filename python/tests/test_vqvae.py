@@ -1,0 +1,70 @@
+import pytest
+import torch
+
+from attt2m.config import VQConfig, preset
+from attt2m.vqvae import VQVAE
+from model_helpers import skeleton
+
+torch.set_num_threads(1)
+TINY = VQConfig(**{**preset("vq", "tiny").model.__dict__, "dropout": 0.0})
+
+
+@pytest.mark.parametrize("name,D", [("t2m", 263), ("kit", 251)])
+@pytest.mark.parametrize("bpst", [True, False])
+def test_shapes(name, D, bpst):
+    torch.manual_seed(0)
+    cfg = VQConfig(**{**TINY.__dict__, "skeleton": name, "bpst": bpst})
+    m = VQVAE(cfg, skel=skeleton(name))
+    x = torch.randn(3, 32, D)
+    x_hat, losses = m(x)
+    assert x_hat.shape == x.shape
+    assert set(losses) == {"loss", "rec", "vel", "commit", "perplexity"}
+    losses["loss"].backward()
+    assert all(p.grad is not None for n, p in m.named_parameters()), "every parameter gets a gradient"
+    m.eval()
+    codes = m.encode(x)
+    assert codes.shape == (3, 8) and codes.dtype == torch.long and int(codes.max()) < cfg.codebook_size
+    assert m.decode(codes).shape == (3, 32, D)
+    assert (m.spatial is not None) == bpst
+
+
+def test_velocity_slice_and_frame_check():
+    m = VQVAE(TINY, skel=skeleton("t2m"))
+    assert (m.vel_slice.start, m.vel_slice.stop) == (193, 259)
+    with pytest.raises(ValueError, match="multiple of 4"):
+        m.encode(torch.randn(1, 30, 263))
+    with pytest.raises(ValueError, match="263"):
+        m.encode(torch.randn(1, 32, 250))
+
+
+def test_dead_codes_are_reset_to_encoder_outputs():
+    torch.manual_seed(0)
+    m = VQVAE(TINY, skel=skeleton("t2m"))
+    x = torch.randn(4, 32, 263)
+    m(x)                                                    # first batch initialises the codebook
+    q = m.quantizer
+    dead = torch.zeros(q.K, dtype=torch.bool)
+    dead[:5] = True
+    q.codebook[dead] = 1e3                                  # far away: nothing picks them
+    q.code_count[dead] = 0.0
+    with torch.no_grad():
+        F_st = m.features(x).reshape(-1, q.dim)
+    m(x)
+    for k in range(5):                                      # each reset code is one of the encoder outputs
+        assert q.codebook[k].abs().max() < 100
+        assert (F_st - q.codebook[k]).abs().amax(1).min() < 1e-4
+
+
+def test_loss_decreases_when_fitting_a_batch():
+    torch.manual_seed(0)
+    m = VQVAE(TINY, skel=skeleton("t2m"))
+    opt = torch.optim.Adam(m.parameters(), lr=2e-3)
+    x = torch.randn(4, 32, 263).cumsum(1) / 5
+    first = None
+    for _ in range(60):
+        _, L = m(x)
+        opt.zero_grad()
+        L["loss"].backward()
+        opt.step()
+        first = first if first is not None else float(L["rec"].detach())
+    assert float(L["rec"].detach()) < 0.7 * first
