@@ -1,0 +1,94 @@
+"""The seeded code sampler, generic over a step function (torch or onnxruntime). No torch here.
+
+It must agree bit for bit with `web/src/sampler.ts` (docs/contract.md, "Sampler"):
+
+RNG, Mulberry32 over a uint32 state; `state = seed mod 2^32`. Each draw:
+    state = (state + 0x6D2B79F5) mod 2^32
+    t = state
+    t = imul(t ^ (t >>> 15), t | 1)
+    t ^= t + imul(t ^ (t >>> 7), t | 61)
+    out = (t ^ (t >>> 14)) >>> 0            # uint32; imul = low 32 bits of the product
+    u = out / 2^32                          # float64 in [0, 1)
+
+Step i (0-based, i = number of codes generated so far):
+    1. draw u (always, first, even when the outcome is forced);
+    2. if i == max_codes: the result is end -> stop;
+    3. logits = step(prev_code, i) (K+1 float32) -> float64 x;  prev_code = -1 at i = 0;
+    4. if i < min_codes: x[end] = -inf;
+    5. if temperature != 1: x = x / temperature;
+    6. if top_k > 0: thr = the top_k-th largest x; every x_j < thr -> -inf;
+    7. p_j = exp(x_j - max(x)); c_j = cumulative sum in index order; target = u * c_K;
+       sample = the smallest j with c_j > target (if none: the last j with p_j > 0);
+    8. sample == end -> stop (end is not part of the result), else append it.
+Result: the list of codes; frames = 4 x len(codes).
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+MASK32 = 0xFFFFFFFF
+
+
+def _imul(a: int, b: int) -> int:
+    return (a * b) & MASK32
+
+
+class Mulberry32:
+    def __init__(self, seed: int):
+        self.state = int(seed) % 2 ** 32
+
+    def next_uint32(self) -> int:
+        self.state = (self.state + 0x6D2B79F5) & MASK32
+        t = self.state
+        t = _imul(t ^ (t >> 15), t | 1)
+        t ^= (t + _imul(t ^ (t >> 7), t | 61)) & MASK32
+        return (t ^ (t >> 14)) & MASK32
+
+    def random(self) -> float:
+        return self.next_uint32() / 2 ** 32
+
+
+def choose(logits, u: float, *, end_id: int, allow_end: bool, temperature: float = 1.0, top_k: int = 0) -> int:
+    """Steps 4-7 of the algorithm for one logits vector (K+1,) and one uniform u."""
+    x = np.asarray(logits, dtype=np.float32).astype(np.float64).copy()
+    if x.ndim != 1 or not (0 <= end_id < x.shape[0]):
+        raise ValueError(f"sampler: logits must be 1-D with end_id {end_id} inside, got shape {x.shape}")
+    if not allow_end:
+        x[end_id] = -np.inf
+    if temperature != 1:
+        if not temperature > 0:
+            raise ValueError(f"sampler: temperature must be > 0, got {temperature}")
+        x = x / temperature
+    if top_k > 0:
+        thr = np.sort(x)[::-1][min(top_k, x.shape[0]) - 1]
+        x = np.where(x < thr, -np.inf, x)
+    p = np.exp(x - np.max(x))
+    c = np.cumsum(p)
+    target = u * c[-1]
+    hit = np.nonzero(c > target)[0]
+    if hit.size:
+        return int(hit[0])
+    return int(np.nonzero(p > 0)[0][-1])
+
+
+def sample_tokens(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id: int, max_codes: int = 49,
+                  min_codes: int = 0, temperature: float = 1.0, top_k: int = 0) -> list[int]:
+    """Drive `step(prev_code, position) -> logits (K+1,)` until end or max_codes codes."""
+    if min_codes > max_codes:
+        raise ValueError(f"sampler: min_codes {min_codes} > max_codes {max_codes}")
+    rng = Mulberry32(seed)
+    codes: list[int] = []
+    prev = -1
+    for i in range(max_codes + 1):
+        u = rng.random()
+        if i == max_codes:
+            break
+        j = choose(step(prev, i), u, end_id=end_id, allow_end=i >= min_codes,
+                   temperature=temperature, top_k=top_k)
+        if j == end_id:
+            break
+        codes.append(j)
+        prev = j
+    return codes
