@@ -1,0 +1,219 @@
+"""The T2M evaluator (shapes, masking, loss, data items), the batched seeded generator, and an
+`attt2m evaluate` smoke test on a tiny synthetic dataset in the HumanML3D layout."""
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from attt2m import evaluator as ev
+
+D = 263
+TINY = ev.EvaluatorConfig(text_hidden=16, movement_hidden=16, movement_latent=16, motion_hidden=16,
+                          embed_dim=8, min_motion_length=16, dropout=0.0)
+
+
+def tiny_model(cfg=TINY):
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    return ev.Evaluator(cfg, rng.normal(size=D).astype(np.float32),
+                        rng.uniform(0.5, 2.0, size=D).astype(np.float32)).eval()
+
+
+def test_forward_shapes():
+    m = tiny_model()
+    t = m.encode_text(torch.randn(3, 7, 384), torch.tensor([7, 2, 5]))
+    x = m.encode_motion(torch.randn(3, 40, D), torch.tensor([40, 16, 8]))
+    assert t.shape == (3, 8) and x.shape == (3, 8)
+    assert m.movement(torch.randn(2, 40, D - 4), torch.tensor([40, 20])).shape == (2, 10, 16)  # /4 in time
+
+
+def test_paper_sized_preset():
+    cfg = ev.EvaluatorConfig.t2m()
+    assert (cfg.embed_dim, cfg.motion_hidden, cfg.text_hidden) == (512, 1024, 512)
+
+
+def test_padding_does_not_change_an_embedding():
+    m = tiny_model()
+    rng = np.random.default_rng(1)
+    short, long_ = rng.normal(size=(16, D)).astype(np.float32), rng.normal(size=(48, D)).astype(np.float32)
+    alone = ev.embed_motions(m, [short])
+    batched = ev.embed_motions(m, [long_, short])
+    np.testing.assert_allclose(batched[1], alone[0], atol=1e-5)
+    w_short, w_long = rng.normal(size=(3, 384)).astype(np.float32), rng.normal(size=(9, 384)).astype(np.float32)
+    np.testing.assert_allclose(ev.embed_texts(m, [w_long, w_short])[1], ev.embed_texts(m, [w_short])[0], atol=1e-5)
+
+
+def test_contacts_are_not_seen():
+    m = tiny_model()
+    x = np.random.default_rng(2).normal(size=(32, D)).astype(np.float32)
+    y = x.copy()
+    y[:, -4:] = 1.0 - y[:, -4:]
+    np.testing.assert_allclose(ev.embed_motions(m, [x]), ev.embed_motions(m, [y]), atol=1e-6)
+    y[:, 0] += 1.0
+    assert not np.allclose(ev.embed_motions(m, [x]), ev.embed_motions(m, [y]), atol=1e-4)
+
+
+def test_bad_motion_is_named():
+    m = tiny_model()
+    with pytest.raises(ValueError, match=r"motion 1: shape \(8, 10\)"):
+        ev.embed_motions(m, [np.zeros((8, D), np.float32), np.zeros((8, 10), np.float32)])
+    with pytest.raises(ValueError, match="at least 4"):
+        ev.embed_motions(m, [np.zeros((3, D), np.float32)])
+
+
+def test_contrastive_loss_known_values():
+    t = torch.tensor([[0.0, 0.0], [3.0, 4.0]])
+    m = torch.tensor([[0.0, 1.0], [3.0, 4.0]])
+    # positives: d = 1, 0 -> mean d^2 = 0.5; negatives (shift 1): d(t0, m1) = 5 -> (10-5)^2 = 25,
+    # d(t1, m0) = sqrt(9+9) -> (10 - 4.243)^2; only the first counts (mask)
+    loss, pos, neg = ev.contrastive_loss(t, m, torch.tensor([1.0, 0.0]), margin=10.0, shift=1)
+    assert pos.item() == pytest.approx(0.5, abs=1e-5)  # pairwise_distance adds eps = 1e-6
+    assert neg.item() == pytest.approx(25.0, abs=1e-4)
+    assert loss.item() == pytest.approx(25.5, abs=1e-4)
+
+
+def test_items_and_crop():
+    cap = lambda text, s=0.0, e=0.0: SimpleNamespace(text=text, tokens=[], start=s, end=e)
+    entries = [SimpleNamespace(name="a", features=np.zeros((300, D), np.float32),
+                               captions=[cap("whole one"), cap("whole two"), cap("timed", 1.0, 4.0),
+                                         cap("too short", 0.0, 0.5)]),
+               SimpleNamespace(name="b", features=np.zeros((10, D), np.float32), captions=[cap("short")])]
+    items, dropped = ev.make_items(entries, 20, TINY)
+    assert [(it.name, it.clip, len(it.features), it.captions) for it in items] == [
+        ("a", "a", 300, ["whole one", "whole two"]), ("a#0", "a", 60, ["timed"])]
+    assert dropped == 2
+    rng = np.random.default_rng(0)
+    lengths = {len(ev.crop(items[0].features, TINY, rng)) for _ in range(50)}
+    assert lengths == {196, 192}
+    lengths = {len(ev.crop(np.zeros((61, D)), TINY, rng)) for _ in range(50)}
+    assert lengths == {60, 56}
+
+
+# ----------------------------------------------------------------------------- generator
+
+
+def tiny_gla():
+    from attt2m.config import GLAConfig
+    from attt2m.gla import GLATransformer
+
+    torch.manual_seed(0)
+    cfg = GLAConfig(codebook_size=16, d_model=32, n_head=2, n_layer_local=1, n_layer_global=2, max_codes=12,
+                    dropout=0.0)
+    return GLATransformer(cfg).eval()
+
+
+def test_batched_generator_matches_the_reference_sampler():
+    """TorchGenerator decodes many sequences at once; every sequence must get exactly the codes
+    that attt2m.sample.sample_tokens gives for it alone (same seed, same logits rule)."""
+    from attt2m.evaluate import Settings, TorchGenerator
+    from attt2m.gla import TorchStepper
+    from attt2m.sample import sample_tokens
+
+    gpt = tiny_gla()
+    with torch.no_grad():
+        gpt.head.bias[gpt.cfg.end_id] = 2.5  # end is likely: sequences stop at different steps
+    rng = np.random.default_rng(3)
+    cache = {f"c{i}": (rng.normal(size=(n, 384)).astype(np.float32), rng.normal(size=384).astype(np.float32))
+             for i, n in enumerate([3, 7, 1, 5, 2])}
+    s = Settings(min_codes=2, temperature=0.9, top_k=8)
+    gen = TorchGenerator(gpt, torch.nn.Identity(), np.zeros(D), np.ones(D), cache, s)  # codes only: no decoder
+    caps, seeds = list(cache), [11, 2 ** 32 + 5, 7, 123456789, 0]
+    got = gen.codes(caps, seeds)
+    for c, seed, codes in zip(caps, seeds, got):
+        w, sent = cache[c]
+        want = sample_tokens(TorchStepper(gpt, w, sent), seed=seed, end_id=gpt.cfg.end_id,
+                             max_codes=gpt.cfg.max_codes, min_codes=2, temperature=0.9, top_k=8)
+        assert codes == want
+    assert any(len(c) != len(got[0]) for c in got), "sequences of different lengths should occur"
+
+
+# ----------------------------------------------------------------------------- smoke test
+
+KINDS = ["walks forward", "waves the right hand", "jumps up", "turns around"]
+
+
+def write_dataset(root: Path, n_per_split=dict(train=40, val=8, test=36, test_unseen=34)):
+    """A tiny HumanML3D-layout folder: each clip a smooth random signal whose frequency and
+    channel pattern depend on its caption's action (so captions and motions do correlate)."""
+    rng = np.random.default_rng(0)
+    (root / "new_joint_vecs").mkdir(parents=True)
+    (root / "texts").mkdir()
+    k = 0
+    all_feats = []
+    for split, n in n_per_split.items():
+        names = []
+        for i in range(n):
+            name = f"{k:06d}"
+            k += 1
+            kind = i % len(KINDS)
+            T = int(rng.integers(24, 80))
+            t = np.arange(T)[:, None] / 20.0
+            base = np.sin(2 * np.pi * (0.5 + kind) * t + rng.normal(size=(1, D)))
+            feats = (base * (1 + kind) * 0.3 + 0.05 * rng.normal(size=(T, D))).astype(np.float32)
+            np.save(root / "new_joint_vecs" / f"{name}.npy", feats)
+            all_feats.append(feats)
+            lines = [f"a person {KINDS[kind]}#a/DET person/NOUN#0.0#0.0",
+                     f"someone {KINDS[kind]} slowly#someone/PRON#0.0#0.0"]
+            (root / "texts" / f"{name}.txt").write_text("\n".join(lines) + "\n")
+            names.append(name)
+        (root / f"{split}.txt").write_text("\n".join(names) + "\n")
+    x = np.concatenate(all_feats)
+    np.save(root / "Mean.npy", x.mean(0).astype(np.float32))
+    np.save(root / "Std.npy", (x.std(0) + 1e-3).astype(np.float32))
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    pytest.importorskip("attt2m.data", reason="attt2m.data (the dataset reader) is not in the tree yet")
+    root = tmp_path_factory.mktemp("hml") / "data"
+    write_dataset(root)
+    return root
+
+
+@pytest.fixture(scope="module")
+def trained_evaluator(dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("evaluator")
+    path = ev.train(dataset, out, TINY, ev.EvaluatorTrainConfig(steps=30, batch_size=16, lr=3e-3, log_every=10,
+                                                               eval_every=15), progress=False)
+    return path
+
+
+def test_train_evaluator_writes_checkpoint_log_and_plot(trained_evaluator):
+    run = trained_evaluator.parent
+    assert trained_evaluator.exists() and (run / "curves.png").stat().st_size > 1000
+    recs = [json.loads(line) for line in open(run / "log.jsonl")]
+    assert recs[0]["meta"]["train_items"] == 40
+    losses = [r["loss"] for r in recs if "loss" in r]
+    assert len(losses) == 3 and all(np.isfinite(losses))
+    model, ck = ev.load(trained_evaluator)
+    assert model.cfg.embed_dim == 8 and ck["skeleton"] == "t2m"
+    with pytest.raises(FileNotFoundError, match="train-evaluator"):
+        ev.load(run / "missing.pt")
+
+
+def test_evaluate_smoke(dataset, trained_evaluator, tmp_path):
+    from attt2m import evaluate as E
+
+    rng = np.random.default_rng(5)
+    noise = lambda caps, seeds: [rng.normal(size=(48, D)).astype(np.float32) * 3.0 for _ in caps]
+    s = E.Settings(reps=2, mm_texts=4, mm_samples=10, diversity_pairs=300)
+    res = E.run(dataset, trained_evaluator, {}, ["test", "test_unseen"], s, tmp_path / "eval",
+                progress=False, generators={"noise": noise})
+    saved = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert saved["splits"].keys() == {"test", "test_unseen"}
+    for split, n in (("test", 36), ("test_unseen", 34)):
+        r = saved["splits"][split]
+        assert r["n_items"] == n
+        assert any("reps = 2" in d for d in r["deviations"])
+        assert any(f"diversity over {n} pairs" in d for d in r["deviations"])
+        real, gen = r["rows"]["Real"], r["rows"]["noise"]
+        assert 0 <= real["top1"][0] <= real["top2"][0] <= real["top3"][0] <= 1
+        assert "multimodality" not in real and gen["multimodality"][0] > 0
+        assert real["fid"][0] < gen["fid"][0]   # noise is far from real motion in any embedding
+        assert real["fid"][1] >= 0
+    md = (tmp_path / "eval" / "results.md").read_text()
+    assert "| Real |" in md and "| noise |" in md and "reps = 2 (field: 20)" in md
+    assert res["meta"]["settings"]["reps"] == 2
