@@ -7,8 +7,8 @@ x_i = {j_root, j_1, ..., j_{n-1}, c_f}:
 - c_f (4): the foot contacts.
 Eq. 1: a separate linear map per token type I = {root, others, contact} to the same width.
 Eq. 2: multi-head self-attention over the n + 1 tokens of a frame with an additive body-part mask
-M (0 where tokens i and j share a body part, -inf otherwise), then an FFN. The five parts are the
-skeleton's kinematic chains (torso, left/right arm, left/right leg); the contact token belongs to
+M (0 where tokens i and j share a body part, -inf otherwise), then an FFN. The five parts come
+from `attt2m.skeleton` (torso, left/right arm, left/right leg); the contact token belongs to
 both legs. Output f_s: the n + 1 token features of each frame, flattened for the temporal encoder.
 """
 from __future__ import annotations
@@ -33,17 +33,11 @@ def token_layout(n_joints: int, feature_dim: int):
 
 
 def body_parts(skel) -> list[list[int]]:
-    """Five parts as token indices (0 = root, k = joint k, n_joints = contact) from the kinematic chains;
-    the contact token joins every chain that holds a foot joint (the legs)."""
-    feet = set(skel.feet_left) | set(skel.feet_right)
-    parts = []
-    for chain in skel.kinematic_chain:
-        part = list(chain)
-        if feet & set(chain):
-            part.append(skel.n_joints)
-        parts.append(part)
+    """The skeleton's five parts (torso, left/right arm, left/right leg) as token indices
+    (0 = root, k = joint k, n_joints = the contact token, which attt2m.skeleton puts in both legs)."""
+    parts = [list(p) for p in skel.body_parts.values()]
     if len(parts) != 5:
-        raise ValueError(f"skeleton {skel.name}: expected 5 kinematic chains (body parts), got {len(parts)}")
+        raise ValueError(f"skeleton {skel.name}: expected 5 body parts, got {list(skel.body_parts)}")
     return parts
 
 
