@@ -1,0 +1,122 @@
+// Downloads: the motion as BVH (an armature Blender imports) and as JSON joint positions
+// ({text, seed, fps, tokens, joints}, like the Python generate JSON).
+import { Euler, Matrix4, Quaternion, Vector3 } from "three";
+
+export interface ExportMotion {
+  text: string;
+  seed: number;
+  tokens: number[];
+  frames: number;
+  joints: Float32Array; // (T, J, 3)
+}
+
+export function motionJson(m: ExportMotion, fps: number, J: number): string {
+  const r = (v: number): number => Math.round(v * 1e5) / 1e5;
+  const joints = Array.from({ length: m.frames }, (_, t) => Array.from({ length: J }, (_, j) => [0, 1, 2].map((c) => r(m.joints[(t * J + j) * 3 + c]))));
+  return JSON.stringify({ text: m.text, seed: m.seed, fps, tokens: m.tokens, joints });
+}
+
+/**
+ * BVH with the first frame's pose (mean bone lengths) as the rest pose. Each joint's rotation
+ * turns its rest child directions onto the current ones: a swing for one child, a two-vector
+ * frame (TRIAD) for joints with several children; leaves keep their parent's orientation.
+ */
+export function motionBvh(m: ExportMotion, fps: number, parents: number[], names: string[]): string {
+  const J = parents.length;
+  const T = m.frames;
+  const pos = (t: number, j: number, v = new Vector3()): Vector3 => v.fromArray(m.joints, (t * J + j) * 3);
+  const children: number[][] = Array.from({ length: J }, () => []);
+  parents.forEach((p, j) => p >= 0 && children[p].push(j));
+  const subtree = (j: number): number => 1 + children[j].reduce((s, c) => s + subtree(c), 0);
+  for (const c of children) c.sort((a, b) => subtree(b) - subtree(a)); // primary child first
+
+  // rest offsets: frame-0 directions, mean lengths
+  const rest: Vector3[] = parents.map((p, j) => {
+    if (p < 0) return new Vector3();
+    let len = 0;
+    for (let t = 0; t < T; t++) len += pos(t, j).sub(pos(t, p)).length() / T;
+    const d = pos(0, j).sub(pos(0, p));
+    return d.lengthSq() > 1e-12 ? d.normalize().multiplyScalar(len) : new Vector3(0, len, 0);
+  });
+
+  const frame = (a: Vector3, b: Vector3): Matrix4 => {
+    const e1 = a.clone().normalize();
+    const e2 = a.clone().cross(b).normalize();
+    const e3 = e1.clone().cross(e2);
+    return new Matrix4().makeBasis(e1, e2, e3);
+  };
+  const globalRot = (t: number): Quaternion[] => {
+    const G: Quaternion[] = new Array(J);
+    const visit = (j: number): void => {
+      const ch = children[j];
+      if (ch.length === 0) G[j] = parents[j] < 0 ? new Quaternion() : G[parents[j]].clone();
+      else {
+        const v0 = pos(t, ch[0]).sub(pos(t, j));
+        if (ch.length === 1 || v0.lengthSq() < 1e-12) {
+          G[j] = new Quaternion().setFromUnitVectors(rest[ch[0]].clone().normalize(), v0.normalize());
+        } else {
+          const v1 = pos(t, ch[1]).sub(pos(t, j));
+          const Fr = frame(rest[ch[0]], rest[ch[1]]);
+          const Fv = frame(v0, v1);
+          G[j] = new Quaternion().setFromRotationMatrix(Fv.multiply(Fr.transpose()));
+        }
+      }
+      ch.forEach(visit);
+    };
+    visit(0);
+    return G;
+  };
+
+  const f = (v: number): string => (Math.abs(v) < 5e-7 ? "0" : v.toFixed(6));
+  const lines: string[] = ["HIERARCHY"];
+  const order: number[] = [];
+  const emit = (j: number, depth: number): void => {
+    const ind = "  ".repeat(depth);
+    order.push(j);
+    const o = rest[j];
+    lines.push(`${ind}${depth === 0 ? "ROOT" : "JOINT"} ${names[j] ?? `joint${j}`}`, `${ind}{`, `${ind}  OFFSET ${f(o.x)} ${f(o.y)} ${f(o.z)}`);
+    lines.push(`${ind}  CHANNELS ${depth === 0 ? "6 Xposition Yposition Zposition" : "3"} Zrotation Xrotation Yrotation`);
+    if (children[j].length === 0) {
+      const tip = rest[j].clone().normalize().multiplyScalar(0.05);
+      lines.push(`${ind}  End Site`, `${ind}  {`, `${ind}    OFFSET ${f(tip.x)} ${f(tip.y)} ${f(tip.z)}`, `${ind}  }`);
+    }
+    children[j].forEach((c) => emit(c, depth + 1));
+    lines.push(`${ind}}`);
+  };
+  emit(0, 0);
+  lines.push("MOTION", `Frames: ${T}`, `Frame Time: ${(1 / fps).toFixed(6)}`);
+  const e = new Euler();
+  const q = new Quaternion();
+  const deg = 180 / Math.PI;
+  for (let t = 0; t < T; t++) {
+    const G = globalRot(t);
+    const vals: string[] = [];
+    const r = pos(t, 0);
+    vals.push(f(r.x), f(r.y), f(r.z));
+    for (const j of order) {
+      q.copy(G[j]);
+      if (parents[j] >= 0) q.premultiply(G[parents[j]].clone().invert());
+      e.setFromQuaternion(q, "ZXY");
+      vals.push(f(e.z * deg), f(e.x * deg), f(e.y * deg));
+    }
+    lines.push(vals.join(" "));
+  }
+  return lines.join("\n") + "\n";
+}
+
+export function download(name: string, text: string, type: string): void {
+  const url = URL.createObjectURL(new Blob([text], { type }));
+  const a = document.createElement("a");
+  a.href = url;
+  a.download = name;
+  document.body.append(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 1000);
+}
+
+/** A file name from the prompt: "a person walks" -> "a-person-walks-seed0". */
+export function fileStem(text: string, seed: number): string {
+  const s = text.toLowerCase().replace(/[^a-z0-9]+/g, "-").replace(/^-+|-+$/g, "").slice(0, 48) || "motion";
+  return `${s}-seed${seed}`;
+}

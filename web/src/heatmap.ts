@@ -1,0 +1,119 @@
+// Attention heatmap: words (word pieces merged back to words, as typed) x generated motion tokens,
+// for one cross-attention layer/head or their average; a bar per word shows its overall weight.
+// Hovering a cell or column previews that token's time in the player; clicking seeks there.
+import type { Word } from "./text";
+
+export interface HeatmapData {
+  words: Word[];
+  attention: Float32Array; // (nL, H, M, N) over word pieces
+  nLayer: number;
+  nHead: number;
+  M: number;
+  N: number;
+}
+
+/** (M, W) word-level attention for layer l / head h (-1 = average), pieces of a word summed. */
+export function wordAttention(d: HeatmapData, layer: number, head: number): Float32Array {
+  const W = d.words.length;
+  const out = new Float32Array(d.M * W);
+  const layers = layer < 0 ? [...Array(d.nLayer).keys()] : [layer];
+  const heads = head < 0 ? [...Array(d.nHead).keys()] : [head];
+  const scale = 1 / (layers.length * heads.length);
+  for (const l of layers) for (const h of heads) {
+    const base = (l * d.nHead + h) * d.M * d.N;
+    for (let k = 0; k < d.M; k++) d.words.forEach((w, wi) => {
+      let s = 0;
+      for (const p of w.pieces) s += d.attention[base + k * d.N + p];
+      out[k * W + wi] += s * scale;
+    });
+  }
+  return out;
+}
+
+export class Heatmap {
+  private data: HeatmapData | null = null;
+  private cols: HTMLElement[][] = []; // per token: its cells
+  private playhead = -1;
+  onHover: (token: number | null) => void = () => {};
+  onPick: (token: number) => void = () => {};
+
+  constructor(private readonly root: HTMLElement) {
+    root.addEventListener("pointerleave", () => this.onHover(null));
+  }
+
+  set(data: HeatmapData | null, layer: number, head: number): void {
+    this.data = data;
+    this.root.replaceChildren();
+    this.cols = [];
+    this.playhead = -1;
+    if (!data) {
+      const p = document.createElement("p");
+      p.className = "empty";
+      p.textContent = "Generate a motion to see which words each motion token attends to.";
+      this.root.append(p);
+      return;
+    }
+    const W = data.words.length;
+    const A = wordAttention(data, layer, head);
+    let max = 1e-9;
+    for (const v of A) max = Math.max(max, v);
+    const weight = new Float64Array(W);
+    for (let k = 0; k < data.M; k++) for (let w = 0; w < W; w++) weight[w] += A[k * W + w] / data.M;
+    const maxWeight = Math.max(1e-9, ...weight);
+
+    const grid = document.createElement("div");
+    grid.className = "hm-grid";
+    grid.style.setProperty("--tokens", String(data.M));
+    this.cols = Array.from({ length: data.M }, () => []);
+    data.words.forEach((word, w) => {
+      const row = document.createElement("div");
+      row.className = "hm-row";
+      row.dataset.word = word.text;
+      row.dataset.testid = "heatmap-row";
+      const label = document.createElement("span");
+      label.className = "hm-word";
+      label.textContent = word.text;
+      label.title = `${word.text}: ${(weight[w] * 100).toFixed(1)}% of the attention`;
+      const bar = document.createElement("span");
+      bar.className = "hm-bar";
+      const fill = document.createElement("span");
+      fill.style.width = `${((weight[w] / maxWeight) * 100).toFixed(1)}%`;
+      bar.append(fill);
+      const cells = document.createElement("span");
+      cells.className = "hm-cells";
+      for (let k = 0; k < data.M; k++) {
+        const c = document.createElement("span");
+        c.className = "hm-cell";
+        const v = A[k * W + w] / max;
+        c.style.setProperty("--v", v.toFixed(3));
+        c.dataset.token = String(k);
+        c.title = `${word.text} · token ${k + 1}: ${A[k * W + w].toFixed(3)}`;
+        cells.append(c);
+        this.cols[k].push(c);
+      }
+      row.append(label, bar, cells);
+      grid.append(row);
+    });
+    const axis = document.createElement("div");
+    axis.className = "hm-axis";
+    axis.textContent = `${data.M} motion tokens →`;
+    grid.append(axis);
+    grid.addEventListener("pointerover", (ev) => {
+      const k = (ev.target as HTMLElement).dataset.token;
+      if (k !== undefined) this.onHover(Number(k));
+    });
+    grid.addEventListener("click", (ev) => {
+      const k = (ev.target as HTMLElement).dataset.token;
+      if (k !== undefined) this.onPick(Number(k));
+    });
+    this.root.append(grid);
+  }
+
+  /** Highlights the column of the token being played. */
+  setPlayhead(token: number): void {
+    if (token === this.playhead || !this.data) return;
+    this.cols[this.playhead]?.forEach((c) => c.classList.remove("now"));
+    this.playhead = token;
+    this.cols[token]?.forEach((c) => c.classList.add("now"));
+  }
+}

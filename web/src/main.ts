@@ -1,0 +1,518 @@
+// The page: wires the prompt controls, the inference worker, the players, the heatmap and the
+// share/export buttons. Nothing here blocks on inference: the worker answers with messages.
+import type { Manifest } from "./manifest";
+import type { FromWorker, Motion, ToWorker } from "./protocol";
+import { Player } from "./player";
+import { Timeline } from "./timeline";
+import { Heatmap } from "./heatmap";
+import { piecesToWords, wordsAsTyped } from "./text";
+import { applySwap, diffWords, findSwaps } from "./swaps";
+import { readShare, writeShare, MAX_PROMPT_CHARS, type View } from "./share";
+import { download, fileStem, motionBvh, motionJson } from "./export";
+
+const $ = <T extends HTMLElement = HTMLElement>(id: string): T => {
+  const el = document.getElementById(id);
+  if (!el) throw new Error(`index.html lacks #${id}`);
+  return el as T;
+};
+
+const ui = {
+  status: $("status"),
+  modelInfo: $("model-info"),
+  loadbar: $("loadbar"),
+  loadFill: $("loadbar-fill"),
+  loadText: $("loadbar-text"),
+  prompt: $<HTMLTextAreaElement>("prompt"),
+  generate: $<HTMLButtonElement>("generate"),
+  newSample: $<HTMLButtonElement>("new-sample"),
+  seed: $<HTMLInputElement>("seed"),
+  length: $<HTMLSelectElement>("length"),
+  swaps: $("swaps"),
+  comparePrompts: $("compare-prompts"),
+  variants: $("variants"),
+  addVariant: $<HTMLButtonElement>("add-variant"),
+  examples: $("examples"),
+  share: $<HTMLButtonElement>("share"),
+  bvh: $<HTMLButtonElement>("dl-bvh"),
+  json: $<HTMLButtonElement>("dl-json"),
+  viewSingle: $("view-single"),
+  viewCompare: $("view-compare"),
+  canvas: $<HTMLCanvasElement>("player"),
+  play: $<HTMLButtonElement>("play"),
+  scrub: $<HTMLInputElement>("scrub"),
+  time: $("time"),
+  speed: $<HTMLSelectElement>("speed"),
+  loop: $<HTMLInputElement>("loop"),
+  follow: $<HTMLInputElement>("follow"),
+  hmLayer: $<HTMLSelectElement>("hm-layer"),
+  hmHead: $<HTMLSelectElement>("hm-head"),
+  hmPromptPick: $("hm-prompt-pick"),
+  hmPrompt: $<HTMLSelectElement>("hm-prompt"),
+  heatmap: $("heatmap"),
+};
+
+const EXAMPLES = [
+  "a person walks forward and waves with the left hand",
+  "a person runs in a circle clockwise",
+  "a person jumps up and down",
+  "a person walks backward slowly",
+  "a man kicks with the right leg",
+];
+
+interface LastResult {
+  text: string;
+  seed: number;
+  tokens: number[];
+  joints: number[][][];
+}
+declare global {
+  interface Window {
+    __attt2m: { ready: boolean; error: string | null; last: LastResult | null; results: LastResult[]; manifest: Manifest | null; fromCache: boolean | null };
+  }
+}
+window.__attt2m = { ready: false, error: null, last: null, results: [], manifest: null, fromCache: null };
+
+type StatusKind = "info" | "busy" | "error" | "ok";
+function setStatus(text: string, kind: StatusKind = "info", hint = ""): void {
+  ui.status.textContent = hint ? `${text}. ${hint}` : text;
+  ui.status.dataset.kind = kind;
+}
+
+let manifest: Manifest | null = null;
+let view: View = "single";
+let variants: string[] = []; // compare prompts after the main one
+let motions: Motion[] = [];
+let requestId = 0;
+let timeline = new Timeline(20);
+let mainPlayer: Player | null = null;
+let comparePlayers: Player[] = [];
+const heatmap = new Heatmap(ui.heatmap);
+
+// ---------- worker ----------
+function fatal(message: string, hint: string): void {
+  window.__attt2m.error = message;
+  setStatus(`Could not start: ${message}`, "error", hint);
+  ui.loadbar.hidden = true;
+  for (const b of [ui.generate, ui.newSample]) b.disabled = true;
+  document.body.classList.add("failed");
+}
+
+let worker: Worker | null = null;
+function startWorker(): void {
+  if (typeof WebAssembly !== "object" || typeof Worker !== "function") {
+    fatal("this browser has no WebAssembly or Web Workers", "Use a current Chrome, Edge, Firefox or Safari.");
+    return;
+  }
+  worker = new Worker(new URL("./worker.ts", import.meta.url), { type: "module" });
+  worker.onerror = (e) => fatal(`the inference worker failed to start (${e.message || "script error"})`, "Reload the page; if it persists, rebuild with npm run demo.");
+  worker.onmessage = (ev: MessageEvent<FromWorker>) => onWorker(ev.data);
+  send({ type: "init", modelsUrl: new URL("models/", document.baseURI).href });
+  setStatus("Loading the model…", "busy");
+}
+const send = (m: ToWorker): void => worker?.postMessage(m);
+
+const mb = (n: number): string => (n / 1048576).toFixed(1);
+
+function onWorker(m: FromWorker): void {
+  switch (m.type) {
+    case "progress":
+      ui.loadbar.hidden = false;
+      ui.loadFill.style.width = `${((m.loaded / m.total) * 100).toFixed(1)}%`;
+      ui.loadText.textContent = `Model ${mb(m.loaded)} / ${mb(m.total)} MB`;
+      setStatus(`Downloading the model: ${mb(m.loaded)} of ${mb(m.total)} MB`, "busy");
+      break;
+    case "ready":
+      onReady(m.manifest, m.fromCache, m.loadMs);
+      break;
+    case "step":
+      if (m.id === requestId) {
+        const n = view === "compare" ? ` (prompt ${m.prompt + 1} of ${1 + variants.length})` : "";
+        setStatus(`Generating${n}: motion token ${m.step + 1}…`, "busy");
+      }
+      break;
+    case "result":
+      if (m.id === requestId) onResult(m.motions, m.ms);
+      break;
+    case "superseded":
+      break;
+    case "error":
+      if (m.id === null) fatal(m.message, m.hint);
+      else if (m.id === requestId) setStatus(`Could not generate: ${m.message}`, "error", m.hint);
+      break;
+  }
+}
+
+function onReady(mf: Manifest, fromCache: boolean, ms: number): void {
+  manifest = mf;
+  window.__attt2m.manifest = mf;
+  window.__attt2m.fromCache = fromCache;
+  timeline = new Timeline(mf.skeleton.fps);
+  timeline.onChange(syncTransport);
+  ui.loadbar.hidden = true;
+  ui.modelInfo.textContent = `model ${mf.model_version} · ${mf.skeleton.name} ${mf.skeleton.n_joints} joints @ ${mf.skeleton.fps} fps`;
+  ui.modelInfo.title = `trained on: ${mf.training_data}`;
+  mainPlayer = new Player(ui.canvas, mf.skeleton);
+  fillSelect(ui.hmLayer, mf.generator.n_layer_local, "layer");
+  fillSelect(ui.hmHead, mf.generator.n_head, "head");
+  for (const b of [ui.generate, ui.newSample]) b.disabled = false;
+  window.__attt2m.ready = true;
+  setStatus(`Model ready (${fromCache ? "from the browser cache" : "downloaded"}, ${(ms / 1000).toFixed(1)} s). Type a prompt and press Generate.`, "ok");
+  const s = readShare(location.search);
+  if (s.prompts?.length) {
+    ui.prompt.value = s.prompts[0];
+    variants = s.prompts.slice(1);
+    if (s.seed !== undefined) ui.seed.value = String(s.seed);
+    if (s.length) ui.length.value = [...ui.length.options].some((o) => o.value === s.length) ? s.length : "auto";
+    setView(s.view ?? (variants.length ? "compare" : "single"));
+    generate();
+  } else {
+    if (s.view) setView(s.view);
+    refreshSwaps();
+  }
+}
+
+function fillSelect(sel: HTMLSelectElement, n: number, what: string): void {
+  sel.replaceChildren(new Option("average", "-1"), ...Array.from({ length: n }, (_, k) => new Option(`${what} ${k + 1}`, String(k))));
+}
+
+// ---------- generation ----------
+function prompts(): string[] {
+  const main = ui.prompt.value;
+  return view === "compare" ? [main, ...variants] : [main];
+}
+
+function lengthCodes(): number | null {
+  if (!manifest || ui.length.value === "auto") return null;
+  const g = manifest.generator;
+  const codes = Math.round((Number(ui.length.value) * manifest.skeleton.fps) / g.frames_per_code);
+  return Math.max(1, Math.min(g.max_codes, codes));
+}
+
+function seedValue(): number | null {
+  const s = ui.seed.value.trim();
+  return /^-?\d{1,15}$/.test(s) ? Number(s) : null;
+}
+
+function generate(): void {
+  if (!manifest) return;
+  const ps = prompts();
+  const bad = ps.findIndex((p) => p.trim().length === 0);
+  if (bad >= 0) {
+    setStatus(bad === 0 ? "Type a prompt first: describe a motion, e.g. “a person walks forward”" : `Prompt ${bad + 1} is empty: type something or remove it`, "error");
+    return;
+  }
+  const seed = seedValue();
+  if (seed === null) {
+    setStatus(`Seed “${ui.seed.value.slice(0, 20)}” is not a whole number: use e.g. 0, 7 or 123456`, "error");
+    return;
+  }
+  if (view === "compare" && ps.length < 2) {
+    setStatus("Add a second prompt to compare (or click a swap suggestion)", "error");
+    return;
+  }
+  requestId += 1;
+  send({ type: "generate", id: requestId, prompts: ps.map((p) => p.slice(0, MAX_PROMPT_CHARS)), seed, codes: lengthCodes() });
+  setStatus("Generating…", "busy");
+  history.replaceState(null, "", writeShare({ prompts: ps, seed, length: ui.length.value, view }));
+}
+
+function toNested(m: Motion, J: number): number[][][] {
+  return Array.from({ length: m.frames }, (_, t) => Array.from({ length: J }, (_, j) => Array.from(m.joints.subarray((t * J + j) * 3, (t * J + j) * 3 + 3))));
+}
+
+function onResult(ms: Motion[], elapsed: number): void {
+  if (!manifest) return;
+  motions = ms;
+  const J = manifest.skeleton.n_joints;
+  const results = ms.map((m) => ({ text: m.text, seed: m.seed, tokens: m.tokens, joints: toNested(m, J) }));
+  window.__attt2m.results = results;
+  window.__attt2m.last = results[0];
+  const notes: string[] = [];
+  if (ms.some((m) => m.truncated)) notes.push(`the prompt was cut to the first ${manifest.text.max_tokens - 2} word pieces`);
+  if (ms.some((m) => m.pieces.includes("[UNK]"))) notes.push("some characters were not recognised ([UNK])");
+  const secs = (ms[0].frames / manifest.skeleton.fps).toFixed(1);
+  setStatus(`Generated ${ms.length > 1 ? `${ms.length} motions` : `${ms[0].tokens.length} tokens, ${secs} s`} in ${(elapsed / 1000).toFixed(1)} s${notes.length ? `; note: ${notes.join("; ")}` : ""}`, notes.length ? "info" : "ok");
+  for (const b of [ui.share, ui.bvh, ui.json]) b.disabled = false;
+  showMotions();
+  timeline.reset(Math.max(...ms.map((m) => m.frames)));
+  if (!timeline.playing) timeline.toggle();
+}
+
+// ---------- views ----------
+function setView(v: View): void {
+  view = v;
+  document.querySelectorAll<HTMLButtonElement>(".tabs [data-view]").forEach((b) => b.setAttribute("aria-selected", String(b.dataset.view === v)));
+  ui.viewSingle.hidden = v !== "single";
+  ui.viewCompare.hidden = v !== "compare";
+  ui.comparePrompts.hidden = v !== "compare";
+  ui.hmPromptPick.hidden = v !== "compare";
+  document.body.dataset.view = v;
+  if (v === "compare" && variants.length === 0) {
+    const s = findSwaps(ui.prompt.value)[0];
+    variants = [s ? applySwap(ui.prompt.value, s) : ui.prompt.value];
+  }
+  renderVariants();
+  refreshSwaps();
+  showMotions();
+}
+
+function renderVariants(): void {
+  ui.variants.replaceChildren(
+    ...variants.map((v, k) => {
+      const row = document.createElement("div");
+      row.className = "variant";
+      const input = document.createElement("input");
+      input.type = "text";
+      input.value = v;
+      input.maxLength = MAX_PROMPT_CHARS;
+      input.dataset.testid = `variant-${k + 1}`;
+      input.setAttribute("aria-label", `Prompt ${k + 2}`);
+      input.addEventListener("input", () => (variants[k] = input.value));
+      input.addEventListener("keydown", (e) => e.key === "Enter" && generate());
+      const rm = document.createElement("button");
+      rm.textContent = "×";
+      rm.title = "Remove this prompt";
+      rm.addEventListener("click", () => {
+        variants.splice(k, 1);
+        renderVariants();
+      });
+      row.append(input, rm);
+      return row;
+    }),
+  );
+  ui.addVariant.disabled = variants.length >= 3;
+}
+
+function refreshSwaps(): void {
+  const swaps = findSwaps(ui.prompt.value);
+  ui.swaps.replaceChildren();
+  if (!swaps.length) return;
+  const lbl = document.createElement("span");
+  lbl.className = "lbl";
+  lbl.textContent = "Swap:";
+  ui.swaps.append(lbl);
+  for (const s of swaps) {
+    const b = document.createElement("button");
+    b.className = "chip";
+    b.dataset.testid = "swap";
+    b.textContent = `${s.from} → ${s.to}`;
+    b.title = `Compare with “${applySwap(ui.prompt.value, s)}”`;
+    b.addEventListener("click", () => {
+      const swapped = applySwap(ui.prompt.value, s);
+      if (view !== "compare") {
+        variants = [swapped];
+        setView("compare");
+      } else if (!variants.includes(swapped)) {
+        if (variants.length >= 3) variants.pop();
+        variants.push(swapped);
+        renderVariants();
+      }
+      generate();
+    });
+    ui.swaps.append(b);
+  }
+}
+
+function showMotions(): void {
+  if (!manifest) return;
+  const skel = manifest.skeleton;
+  comparePlayers.forEach((p) => p.dispose());
+  comparePlayers = [];
+  ui.viewCompare.replaceChildren();
+  if (view === "compare") {
+    const shown = motions.length > 1 ? motions : [];
+    ui.viewCompare.dataset.count = String(Math.max(2, shown.length));
+    if (!shown.length) {
+      const p = document.createElement("p");
+      p.className = "empty";
+      p.textContent = "Press Generate to play all prompts side by side with the same seed.";
+      ui.viewCompare.append(p);
+    }
+    shown.forEach((m, k) => {
+      const cell = document.createElement("figure");
+      cell.className = "compare-cell";
+      const cap = document.createElement("figcaption");
+      cap.dataset.testid = `compare-caption-${k}`;
+      // words that differ: prompt k against the first; the first against any other
+      const others = k === 0 ? shown.slice(1) : [shown[0]];
+      const diffs = others.map((o) => diffWords(o.text, m.text));
+      diffs[0].forEach((part, i) => {
+        const s = document.createElement(diffs.some((d) => d[i].changed) ? "mark" : "span");
+        s.textContent = part.text;
+        cap.append(s);
+      });
+      const wrap = document.createElement("div");
+      wrap.className = "canvas-wrap";
+      const canvas = document.createElement("canvas");
+      canvas.dataset.testid = `compare-player-${k}`;
+      wrap.append(canvas);
+      cell.append(cap, wrap);
+      ui.viewCompare.append(cell);
+      const p = new Player(canvas, skel);
+      p.follow = ui.follow.checked;
+      p.setMotion(m);
+      comparePlayers.push(p);
+    });
+    ui.hmPrompt.replaceChildren(...shown.map((m, k) => new Option(`${k + 1}: ${m.text.slice(0, 40)}`, String(k))));
+  }
+  mainPlayer?.setMotion(motions[0] ?? null);
+  showHeatmap();
+}
+
+function showHeatmap(): void {
+  if (!manifest || !motions.length) {
+    heatmap.set(null, -1, -1);
+    return;
+  }
+  const k = view === "compare" ? Math.min(Number(ui.hmPrompt.value || 0), motions.length - 1) : 0;
+  const m = motions[k];
+  const words = wordsAsTyped(m.text, piecesToWords(m.pieces));
+  const g = manifest.generator;
+  heatmap.set({ words, attention: m.attention, nLayer: g.n_layer_local, nHead: g.n_head, M: m.tokens.length, N: m.pieces.length }, Number(ui.hmLayer.value), Number(ui.hmHead.value));
+}
+
+// ---------- playback ----------
+function syncTransport(): void {
+  const f = timeline.shown;
+  ui.scrub.max = String(Math.max(0, timeline.frames - 1));
+  ui.scrub.value = String(f);
+  ui.time.textContent = `${(f / timeline.fps).toFixed(2)} / ${(timeline.frames / timeline.fps).toFixed(2)} s`;
+  ui.play.textContent = timeline.playing ? "❚❚" : "▶";
+  ui.play.setAttribute("aria-label", timeline.playing ? "Pause" : "Play");
+  ui.loop.checked = timeline.loop;
+  ui.speed.value = String(timeline.speed);
+}
+
+function animate(now: number): void {
+  timeline.tick(now);
+  const f = timeline.shown;
+  if (view === "single") {
+    mainPlayer?.setFrame(f);
+    mainPlayer?.render();
+  } else comparePlayers.forEach((p) => (p.setFrame(f), p.render()));
+  if (manifest) heatmap.setPlayhead(Math.floor(f / manifest.generator.frames_per_code));
+  requestAnimationFrame(animate);
+}
+
+// ---------- events ----------
+ui.generate.addEventListener("click", generate);
+ui.newSample.addEventListener("click", () => {
+  ui.seed.value = String(crypto.getRandomValues(new Uint32Array(1))[0]);
+  generate();
+});
+ui.prompt.addEventListener("input", refreshSwaps);
+ui.prompt.addEventListener("keydown", (e) => {
+  if (e.key === "Enter" && (e.ctrlKey || e.metaKey)) {
+    e.preventDefault();
+    generate();
+  }
+});
+ui.addVariant.addEventListener("click", () => {
+  if (variants.length >= 3) return;
+  const s = findSwaps(ui.prompt.value)[variants.length];
+  variants.push(s ? applySwap(ui.prompt.value, s) : ui.prompt.value);
+  renderVariants();
+});
+document.querySelectorAll<HTMLButtonElement>(".tabs [data-view]").forEach((b) => b.addEventListener("click", () => setView(b.dataset.view as View)));
+ui.play.addEventListener("click", () => timeline.toggle());
+ui.scrub.addEventListener("input", () => {
+  timeline.playing = false;
+  timeline.seek(Number(ui.scrub.value));
+});
+ui.speed.addEventListener("change", () => timeline.setSpeed(Number(ui.speed.value)));
+ui.loop.addEventListener("change", () => (timeline.loop = ui.loop.checked));
+ui.follow.addEventListener("change", () => {
+  if (mainPlayer) mainPlayer.follow = ui.follow.checked;
+  comparePlayers.forEach((p) => (p.follow = ui.follow.checked));
+});
+for (const s of [ui.hmLayer, ui.hmHead, ui.hmPrompt]) s.addEventListener("change", showHeatmap);
+heatmap.onHover = (k) => {
+  if (!manifest) return;
+  timeline.preview = k === null ? null : k * manifest.generator.frames_per_code;
+  syncTransport();
+};
+heatmap.onPick = (k) => {
+  if (!manifest) return;
+  timeline.playing = false;
+  timeline.seek(k * manifest.generator.frames_per_code);
+};
+ui.share.addEventListener("click", async () => {
+  const url = location.href;
+  try {
+    await navigator.clipboard.writeText(url);
+    setStatus("Link copied: opening it reproduces this motion", "ok");
+  } catch {
+    setStatus(`Copy this link: ${url}`, "info");
+  }
+});
+const current = (): Motion | undefined => {
+  const k = view === "compare" ? Math.min(Number(ui.hmPrompt.value || 0), motions.length - 1) : 0;
+  return motions[k];
+};
+ui.bvh.addEventListener("click", () => {
+  const m = current();
+  if (!m || !manifest) return;
+  download(`${fileStem(m.text, m.seed)}.bvh`, motionBvh(m, manifest.skeleton.fps, manifest.skeleton.parents, manifest.skeleton.joint_names), "text/plain");
+});
+ui.json.addEventListener("click", () => {
+  const m = current();
+  if (!m || !manifest) return;
+  download(`${fileStem(m.text, m.seed)}.json`, motionJson(m, manifest.skeleton.fps, manifest.skeleton.n_joints), "application/json");
+});
+document.addEventListener("keydown", (e) => {
+  const t = e.target as HTMLElement;
+  if (t.closest("input, textarea, select") || e.ctrlKey || e.metaKey || e.altKey) return;
+  const speeds = [...ui.speed.options].map((o) => Number(o.value));
+  const si = speeds.indexOf(timeline.speed);
+  switch (e.key) {
+    case " ":
+      e.preventDefault();
+      timeline.toggle();
+      break;
+    case "ArrowLeft":
+    case "ArrowRight":
+      e.preventDefault();
+      timeline.playing = false;
+      timeline.seek(timeline.shown + (e.key === "ArrowLeft" ? -1 : 1) * (e.shiftKey ? 10 : 1));
+      break;
+    case "Home":
+      timeline.seek(0);
+      break;
+    case "l":
+    case "L":
+      timeline.loop = !timeline.loop;
+      syncTransport();
+      break;
+    case "[":
+      timeline.setSpeed(speeds[Math.max(0, si - 1)] ?? 1);
+      break;
+    case "]":
+      timeline.setSpeed(speeds[Math.min(speeds.length - 1, si + 1)] ?? 1);
+      break;
+    case "f":
+    case "F":
+      ui.follow.click();
+      break;
+    case "n":
+    case "N":
+      if (!ui.newSample.disabled) ui.newSample.click();
+      break;
+  }
+});
+
+for (const ex of EXAMPLES) {
+  const li = document.createElement("li");
+  const b = document.createElement("button");
+  b.className = "link";
+  b.textContent = ex;
+  b.addEventListener("click", () => {
+    ui.prompt.value = ex;
+    refreshSwaps();
+    if (manifest) generate();
+  });
+  li.append(b);
+  ui.examples.append(li);
+}
+
+startWorker();
+requestAnimationFrame(animate);

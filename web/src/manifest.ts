@@ -1,0 +1,159 @@
+// public/models/manifest.json: the only contract between the Python export and the web app
+// (docs/contract.md "manifest.json"). Every field the app uses is checked here, so a bad or
+// stale manifest fails with the field's name instead of somewhere deep in inference.
+
+export interface FileEntry {
+  path: string;
+  bytes: number;
+  sha256: string;
+}
+
+export type FileKey = "text_encoder" | "generator_step" | "vq_decoder" | "tokenizer" | "tokenizer_config" | "golden";
+
+export interface Manifest {
+  format: "attt2m-manifest";
+  version: 1;
+  model_version: string;
+  created: string;
+  skeleton: {
+    name: string;
+    fps: number;
+    n_joints: number;
+    feature_dim: number;
+    joint_names: string[];
+    parents: number[];
+    kinematic_chain: number[][];
+    feet_left: number[];
+    feet_right: number[];
+  };
+  normalisation: { mean: number[]; std: number[]; applied_in_decoder: boolean };
+  text: {
+    max_tokens: number;
+    dim: number;
+    cls_id: number;
+    sep_id: number;
+    pad_id: number;
+    unk_id: number;
+    lowercase: boolean;
+    files: { tokenizer: string; tokenizer_config: string };
+  };
+  generator: {
+    codebook_size: number;
+    end_id: number;
+    pad_id: number;
+    max_codes: number;
+    frames_per_code: number;
+    n_layer_global: number;
+    n_layer_local: number;
+    n_head: number;
+    head_dim: number;
+    d_model: number;
+  };
+  sampling: { rng: "mulberry32"; temperature: number; top_k: number; min_codes: number };
+  files: Record<FileKey, FileEntry>;
+  training_data: string;
+  evaluation?: Record<string, unknown>;
+}
+
+export class ManifestError extends Error {
+  override name = "ManifestError";
+}
+
+type Json = unknown;
+
+function at(obj: Json, path: string): Json {
+  let cur: Json = obj;
+  for (const key of path.split(".")) {
+    if (cur === null || typeof cur !== "object" || !(key in (cur as Record<string, Json>))) {
+      throw new ManifestError(`manifest.json: missing field "${path}"`);
+    }
+    cur = (cur as Record<string, Json>)[key];
+  }
+  return cur;
+}
+
+function int(obj: Json, path: string, min = 0): number {
+  const v = at(obj, path);
+  if (typeof v !== "number" || !Number.isInteger(v) || v < min) {
+    throw new ManifestError(`manifest.json: "${path}" must be an integer >= ${min}, got ${JSON.stringify(v)}`);
+  }
+  return v;
+}
+
+function num(obj: Json, path: string): number {
+  const v = at(obj, path);
+  if (typeof v !== "number" || !Number.isFinite(v)) {
+    throw new ManifestError(`manifest.json: "${path}" must be a number, got ${JSON.stringify(v)}`);
+  }
+  return v;
+}
+
+function str(obj: Json, path: string): string {
+  const v = at(obj, path);
+  if (typeof v !== "string" || v.length === 0) {
+    throw new ManifestError(`manifest.json: "${path}" must be a non-empty string, got ${JSON.stringify(v)}`);
+  }
+  return v;
+}
+
+function numArray(obj: Json, path: string, length?: number): number[] {
+  const v = at(obj, path);
+  if (!Array.isArray(v) || v.some((x) => typeof x !== "number" || !Number.isFinite(x))) {
+    throw new ManifestError(`manifest.json: "${path}" must be an array of numbers`);
+  }
+  if (length !== undefined && v.length !== length) {
+    throw new ManifestError(`manifest.json: "${path}" has ${v.length} entries, expected ${length}`);
+  }
+  return v as number[];
+}
+
+export const FILE_KEYS: readonly FileKey[] = ["text_encoder", "generator_step", "vq_decoder", "tokenizer", "tokenizer_config", "golden"];
+
+/** Validates a parsed manifest.json; throws ManifestError naming the first bad field. */
+export function parseManifest(m: Json): Manifest {
+  if (at(m, "format") !== "attt2m-manifest") {
+    throw new ManifestError(`manifest.json: "format" must be "attt2m-manifest", got ${JSON.stringify(at(m, "format"))}`);
+  }
+  if (at(m, "version") !== 1) {
+    throw new ManifestError(`manifest.json: "version" ${JSON.stringify(at(m, "version"))} is not supported (this app reads version 1)`);
+  }
+  const J = int(m, "skeleton.n_joints", 2);
+  const D = int(m, "skeleton.feature_dim", 4 + 3 * (J - 1));
+  if (num(m, "skeleton.fps") <= 0) throw new ManifestError(`manifest.json: "skeleton.fps" must be > 0`);
+  const names = at(m, "skeleton.joint_names");
+  if (!Array.isArray(names) || names.length !== J) {
+    throw new ManifestError(`manifest.json: "skeleton.joint_names" must list ${J} names`);
+  }
+  const parents = numArray(m, "skeleton.parents", J);
+  parents.forEach((p, j) => {
+    if (j === 0 ? p !== -1 : !(Number.isInteger(p) && p >= 0 && p < j)) {
+      throw new ManifestError(`manifest.json: "skeleton.parents[${j}]" = ${p} is not a valid parent`);
+    }
+  });
+  numArray(m, "normalisation.mean", D);
+  numArray(m, "normalisation.std", D);
+  for (const k of ["max_tokens", "dim", "cls_id", "sep_id", "pad_id", "unk_id"]) int(m, `text.${k}`);
+  if (int(m, "text.max_tokens", 3) > 512) throw new ManifestError(`manifest.json: "text.max_tokens" is implausibly large`);
+  const K = int(m, "generator.codebook_size", 1);
+  if (int(m, "generator.end_id") !== K) {
+    throw new ManifestError(`manifest.json: "generator.end_id" must equal codebook_size (${K})`);
+  }
+  int(m, "generator.pad_id");
+  int(m, "generator.max_codes", 1);
+  int(m, "generator.frames_per_code", 1);
+  for (const k of ["n_layer_global", "n_layer_local", "n_head", "head_dim"]) int(m, `generator.${k}`, 1);
+  if (at(m, "sampling.rng") !== "mulberry32") {
+    throw new ManifestError(`manifest.json: "sampling.rng" must be "mulberry32", got ${JSON.stringify(at(m, "sampling.rng"))}`);
+  }
+  if (num(m, "sampling.temperature") <= 0) throw new ManifestError(`manifest.json: "sampling.temperature" must be > 0`);
+  int(m, "sampling.top_k");
+  int(m, "sampling.min_codes");
+  for (const key of FILE_KEYS) {
+    if (key === "golden") continue; // optional at run time: only the tests read it
+    str(m, `files.${key}.path`);
+    int(m, `files.${key}.bytes`, 1);
+    const h = str(m, `files.${key}.sha256`);
+    if (!/^[0-9a-f]{64}$/.test(h)) throw new ManifestError(`manifest.json: "files.${key}.sha256" is not a sha256 hex digest`);
+  }
+  return m as Manifest;
+}

@@ -1,0 +1,200 @@
+// three.js renderer for one motion: bones and joints of the skeleton, ground grid with shadow,
+// the root trajectory on the ground, and an orbit camera that follows the root.
+import * as THREE from "three";
+import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
+
+export interface SkeletonSpec {
+  parents: number[];
+  kinematic_chain: number[][];
+  joint_names: string[];
+}
+
+export interface PlayerMotion {
+  joints: Float32Array; // (T, J, 3)
+  frames: number;
+}
+
+const CHAIN_COLOURS = [0xe07a3f, 0x3f8fe0, 0xb8bcc6, 0xf0a35e, 0x6cb0f0]; // right leg, left leg, spine, right arm, left arm
+
+export class Player {
+  readonly canvas: HTMLCanvasElement;
+  follow = true;
+  private readonly renderer: THREE.WebGLRenderer;
+  private readonly scene = new THREE.Scene();
+  private readonly camera = new THREE.PerspectiveCamera(40, 1, 0.05, 200);
+  private readonly controls: OrbitControls;
+  private readonly sun: THREE.DirectionalLight;
+  private readonly jointMeshes: THREE.Mesh[] = [];
+  private readonly boneMeshes: (THREE.Mesh | null)[] = [];
+  private readonly trajectory: THREE.Line;
+  private readonly rootMarker: THREE.Mesh;
+  private motion: PlayerMotion | null = null;
+  private frame = 0;
+  private readonly J: number;
+  private readonly resize: ResizeObserver;
+  private dirty = true;
+
+  constructor(canvas: HTMLCanvasElement, private readonly skel: SkeletonSpec) {
+    this.canvas = canvas;
+    this.J = skel.parents.length;
+    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
+    this.renderer.shadowMap.enabled = true;
+    this.renderer.shadowMap.type = THREE.PCFSoftShadowMap;
+    this.scene.background = new THREE.Color(0x161a22);
+    this.scene.fog = new THREE.Fog(0x161a22, 12, 30);
+
+    this.scene.add(new THREE.HemisphereLight(0xdde6ff, 0x30343c, 1.6));
+    this.sun = new THREE.DirectionalLight(0xffffff, 2.2);
+    this.sun.position.set(3, 6, 2);
+    this.sun.castShadow = true;
+    this.sun.shadow.mapSize.set(1024, 1024);
+    Object.assign(this.sun.shadow.camera, { left: -3, right: 3, top: 3, bottom: -3, near: 0.5, far: 20 });
+    this.scene.add(this.sun, this.sun.target);
+
+    const ground = new THREE.Mesh(new THREE.PlaneGeometry(60, 60), new THREE.MeshStandardMaterial({ color: 0x20252f, roughness: 1 }));
+    ground.rotation.x = -Math.PI / 2;
+    ground.receiveShadow = true;
+    this.scene.add(ground);
+    const grid = new THREE.GridHelper(60, 60, 0x4a5365, 0x2c3340);
+    grid.position.y = 0.001;
+    this.scene.add(grid);
+
+    const chainOf = new Array<number>(this.J).fill(2);
+    skel.kinematic_chain.forEach((chain, c) => chain.slice(1).forEach((j) => (chainOf[j] = c)));
+    const jointGeo = new THREE.SphereGeometry(0.028, 16, 12);
+    const boneGeo = new THREE.CylinderGeometry(0.022, 0.016, 1, 10);
+    boneGeo.translate(0, 0.5, 0); // from the parent (y = 0) to the child (y = 1)
+    for (let j = 0; j < this.J; j++) {
+      const colour = CHAIN_COLOURS[chainOf[j] % CHAIN_COLOURS.length];
+      const jm = new THREE.Mesh(jointGeo, new THREE.MeshStandardMaterial({ color: 0xf4f4f4, roughness: 0.4 }));
+      jm.castShadow = true;
+      this.scene.add(jm);
+      this.jointMeshes.push(jm);
+      if (skel.parents[j] < 0) {
+        this.boneMeshes.push(null);
+        continue;
+      }
+      const bm = new THREE.Mesh(boneGeo, new THREE.MeshStandardMaterial({ color: colour, roughness: 0.55 }));
+      bm.castShadow = true;
+      this.scene.add(bm);
+      this.boneMeshes.push(bm);
+    }
+    const head = skel.joint_names.indexOf("head");
+    if (head >= 0) this.jointMeshes[head].scale.setScalar(2.6);
+
+    this.trajectory = new THREE.Line(new THREE.BufferGeometry(), new THREE.LineBasicMaterial({ color: 0xffc857 }));
+    this.scene.add(this.trajectory);
+    this.rootMarker = new THREE.Mesh(new THREE.RingGeometry(0.06, 0.09, 24), new THREE.MeshBasicMaterial({ color: 0xffc857, side: THREE.DoubleSide }));
+    this.rootMarker.rotation.x = -Math.PI / 2;
+    this.scene.add(this.rootMarker);
+
+    this.camera.position.set(2.6, 1.8, 3.6);
+    this.controls = new OrbitControls(this.camera, canvas);
+    this.controls.target.set(0, 0.9, 0);
+    this.controls.enableDamping = true;
+    this.controls.maxPolarAngle = Math.PI * 0.495;
+    this.controls.minDistance = 1;
+    this.controls.maxDistance = 15;
+    this.controls.addEventListener("change", () => (this.dirty = true));
+    this.controls.update();
+
+    this.resize = new ResizeObserver(() => this.fit());
+    this.resize.observe(canvas.parentElement ?? canvas);
+    this.fit();
+  }
+
+  private fit(): void {
+    const el = this.canvas.parentElement ?? this.canvas;
+    const w = Math.max(1, el.clientWidth);
+    const h = Math.max(1, el.clientHeight);
+    this.renderer.setSize(w, h, false);
+    this.camera.aspect = w / h;
+    this.camera.updateProjectionMatrix();
+    this.dirty = true;
+  }
+
+  setMotion(m: PlayerMotion | null): void {
+    this.motion = m;
+    this.frame = -1;
+    const pts: THREE.Vector3[] = [];
+    if (m) for (let t = 0; t < m.frames; t++) pts.push(new THREE.Vector3(m.joints[t * this.J * 3], 0.004, m.joints[t * this.J * 3 + 2]));
+    this.trajectory.geometry.dispose();
+    this.trajectory.geometry = new THREE.BufferGeometry().setFromPoints(pts);
+    if (m) {
+      // start framed on the first pose
+      const [x, z] = [m.joints[0], m.joints[2]];
+      const d = new THREE.Vector3(x - this.controls.target.x, 0, z - this.controls.target.z);
+      this.controls.target.add(d);
+      this.camera.position.add(d);
+    }
+    this.setFrame(0);
+  }
+
+  get frames(): number {
+    return this.motion?.frames ?? 0;
+  }
+
+  private readonly up = new THREE.Vector3(0, 1, 0);
+  private readonly a = new THREE.Vector3();
+  private readonly b = new THREE.Vector3();
+
+  setFrame(frame: number): void {
+    const m = this.motion;
+    for (const mesh of [...this.jointMeshes, ...this.boneMeshes]) if (mesh) mesh.visible = !!m;
+    this.rootMarker.visible = !!m;
+    if (!m) {
+      this.dirty = true;
+      return;
+    }
+    const f = Math.max(0, Math.min(m.frames - 1, Math.floor(frame)));
+    if (f === this.frame) return;
+    this.frame = f;
+    const o = f * this.J * 3;
+    const p = (j: number, v: THREE.Vector3): THREE.Vector3 => v.set(m.joints[o + 3 * j], m.joints[o + 3 * j + 1], m.joints[o + 3 * j + 2]);
+    for (let j = 0; j < this.J; j++) {
+      p(j, this.jointMeshes[j].position);
+      const bm = this.boneMeshes[j];
+      if (!bm) continue;
+      p(this.skel.parents[j], this.a);
+      p(j, this.b).sub(this.a);
+      const len = this.b.length();
+      bm.position.copy(this.a);
+      bm.scale.set(1, Math.max(len, 1e-4), 1);
+      if (len > 1e-6) bm.quaternion.setFromUnitVectors(this.up, this.b.divideScalar(len));
+    }
+    const rx = m.joints[o];
+    const rz = m.joints[o + 2];
+    this.rootMarker.position.set(rx, 0.003, rz);
+    this.sun.position.set(rx + 3, 6, rz + 2);
+    this.sun.target.position.set(rx, 0, rz);
+    this.dirty = true;
+  }
+
+  /** Called once per animation frame. */
+  render(): void {
+    const m = this.motion;
+    if (m && this.follow && this.frame >= 0) {
+      const o = this.frame * this.J * 3;
+      const dx = (m.joints[o] - this.controls.target.x) * 0.12;
+      const dz = (m.joints[o + 2] - this.controls.target.z) * 0.12;
+      if (Math.abs(dx) + Math.abs(dz) > 1e-5) {
+        this.controls.target.x += dx;
+        this.controls.target.z += dz;
+        this.camera.position.x += dx;
+        this.camera.position.z += dz;
+        this.dirty = true;
+      }
+    }
+    this.controls.update();
+    if (!this.dirty) return;
+    this.dirty = false;
+    this.renderer.render(this.scene, this.camera);
+  }
+
+  dispose(): void {
+    this.resize.disconnect();
+    this.controls.dispose();
+    this.renderer.dispose();
+  }
+}

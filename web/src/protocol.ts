@@ -1,0 +1,31 @@
+// Messages between the page and the inference worker (src/worker.ts).
+import type { Manifest } from "./manifest";
+
+export interface GenerateRequest {
+  type: "generate";
+  id: number;
+  prompts: string[]; // one per view (compare view: 2-4), all with the same seed
+  seed: number;
+  codes: number | null; // fixed number of codes (min = max), null = the model decides
+}
+
+export type ToWorker = { type: "init"; modelsUrl: string } | GenerateRequest;
+
+export interface Motion {
+  text: string;
+  seed: number;
+  tokens: number[]; // generated codes (end excluded)
+  frames: number; // = frames_per_code * tokens.length
+  joints: Float32Array; // (frames, J, 3)
+  pieces: string[]; // word pieces (CLS/SEP dropped)
+  truncated: boolean; // the prompt was cut to max_tokens
+  attention: Float32Array; // (n_layer_local, n_head, tokens.length, N): token k over the pieces
+}
+
+export type FromWorker =
+  | { type: "progress"; loaded: number; total: number }
+  | { type: "ready"; manifest: Manifest; fromCache: boolean; loadMs: number }
+  | { type: "step"; id: number; prompt: number; step: number }
+  | { type: "result"; id: number; motions: Motion[]; ms: number }
+  | { type: "superseded"; id: number }
+  | { type: "error"; id: number | null; message: string; hint: string };

@@ -1,0 +1,89 @@
+// Seeded sampler (docs/contract.md "Sampler"): Mulberry32 + one draw per step, bit for bit the
+// same as Python's attt2m.sample for the same logits.
+
+export class Mulberry32 {
+  private state: number; // uint32
+
+  constructor(seed: number | bigint) {
+    this.state = Number(BigInt.asUintN(32, BigInt(seed))); // seed mod 2^32 (Python semantics)
+  }
+
+  /** Next uint32. */
+  nextUint32(): number {
+    this.state = (this.state + 0x6d2b79f5) >>> 0;
+    let t = this.state;
+    t = Math.imul(t ^ (t >>> 15), t | 1);
+    t ^= t + Math.imul(t ^ (t >>> 7), t | 61);
+    return (t ^ (t >>> 14)) >>> 0;
+  }
+
+  /** Next float64 in [0, 1). */
+  next(): number {
+    return this.nextUint32() / 4294967296;
+  }
+}
+
+export interface SamplingOptions {
+  endId: number; // = K
+  minCodes: number;
+  maxCodes: number;
+  temperature: number;
+  topK: number; // 0 = off
+}
+
+/** One sampling decision for step i, given that step's u and logits (K+1). Returns a code or endId. */
+export function sampleStep(i: number, u: number, logits: ArrayLike<number>, o: SamplingOptions): number {
+  if (i === o.maxCodes) return o.endId;
+  const n = logits.length;
+  const x = new Float64Array(n);
+  for (let j = 0; j < n; j++) x[j] = logits[j];
+  if (i < o.minCodes) x[o.endId] = -Infinity;
+  if (o.temperature !== 1) for (let j = 0; j < n; j++) x[j] = x[j] / o.temperature;
+  if (o.topK > 0) {
+    const sorted = Float64Array.from(x).sort().reverse(); // descending
+    const thr = sorted[Math.min(o.topK, n) - 1];
+    for (let j = 0; j < n; j++) if (x[j] < thr) x[j] = -Infinity;
+  }
+  let max = -Infinity;
+  for (let j = 0; j < n; j++) if (x[j] > max) max = x[j];
+  const c = new Float64Array(n);
+  let acc = 0;
+  let lastPositive = -1;
+  for (let j = 0; j < n; j++) {
+    const p = Math.exp(x[j] - max);
+    if (p > 0) lastPositive = j;
+    acc += p;
+    c[j] = acc;
+  }
+  const target = u * acc;
+  for (let j = 0; j < n; j++) if (c[j] > target) return j;
+  return lastPositive;
+}
+
+/** Logits of step i (K+1 values) given the codes so far; async so it can call onnxruntime. */
+export type StepFn = (i: number, codes: readonly number[]) => Promise<ArrayLike<number>>;
+
+/**
+ * The whole sampling loop: one u per step (drawn first, even when the outcome is forced),
+ * stops at end (not included) or after maxCodes codes. `shouldStop` lets a superseding request
+ * abandon the loop between steps.
+ */
+export async function sampleTokens(
+  seed: number | bigint,
+  step: StepFn,
+  o: SamplingOptions,
+  shouldStop: () => boolean = () => false,
+): Promise<number[] | null> {
+  const rng = new Mulberry32(seed);
+  const codes: number[] = [];
+  for (let i = 0; ; i++) {
+    const u = rng.next();
+    if (i === o.maxCodes) break;
+    const logits = await step(i, codes);
+    if (shouldStop()) return null;
+    const code = sampleStep(i, u, logits, o);
+    if (code === o.endId) break;
+    codes.push(code);
+  }
+  return codes;
+}

@@ -1,0 +1,78 @@
+import { describe, expect, it } from "vitest";
+import { readFileSync, existsSync } from "node:fs";
+import { Mulberry32, sampleStep, sampleTokens } from "../src/sampler";
+
+const py = JSON.parse(readFileSync(new URL("./fixtures/python.json", import.meta.url), "utf8"));
+
+describe("Mulberry32", () => {
+  it("draws the same uint32 sequence as Python for every seed (incl. negative and >= 2^32)", () => {
+    for (const [seed, want] of Object.entries(py.draws as Record<string, number[]>)) {
+      const r = new Mulberry32(BigInt(seed));
+      expect(want.map(() => r.nextUint32()), `seed ${seed}`).toEqual(want);
+    }
+  });
+  it("floats are out / 2^32 in [0, 1)", () => {
+    const a = new Mulberry32(7);
+    const b = new Mulberry32(7);
+    for (let k = 0; k < 100; k++) {
+      const u = a.next();
+      expect(u).toBe(b.nextUint32() / 2 ** 32);
+      expect(u >= 0 && u < 1).toBe(true);
+    }
+  });
+});
+
+describe("sampleStep", () => {
+  it("makes Python's choice on random logits (temperature, top_k, end masking)", () => {
+    for (const c of py.choose) {
+      const endId = c.end_id as number;
+      const got = sampleStep(0, c.u, c.logits, {
+        endId,
+        minCodes: c.allow_end ? 0 : 1,
+        maxCodes: 1000,
+        temperature: c.temperature,
+        topK: c.top_k,
+      });
+      expect(got, JSON.stringify({ u: c.u, t: c.temperature, k: c.top_k })).toBe(c.result);
+    }
+  });
+  it("never samples end before min_codes and forces it at max_codes", () => {
+    const logits = [0, 0, 50]; // end (2) dominates
+    const o = { endId: 2, minCodes: 3, maxCodes: 5, temperature: 1, topK: 0 };
+    for (let i = 0; i < 3; i++) expect(sampleStep(i, 0.5, logits, o)).not.toBe(2);
+    expect(sampleStep(3, 0.5, logits, o)).toBe(2);
+    expect(sampleStep(5, 0.0, [50, 0, -50], o)).toBe(2);
+  });
+});
+
+describe("sampleTokens", () => {
+  it("reproduces Python's token sequences over a fixed pseudo-model", async () => {
+    const { K, table, cases } = py.runs as { K: number; table: number[][][]; cases: { seed: number; min_codes: number; max_codes: number; top_k: number; tokens: number[] }[] };
+    for (const c of cases) {
+      const got = await sampleTokens(c.seed, async (i, codes) => table[i === 0 ? K : codes[i - 1]][i], {
+        endId: K,
+        minCodes: c.min_codes,
+        maxCodes: c.max_codes,
+        temperature: 1,
+        topK: c.top_k,
+      });
+      // Python passes prev = -1 at position 0, i.e. table[-1] = the last row (K)
+      expect(got, JSON.stringify(c)).toEqual(c.tokens);
+    }
+  });
+  it("stops when superseded", async () => {
+    let calls = 0;
+    const got = await sampleTokens(1, async () => (calls++, [0, 0, -100]), { endId: 2, minCodes: 0, maxCodes: 49, temperature: 1, topK: 0 }, () => calls >= 3);
+    expect(got).toBeNull();
+    expect(calls).toBe(3);
+  });
+});
+
+const golden = new URL("../../public/models/golden.json", import.meta.url);
+describe.skipIf(!existsSync(golden))("golden.json (the shipped model)", () => {
+  it("has cases with tokens the sampler can replay (checked end to end in e2e/golden.spec.ts)", () => {
+    const g = JSON.parse(readFileSync(golden, "utf8"));
+    expect(g.cases.length).toBeGreaterThan(0);
+    for (const c of g.cases) expect(c.frames).toBe(4 * c.tokens.length);
+  });
+});
