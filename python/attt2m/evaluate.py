@@ -126,11 +126,16 @@ class TorchGenerator:
 
 
 def load_generator(gpt_ckpt: str | Path, cache, settings: Settings, vq_ckpt: str | Path | None = None):
-    """A TorchGenerator from `attt2m train gpt` / `attt2m train vq` checkpoints."""
-    from attt2m.generate import load_models
+    """A TorchGenerator from `attt2m train gpt` / `attt2m train vq` run folders or checkpoints
+    (the VQ-VAE is the one the gpt run was trained on unless `vq_ckpt` is given)."""
+    from attt2m.train import load_gpt, load_vq
 
-    gpt, vq, mean, std = load_models(gpt_ckpt, vq_ckpt)
-    return TorchGenerator(gpt, vq, mean, std, cache, settings)
+    gpt, meta = load_gpt(gpt_ckpt)
+    vq_path = vq_ckpt or meta.get("vq")
+    if not vq_path:
+        raise ValueError(f"{gpt_ckpt}: the checkpoint names no VQ-VAE; pass --vq")
+    vq, vmeta = load_vq(vq_path)
+    return TorchGenerator(gpt, vq, vmeta["mean"], vmeta["std"], cache, settings)
 
 
 # ----------------------------------------------------------------------------- protocol
@@ -180,7 +185,7 @@ def evaluate_split(model, items, cache, rows: dict, s: Settings, data: Path, ske
                    progress: bool = True) -> dict:
     """rows: name -> generator (callable(captions, seeds) -> raw motions) or None for "Real".
     Returns {name: {metric: [mean, ci], "consistency": {...}}}."""
-    from attt2m.evaluator import crop, embed_motions, embed_texts
+    from attt2m.evaluator import caption_texts, crop, embed_motions, embed_texts
 
     n = len(items)
     if n < s.batch:
@@ -192,7 +197,7 @@ def evaluate_split(model, items, cache, rows: dict, s: Settings, data: Path, ske
         rng = np.random.default_rng([s.seed, rep])
         order = rng.permutation(n)
         its = [items[i] for i in order]
-        caps = [it.captions[rng.integers(len(it.captions))] for it in its]
+        caps = [caption_texts(it)[rng.integers(len(it.captions))] for it in its]
         real = [crop(it.features, model.cfg, rng) for it in its]
         text_emb = embed_texts(model, [cache[c][0] for c in caps])
         real_emb = embed_motions(model, real)
@@ -302,15 +307,15 @@ def run(data: str | Path, evaluator_ckpt: str | Path, gpts: dict[str, tuple[str,
     for split in splits:
         if not (data / f"{split}.txt").exists():
             raise FileNotFoundError(f"{data / (split + '.txt')}: split {split!r} not found")
-        items, skel, dropped = ev.split_items(data, split, model.cfg)
+        items, skel = ev.split_items(data, split, model.cfg)
         if skel.feature_dim != model.cfg.feature_dim:
             raise ValueError(f"{data}: {skel.feature_dim}-dim features, the evaluator {evaluator_ckpt} "
                              f"was trained on {model.cfg.feature_dim}-dim")
         if progress:
-            print(f"evaluate {split}: {len(items)} motions ({dropped} shorter than "
-                  f"{model.cfg.min_motion_length} frames dropped), rows {list(rows)}", file=sys.stderr, flush=True)
+            print(f"evaluate {split}: {len(items)} motions of {model.cfg.min_motion_length}..199 frames, "
+                  f"rows {list(rows)}", file=sys.stderr, flush=True)
         res = evaluate_split(model, items, cache, rows, s, data, skel, progress)
-        results["splits"][split] = {"n_items": len(items), "dropped_short": dropped,
+        results["splits"][split] = {"n_items": len(items),
                                     "deviations": s.deviations(len(items)), "rows": res}
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(results, indent=1))
@@ -332,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
 
     t = sub.add_parser("train-evaluator", help="train the T2M-design evaluator on DATA's train split")
     t.add_argument("--data", default="data/corpus", help="dataset folder (HumanML3D layout); default data/corpus")
-    t.add_argument("--out", default="runs/evaluator", help="run folder: evaluator.pt, log.jsonl, curves.png")
+    t.add_argument("--out", default="runs/evaluator", help="run folder: evaluator.pt, metrics.jsonl, curves.png")
     t.add_argument("--steps", type=int, default=None)
     t.add_argument("--batch-size", type=int, default=None)
     t.add_argument("--lr", type=float, default=None)

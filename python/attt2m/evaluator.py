@@ -44,8 +44,8 @@ class EvaluatorConfig:
     embed_dim: int = 256          # E: the space every metric measures in
     dropout: float = 0.2
     unit_length: int = 4          # frames per movement step (= frames per code)
-    max_motion_length: int = 196
-    min_motion_length: int = 40   # T2M: 40 frames for HumanML3D, 24 for KIT
+    max_motion_length: int = 196  # longer motions (< 200 frames are kept, as in T2M) are cropped
+    min_motion_length: int | None = None  # None: the skeleton's (T2M: 40 frames t2m, 24 KIT)
 
     @classmethod
     def t2m(cls, **kw) -> "EvaluatorConfig":
@@ -146,34 +146,8 @@ def contrastive_loss(text_emb, motion_emb, negative_ok, margin: float, shift: in
 # ----------------------------------------------------------------------------- data
 
 
-@dataclass
-class Item:
-    """One motion (a clip, or the segment a timed caption describes) with its captions."""
-    name: str
-    clip: str          # the clip it comes from (labels/CLIP.json in the corpus)
-    features: np.ndarray  # (T, D) raw
-    captions: list
-
-
-def make_items(entries, fps: float, cfg: EvaluatorConfig) -> tuple[list[Item], int]:
-    """Dataset entries -> evaluation items, as the T2M data loader builds them: whole-clip
-    captions (start = end = 0) share one item; each timed caption makes a segment item. Motions
-    shorter than min_motion_length are dropped (count returned); longer than max_motion_length
-    are kept and cropped when drawn."""
-    items, dropped = [], 0
-    for e in entries:
-        whole = [c.text for c in e.captions if not (c.start or c.end)]
-        segs = [c for c in e.captions if c.start or c.end]
-        cands = [(e.name, e.features, whole)] if whole else []
-        for k, c in enumerate(segs):
-            a, b = int(round(c.start * fps)), int(round(c.end * fps))
-            cands.append((f"{e.name}#{k}", e.features[a:b], [c.text]))
-        for name, feats, caps in cands:
-            if len(feats) < cfg.min_motion_length:
-                dropped += 1
-                continue
-            items.append(Item(name, e.name, np.asarray(feats, np.float32), caps))
-    return items, dropped
+def caption_texts(entry) -> list[str]:
+    return [c.text for c in entry.captions]
 
 
 def crop(feats: np.ndarray, cfg: EvaluatorConfig, rng: np.random.Generator) -> np.ndarray:
@@ -254,24 +228,26 @@ def load(path: str | Path) -> tuple[Evaluator, dict]:
 
 
 def split_items(root: Path, split: str, cfg: EvaluatorConfig):
-    """(items, skeleton, dropped) of one split of a dataset folder."""
+    """(entries, skeleton) of one split, as T2M's evaluation loader sees it: every whole clip and
+    every timed-caption segment is one motion (attt2m.data.load_dataset), kept when it has
+    min_motion_length..199 frames."""
     from attt2m.data import load_dataset
+
+    entries = load_dataset(root, split, min_frames=cfg.min_motion_length, max_frames=199)
+    if not entries:
+        raise ValueError(f"{root}/{split}.txt: no motion of at least "
+                         f"{cfg.min_motion_length or 'the skeleton minimum of'} frames")
     from attt2m.skeleton import skeleton_for_dim
 
-    entries = load_dataset(root, split)
-    if not entries:
-        raise ValueError(f"{root}/{split}.txt: no usable clips")
-    skel = skeleton_for_dim(entries[0].features.shape[1])
-    items, dropped = make_items(entries, skel.fps, cfg)
-    return items, skel, dropped
+    return entries, skeleton_for_dim(entries[0].features.shape[1])
 
 
 @torch.no_grad()
-def validate(model: Evaluator, items: list[Item], cache, rng: np.random.Generator) -> dict:
+def validate(model: Evaluator, items: list, cache, rng: np.random.Generator) -> dict:
     """Real-data R-precision (batches of 32) and MM-Dist of one random caption per item."""
     from attt2m import metrics
 
-    caps = [it.captions[rng.integers(len(it.captions))] for it in items]
+    caps = [caption_texts(it)[rng.integers(len(it.captions))] for it in items]
     t = embed_texts(model, [cache[c][0] for c in caps])
     m = embed_motions(model, [crop(it.features, model.cfg, rng) for it in items])
     order = rng.permutation(len(items))
@@ -284,7 +260,7 @@ def validate(model: Evaluator, items: list[Item], cache, rng: np.random.Generato
 def train(data: str | Path, out: str | Path, cfg: EvaluatorConfig | None = None,
           tcfg: EvaluatorTrainConfig | None = None, progress: bool = True) -> Path:
     """Contrastive training on DATA's train split (validated on val); writes OUT/evaluator.pt
-    (the best val R-precision top-3, or the last when val is too small), OUT/log.jsonl and
+    (the best val R-precision top-3, or the last when val is too small), OUT/metrics.jsonl and
     OUT/curves.png. Returns the checkpoint path."""
     from attt2m.data import read_mean_std
     from attt2m.text import ensure_cache
@@ -294,17 +270,18 @@ def train(data: str | Path, out: str | Path, cfg: EvaluatorConfig | None = None,
     tcfg = tcfg or EvaluatorTrainConfig()
     torch.manual_seed(tcfg.seed)
     rng = np.random.default_rng(tcfg.seed)
-    items, skel, dropped = split_items(data, "train", cfg)
-    cfg = dataclasses.replace(cfg, feature_dim=skel.feature_dim)
-    val_items, _, _ = split_items(data, "val", cfg) if (data / "val.txt").exists() else ([], None, 0)
+    items, skel = split_items(data, "train", cfg)
+    cfg = dataclasses.replace(cfg, feature_dim=skel.feature_dim,
+                              min_motion_length=cfg.min_motion_length or skel.min_frames)
+    val_items = split_items(data, "val", cfg)[0] if (data / "val.txt").exists() else []
     cache = ensure_cache(data)
     mean, std = read_mean_std(data)
     model = Evaluator(cfg, np.asarray(mean, np.float32), np.asarray(std, np.float32))
     opt = torch.optim.Adam(model.parameters(), lr=tcfg.lr)
     out.mkdir(parents=True, exist_ok=True)
-    log = open(out / "log.jsonl", "w")
+    log = open(out / "metrics.jsonl", "w")
     meta = {"data": str(data.resolve()), "skeleton": skel.name, "train_items": len(items),
-            "val_items": len(val_items), "dropped_short": dropped, "train_config": dataclasses.asdict(tcfg)}
+            "val_items": len(val_items), "train_config": dataclasses.asdict(tcfg)}
     log.write(json.dumps({"meta": meta}) + "\n")
     best = -1.0
     B = min(tcfg.batch_size, len(items))
@@ -314,7 +291,7 @@ def train(data: str | Path, out: str | Path, cfg: EvaluatorConfig | None = None,
     for step in range(1, tcfg.steps + 1):
         model.train()
         idx = rng.choice(len(items), B, replace=False)
-        caps = [items[i].captions[rng.integers(len(items[i].captions))] for i in idx]
+        caps = [caption_texts(items[i])[rng.integers(len(items[i].captions))] for i in idx]
         words, wl = pad_words([cache[c][0] for c in caps])
         motion, ml = pad_motions([crop(items[i].features, cfg, rng) for i in idx])
         shift = int(rng.integers(1, B))
@@ -327,7 +304,7 @@ def train(data: str | Path, out: str | Path, cfg: EvaluatorConfig | None = None,
         loss.backward()
         opt.step()
         if step % tcfg.log_every == 0 or step == tcfg.steps:
-            rec = {"step": step, "loss": loss.item(), "pos": pos.item(), "neg": neg.item(),
+            rec = {"step": step, "split": "train", "loss": loss.item(), "pos": pos.item(), "neg": neg.item(),
                    "time": round(time.time() - t0, 1)}
             log.write(json.dumps(rec) + "\n")
             log.flush()
@@ -335,19 +312,19 @@ def train(data: str | Path, out: str | Path, cfg: EvaluatorConfig | None = None,
                 print(f"evaluator step {step}/{tcfg.steps} loss {rec['loss']:.3f} "
                       f"(pos {rec['pos']:.3f} neg {rec['neg']:.3f}) {rec['time']:.0f}s", flush=True)
         if step % tcfg.eval_every == 0 or step == tcfg.steps:
-            rec = {"step": step}
+            rec = {"step": step, "split": "val"}
             if val_items:
                 rec.update(validate(model, val_items, cache, np.random.default_rng(1234)))
             log.write(json.dumps(rec) + "\n")
             log.flush()
             score = rec.get("val_top3", -1.0)
             if progress and val_items:
-                print("evaluator val " + " ".join(f"{k} {v:.3f}" for k, v in rec.items() if k != "step"), flush=True)
+                print("evaluator val " + " ".join(f"{k} {v:.3f}" for k, v in rec.items() if k.startswith("val_")), flush=True)
             if score >= best:  # without val (too small) every check counts: the last is kept
                 best = score
                 save(out / "evaluator.pt", model, {**meta, "step": step, "val": rec})
     log.close()
-    plot_curves(out / "log.jsonl", out / "curves.png")
+    plot_curves(out / "metrics.jsonl", out / "curves.png")
     return out / "evaluator.pt"
 
 
@@ -358,8 +335,8 @@ def plot_curves(log_path: Path, png: Path) -> None:
     import matplotlib.pyplot as plt
 
     recs = [json.loads(line) for line in open(log_path)]
-    tr = [r for r in recs if "loss" in r]
-    va = [r for r in recs if "val_mm_dist" in r]
+    tr = [r for r in recs if r.get("split") == "train"]
+    va = [r for r in recs if r.get("split") == "val"]
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
     ax[0].plot([r["step"] for r in tr], [r["pos"] for r in tr], label="matched d^2")
     ax[0].plot([r["step"] for r in tr], [r["neg"] for r in tr], label="mismatched hinge^2")
@@ -373,7 +350,8 @@ def plot_curves(log_path: Path, png: Path) -> None:
     ax[1].set_xlabel("step")
     ax[1].set_title("val R-precision (real data)")
     ax[1].set_ylim(0, 1)
-    ax[1].legend()
+    if ax[1].lines:
+        ax[1].legend()
     fig.tight_layout()
     fig.savefig(png, dpi=100)
     plt.close(fig)

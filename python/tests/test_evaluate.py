@@ -75,21 +75,15 @@ def test_contrastive_loss_known_values():
     assert loss.item() == pytest.approx(25.5, abs=1e-4)
 
 
-def test_items_and_crop():
-    cap = lambda text, s=0.0, e=0.0: SimpleNamespace(text=text, tokens=[], start=s, end=e)
-    entries = [SimpleNamespace(name="a", features=np.zeros((300, D), np.float32),
-                               captions=[cap("whole one"), cap("whole two"), cap("timed", 1.0, 4.0),
-                                         cap("too short", 0.0, 0.5)]),
-               SimpleNamespace(name="b", features=np.zeros((10, D), np.float32), captions=[cap("short")])]
-    items, dropped = ev.make_items(entries, 20, TINY)
-    assert [(it.name, it.clip, len(it.features), it.captions) for it in items] == [
-        ("a", "a", 300, ["whole one", "whole two"]), ("a#0", "a", 60, ["timed"])]
-    assert dropped == 2
+def test_crop():
     rng = np.random.default_rng(0)
-    lengths = {len(ev.crop(items[0].features, TINY, rng)) for _ in range(50)}
-    assert lengths == {196, 192}
+    lengths = {len(ev.crop(np.zeros((199, D)), TINY, rng)) for _ in range(50)}
+    assert lengths == {196, 192}   # capped at 196, a multiple of 4, one unit fewer 1/3 of the time
     lengths = {len(ev.crop(np.zeros((61, D)), TINY, rng)) for _ in range(50)}
     assert lengths == {60, 56}
+    x = np.arange(61)[:, None] * np.ones((1, D))
+    starts = {ev.crop(x, TINY, rng)[0, 0] for _ in range(50)}
+    assert starts <= set(range(6)) and len(starts) > 1   # random offsets inside the motion
 
 
 # ----------------------------------------------------------------------------- generator
@@ -184,7 +178,7 @@ def trained_evaluator(dataset, tmp_path_factory):
 def test_train_evaluator_writes_checkpoint_log_and_plot(trained_evaluator):
     run = trained_evaluator.parent
     assert trained_evaluator.exists() and (run / "curves.png").stat().st_size > 1000
-    recs = [json.loads(line) for line in open(run / "log.jsonl")]
+    recs = [json.loads(line) for line in open(run / "metrics.jsonl")]
     assert recs[0]["meta"]["train_items"] == 40
     losses = [r["loss"] for r in recs if "loss" in r]
     assert len(losses) == 3 and all(np.isfinite(losses))
