@@ -1,0 +1,310 @@
+"""Caption-consistency checks: does a motion (joints only) do what its labels say?
+
+`check_motion(joints (T,22,3), labels) -> {"action": bool, "side": bool, ...}` measures the
+joints alone (no generator parameters), so it scores corpus motions and generated motions (joints
+recovered from features) alike. Conventions: metres, y up, the character faces +z at frame 0,
++x is its left. Heading angles are measured about +y: positive = counterclockwise seen from above
+= turning left. Time windows in the labels (`start`, `end`, s) are scaled by the ratio of the
+motion's duration to the labelled `duration`, so a generated motion of another length is read at
+the same relative times.
+
+Each key is the AND over the labelled actions it applies to; "all" is the AND of all keys."""
+from __future__ import annotations
+
+import numpy as np
+
+from .rig import (FPS, HEAD, L_ANKLE, L_FOOT, L_KNEE, L_HIP, L_SHOULDER, L_WRIST, NECK, PELVIS,
+                  R_ANKLE, R_FOOT, R_KNEE, R_HIP, R_SHOULDER, R_WRIST, SIDE, heading, rot_y)
+
+FLOOR_EPS = 0.06        # a foot joint below this height (m above the clip's lowest point) touches
+SPEED_RATIO = (0.79, 1.29)   # effector speed / reference: below = slow, above = fast
+# 95th percentile of the effector speed (m/s, body frame) of each action at normal pace,
+# measured on the built corpus (docs/corpus.md); slow and quick versions sit at ~0.6x / ~1.7x
+SPEED_REF = {
+    "wave": 2.0, "raise_forward": 1.6, "raise_sideways": 1.6, "raise_overhead": 1.6, "punch": 3.0,
+    "reach": 1.6, "point": 1.6, "clap": 1.6, "cross": 1.2, "stretch": 1.6, "kick_forward": 2.5,
+    "kick_sideways": 2.2, "knee_raise": 1.8, "stand_on_one_leg": 1.0, "squat": 0.8,
+    "jump_in_place": 2.0, "jump_forward": 2.0, "bow": 1.0, "bend_over": 1.0,
+}
+# locomotion speed (m/s of the pelvis over the ground) at slow / normal / quick pace
+LOCO_SPEED = {"walk": (0.7, 1.15, 1.6), "jog": (1.7, 2.1, 2.5), "run": (2.7, 3.2, 3.8)}
+DIRECTION_FACTOR = {"forward": 1.0, "backward": 0.6, "left": 0.5, "right": 0.5}
+
+
+class Motion:
+    """Derived measures of one motion."""
+
+    def __init__(self, joints: np.ndarray):
+        j = np.asarray(joints, dtype=np.float64)
+        if j.ndim != 3 or j.shape[1:] != (22, 3) or len(j) < 4:
+            raise ValueError(f"check_motion: joints must be (T>=4, 22, 3), got {j.shape}")
+        self.j = j - np.array([0.0, j[:, :, 1].min(), 0.0])
+        self.T = len(j)
+        th = np.unwrap(heading(self.j))
+        k = np.ones(5) / 5
+        self.theta = np.convolve(np.pad(th, 2, mode="edge"), k, mode="valid")
+        R = rot_y(-self.theta)                                   # world -> heading frame
+        rel = self.j - self.j[:, :1] * np.array([1.0, 0.0, 1.0])
+        self.local = np.einsum("tij,tkj->tki", R, rel)           # (T,22,3): x left, z fwd, y height
+
+    def win(self, a: dict, labels: dict) -> slice:
+        scale = self.T / max(labels["duration"] * FPS + 1, 1)
+        i0 = int(np.clip(np.floor(a["start"] * FPS * scale), 0, self.T - 2))
+        i1 = int(np.clip(np.ceil(a["end"] * FPS * scale) + 1, i0 + 2, self.T))
+        return slice(i0, i1)
+
+    def speed(self, joint: int, w: slice) -> np.ndarray:
+        p = self.local[w, joint]
+        return np.linalg.norm(np.diff(p, axis=0), axis=-1) * FPS
+
+    def feet_height(self, w: slice) -> np.ndarray:
+        """(n, 2) lowest foot joint height per side."""
+        y = self.j[w][:, :, 1]
+        return np.stack([np.minimum(y[:, L_ANKLE], y[:, L_FOOT]), np.minimum(y[:, R_ANKLE], y[:, R_FOOT])], -1)
+
+
+def count_bumps(signal: np.ndarray, rel: float = 0.55) -> int:
+    """Number of separate excursions of `signal` above min + rel * (max - min)."""
+    if np.ptp(signal) < 1e-6:
+        return 0
+    thr = signal.min() + rel * np.ptp(signal)
+    above = signal > thr
+    return int(np.sum(above[1:] & ~above[:-1]) + above[0])
+
+
+def _speed_class(ratio: float) -> str:
+    return "slow" if ratio < SPEED_RATIO[0] else "fast" if ratio > SPEED_RATIO[1] else "normal"
+
+
+def _arm(m: Motion, a: dict, w: slice) -> dict:
+    L = m.local[w]
+    out = {}
+    sides = ["left", "right"] if a["side"] == "both" else [a["side"]]
+    other = {"left": "right", "right": "left"}
+
+    def lift(s):   # wrist height above the pelvis, 90th percentile in the window
+        return np.percentile(L[:, SIDE[s]["wrist"], 1], 90)
+
+    if a["side"] == "both":
+        out["side"] = bool(min(lift("left"), lift("right")) > -0.02 and abs(lift("left") - lift("right")) < 0.25)
+    else:
+        s = a["side"]
+        out["side"] = bool(lift(s) > lift(other[s]) + 0.12)
+    act = a["action"]
+    ok = []
+    for s in sides:
+        S, sg = SIDE[s], SIDE[s]["sign"]
+        wr, sh, el = L[:, S["wrist"]], L[:, S["shoulder"]], L[:, S["elbow"]]
+        d = wr - sh                                  # shoulder -> wrist in the heading frame
+        hi = d[:, 1] > -0.25                         # frames with the arm up
+        if act == "wave":
+            up = wr[:, 1] > sh[:, 1] - 0.05
+            osc = (wr - el)[up, 0]
+            crossings = np.sum(np.diff(np.sign(osc - osc.mean())) != 0) if up.sum() > 4 else 0
+            ok.append(up.mean() > 0.35 and crossings >= 3)
+        elif act == "raise_forward":
+            f = (d[:, 2] > 0.4) & (np.abs(d[:, 1]) < 0.2) & (np.abs(d[:, 0]) < 0.25)
+            ok.append(f.mean() > 0.3)
+        elif act == "raise_sideways":
+            f = (sg * d[:, 0] > 0.4) & (np.abs(d[:, 1]) < 0.2) & (d[:, 2] < 0.25)
+            ok.append(f.mean() > 0.3)
+        elif act == "raise_overhead":
+            ok.append(np.mean(wr[:, 1] > L[:, HEAD, 1] + 0.05) > 0.3)
+        elif act == "punch":
+            ext = d[:, 2]
+            ok.append(np.max(ext) > 0.42 and np.max(np.abs(d[:, 1])[ext > 0.42]) < 0.3 if np.any(ext > 0.42) else False)
+        elif act == "reach":
+            ok.append(np.max(wr[:, 2]) > 0.62 and np.max(L[:, NECK, 2]) > 0.1)
+        elif act == "point":
+            r = np.linalg.norm(d, axis=-1)
+            az = np.degrees(np.arctan2(sg * d[:, 0], d[:, 2]))
+            f = (r > 0.42) & (az > 15) & (az < 60) & (np.abs(d[:, 1]) < 0.25)
+            ok.append(f.mean() > 0.3)
+        elif act == "clap":
+            gap = np.linalg.norm(L[:, L_WRIST] - L[:, R_WRIST], axis=-1)
+            ok.append(gap.min() < 0.15 and np.min(L[gap < 0.15, L_WRIST, 2]) > 0.15)
+        elif act == "cross":
+            f = (sg * wr[:, 0] < -0.02) & (wr[:, 2] > 0.05)
+            ok.append(f.mean() > 0.3)
+        elif act == "stretch":
+            gap = np.linalg.norm(L[:, L_WRIST] - L[:, R_WRIST], axis=-1)
+            f = (wr[:, 1] > sh[:, 1] + 0.2) & (gap > 0.7)
+            ok.append(f.mean() > 0.3)
+        else:
+            raise ValueError(f"labels: unknown arm action {act!r}")
+    out["action"] = bool(all(ok))
+    eff = [SIDE[s]["wrist"] for s in sides]
+    v = max(np.percentile(m.speed(e, w), 95) for e in eff)
+    out["speed"] = _speed_class(v / SPEED_REF[act]) == a.get("speed", "normal")
+    if a.get("reps"):
+        if act == "punch":
+            sig = np.max([L[:, SIDE[s]["wrist"], 2] - L[:, SIDE[s]["shoulder"], 2] for s in sides], 0)
+        else:
+            sig = -np.linalg.norm(L[:, L_WRIST] - L[:, R_WRIST], axis=-1)
+        out["reps"] = count_bumps(sig) == a["reps"]
+    return out
+
+
+def _leg(m: Motion, a: dict, w: slice) -> dict:
+    s, act = a["side"], a["action"]
+    o = {"left": "right", "right": "left"}[s]
+    S, O = SIDE[s], SIDE[o]
+    L, y = m.local[w], m.j[w][:, :, 1]
+    out = {"side": bool(y[:, S["ankle"]].max() > y[:, O["ankle"]].max() + 0.15)}
+    sg = S["sign"]
+    an = L[:, S["ankle"]]
+    if act == "kick_forward":
+        ok = np.any((an[:, 2] > 0.3) & (y[:, S["ankle"]] > 0.3))
+        sig = y[:, S["ankle"]]
+    elif act == "kick_sideways":
+        ok = np.any((sg * an[:, 0] > 0.3) & (y[:, S["ankle"]] > 0.25))
+        sig = y[:, S["ankle"]]
+    elif act == "knee_raise":
+        ok = np.any(y[:, S["knee"]] > y[:, S["hip"]] - 0.12)
+        sig = y[:, S["knee"]]
+    elif act == "stand_on_one_leg":
+        feet = m.feet_height(w)
+        k = 0 if s == "left" else 1
+        ok = np.mean(feet[:, k] > 0.12) > 0.45 and np.mean(feet[:, 1 - k] < FLOOR_EPS) > 0.9
+        sig = None
+    else:
+        raise ValueError(f"labels: unknown leg action {act!r}")
+    out["action"] = bool(ok)
+    v = np.percentile(m.speed(S["ankle"], w), 95)
+    out["speed"] = _speed_class(v / SPEED_REF[act]) == a.get("speed", "normal")
+    if a.get("reps") and sig is not None:
+        out["reps"] = count_bumps(sig) == a["reps"]
+    return out
+
+
+def _torso_angle(L: np.ndarray) -> np.ndarray:
+    t = L[:, NECK] - L[:, PELVIS]
+    return np.degrees(np.arctan2(t[:, 2], t[:, 1]))      # forward lean of the trunk
+
+
+def _body(m: Motion, a: dict, w: slice) -> dict:
+    act = a["action"]
+    L, J = m.local[w], m.j[w]
+    h = J[:, PELVIS, 1]
+    feet = m.feet_height(w)
+    flight = np.minimum(feet[:, 0], feet[:, 1]) > 0.08
+    disp = J[-1, PELVIS] - J[0, PELVIS]
+    R0 = rot_y(-m.theta[w][:1])[0]
+    d_loc = R0 @ disp
+    out = {}
+    sig = None
+    if act == "squat":
+        ok = (h.max() - h.min() > 0.22) and (h[-1] > h.min() + 0.15)
+        sig = -h
+    elif act in ("jump_in_place", "jump_forward"):
+        ok = flight.any() and (d_loc[2] > 0.3 if act == "jump_forward" else np.hypot(d_loc[0], d_loc[2]) < 0.3)
+        sig = np.minimum(feet[:, 0], feet[:, 1])
+    elif act == "bow":
+        ang = _torso_angle(L)
+        ok = 22 < ang.max() < 60 and h.min() > 0.75 and ang[-1] < 15
+        sig = ang
+    elif act == "bend_over":
+        ang = _torso_angle(L)
+        ok = ang.max() > 60 and h.min() > 0.7
+    elif act == "sit_down":
+        ok = h[0] > 0.8 and h[-1] < 0.65 and np.all(np.max(feet[-5:], 0) < FLOOR_EPS)
+    elif act == "turn":
+        dth = np.degrees(m.theta[w][-1] - m.theta[w][0])
+        ok = {"left": 60 < dth < 130, "right": -130 < dth < -60, "around": abs(dth) > 140}[a["angle"]]
+        ok = ok and np.hypot(d_loc[0], d_loc[2]) < 0.8
+    else:
+        raise ValueError(f"labels: unknown body action {act!r}")
+    out["action"] = bool(ok)
+    if act in SPEED_REF:
+        eff = {"squat": PELVIS, "bow": HEAD, "bend_over": HEAD}.get(act)
+        v = np.percentile(np.linalg.norm(np.diff(J[:, PELVIS], axis=0), axis=-1) * FPS, 95) if eff is None \
+            else np.percentile(np.linalg.norm(np.diff(J[:, eff], axis=0), axis=-1) * FPS, 95)
+        out["speed"] = _speed_class(v / SPEED_REF[act]) == a.get("speed", "normal")
+    if a.get("reps") and sig is not None:
+        out["reps"] = count_bumps(sig) == a["reps"]
+    return out
+
+
+def _locomotion(m: Motion, a: dict, w: slice) -> dict:
+    J = m.j[w]
+    out = {}
+    disp = J[-1, PELVIS] - J[0, PELVIS]
+    th = m.theta[w]
+    dth = np.degrees(th[-1] - th[0])
+    n = len(J)
+    # velocity in the current heading frame, averaged: forward / sideways
+    vel = np.diff(J[:, PELVIS], axis=0) * FPS
+    R = rot_y(-th[:-1])
+    v_loc = np.einsum("tij,tj->ti", R, vel)
+    mid = slice(n // 5, n - n // 5) if n > 10 else slice(0, n - 1)
+    vx, vz = v_loc[mid, 0].mean(), v_loc[mid, 2].mean()
+    spd = np.hypot(v_loc[mid, 0], v_loc[mid, 2]).mean()
+    d = a["direction"]
+    out["direction"] = bool({"forward": vz > 2 * abs(vx) and vz > 0.3, "backward": -vz > 2 * abs(vx) and -vz > 0.2,
+                             "left": vx > 2 * abs(vz) and vx > 0.2, "right": -vx > 2 * abs(vz) and -vx > 0.2}[d])
+    if a["path"] == "circle":
+        out["path"] = bool(dth > 200) if a["turn"] == "counterclockwise" else bool(dth < -200)
+    else:
+        out["path"] = bool(abs(dth) < 45)
+    feet = m.feet_height(w)
+    flight = np.mean(np.minimum(feet[mid, 0], feet[mid, 1]) > 0.025)
+    g = a["gait"]
+    f = DIRECTION_FACTOR[d]
+    if g == "walk":
+        out["gait"] = bool(flight < 0.03 and spd < 0.5 * f * (LOCO_SPEED["walk"][2] + LOCO_SPEED["jog"][0]))
+    else:
+        fast_enough = spd > 0.5 * f * (LOCO_SPEED["jog"][2] + LOCO_SPEED["run"][0])
+        out["gait"] = bool(flight > 0.05 and (fast_enough if g == "run" else not fast_enough))
+    slow, normal, fast = (f * x for x in LOCO_SPEED[g])
+    cls = "slow" if spd < np.sqrt(slow * normal) else "fast" if spd > np.sqrt(normal * fast) else "normal"
+    out["speed"] = cls == a.get("speed", "normal")
+    return out
+
+
+def _mocap(m: Motion, a: dict, w: slice) -> dict:
+    act = a["action"]
+    J = m.j[w]
+    y = J[:, :, 1]
+    feet = m.feet_height(w)
+    dth = np.degrees(m.theta[w][-1] - m.theta[w][0])
+    disp = np.hypot(*(J[-1, PELVIS] - J[0, PELVIS])[[0, 2]])
+    inverted = np.any(y[:, HEAD] < y[:, PELVIS] - 0.1)
+    if act == "backflip":
+        ok = inverted and np.any(np.minimum(feet[:, 0], feet[:, 1]) > 0.3)
+    elif act == "cartwheel":
+        ok = np.any(np.minimum(y[:, L_ANKLE], y[:, R_ANKLE]) > y[:, HEAD].min() + 0.3) and np.any(np.max(feet, 1) > 0.8)
+    elif act == "crawl":
+        ok = np.mean(y[:, PELVIS] < 0.7) > 0.7 and np.mean(y[:, HEAD] < 0.9) > 0.7
+    elif act == "dance":
+        ok = np.mean(np.linalg.norm(np.diff(m.local[w], axis=0), axis=-1)) * FPS > 0.35
+    elif act == "getup":
+        ok = y[:4, HEAD].mean() < 0.6 and y[-4:, HEAD].mean() > 1.3
+    elif act == "roll":
+        ok = y[:, HEAD].min() < 0.5 and disp > 0.5
+    elif act == "spin":
+        ok = abs(dth) > 270
+    elif act == "spinkick":
+        ok = abs(dth) > 180 and np.max(feet) > 0.5
+    else:
+        raise ValueError(f"labels: unknown motion-capture action {act!r}")
+    return {"action": bool(ok)}
+
+
+CATEGORY = {"arm": _arm, "arms": _arm, "leg": _leg, "body": _body, "locomotion": _locomotion, "mocap": _mocap}
+
+
+def check_motion(joints: np.ndarray, labels: dict) -> dict[str, bool]:
+    """joints (T,22,3) in metres, y up; labels as written to labels/NAME.json."""
+    for k in ("actions", "composition", "duration"):
+        if k not in labels:
+            raise ValueError(f"labels: missing field {k!r}")
+    m = Motion(joints)
+    res: dict[str, bool] = {}
+    for a in labels["actions"]:
+        cat = a.get("category")
+        if cat not in CATEGORY:
+            raise ValueError(f"labels: action {a.get('action')!r} has unknown category {cat!r}")
+        for k, v in CATEGORY[cat](m, a, m.win(a, labels)).items():
+            res[k] = bool(res.get(k, True) and v)
+    res["all"] = bool(all(res.values()))
+    return res

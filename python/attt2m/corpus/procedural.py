@@ -1,0 +1,394 @@
+"""Procedural motions on the t2m body: a `Timeline` of actions (locomotion, steps, arm, leg and
+whole-body actions) rendered to joints (T,22,3) in metres, y up, facing +z at frame 0.
+
+Legs are placed by footsteps (a planted foot does not move) and two-bone IK; the spine, head and
+arms by bone directions, so every bone keeps its t2m length exactly. Arm actions are poses in the
+chest frame blended over the base arms (rest or walking swing) with eased envelopes, so they layer
+over any base, procedural or motion capture (`layer_arm`)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .rig import (ANKLE_H, BONE, FOOT_PITCH, FPS, L_ANKLE, L_COLLAR, L_ELBOW, L_FOOT, L_HIP,
+                  L_KNEE, L_SHOULDER, L_WRIST, NECK, R_ANKLE, R_COLLAR, R_ELBOW, R_FOOT, R_HIP,
+                  R_KNEE, R_SHOULDER, R_WRIST, SIDE, SPINE1, SPINE2, SPINE3, HEAD, apply,
+                  envelope, rot_x, rot_y, rot_z, smoothstep, two_bone_ik, unit)
+
+H_STAND = 0.935                     # pelvis height standing (knees very slightly bent)
+LEG = {"left": BONE[L_KNEE] + BONE[L_ANKLE], "right": BONE[R_KNEE] + BONE[R_ANKLE]}
+HIP_W = {"left": BONE[L_HIP], "right": BONE[R_HIP]}
+# pelvis -> hip in the heading frame: out, down and slightly back (as in the t2m rest skeleton)
+HIP_OFF = {s: BONE[j] * unit(np.array([0.6 * g, -0.78, -0.1])) for s, j, g in (("left", L_HIP, 1.0), ("right", R_HIP, -1.0))}
+SPEED_SCALE = {"slow": 1.6, "normal": 1.0, "fast": 0.6}   # duration factor of an action
+
+# gait: speed (m/s) per speed word, cycle period (s), duty factor, foot lift, bob, arm swing,
+# elbow flexion, torso lean (rad)
+GAITS = {
+    "walk": dict(speed={"slow": 0.7, "normal": 1.15, "fast": 1.6}, period={"slow": 1.35, "normal": 1.1, "fast": 0.95},
+                 duty=0.62, lift=0.08, bob=0.022, swing=0.35, elbow=0.35, lean=0.03),
+    "jog": dict(speed={"slow": 1.7, "normal": 2.1, "fast": 2.5}, period={"slow": 0.82, "normal": 0.76, "fast": 0.7},
+                duty=0.42, lift=0.14, bob=0.04, swing=0.5, elbow=1.35, lean=0.1),
+    "run": dict(speed={"slow": 2.7, "normal": 3.2, "fast": 3.8}, period={"slow": 0.74, "normal": 0.68, "fast": 0.62},
+                duty=0.36, lift=0.2, bob=0.05, swing=0.7, elbow=1.5, lean=0.18),
+}
+BACKWARD_SPEED = 0.6    # backward and sideways locomotion goes at this fraction of the speed
+SIDEWAYS_SPEED = 0.5
+
+# arm key poses in the chest frame (x = the character's left, y = up, z = forward); `s` = +1 for
+# the left arm, -1 for the right arm: (upper arm direction, forearm direction)
+def _pose(s: float, name: str):
+    P = {
+        "rest": ((0.12 * s, -1.0, 0.05), (0.08 * s, -0.95, 0.3)),
+        "raise_forward": ((0.05 * s, 0.0, 1.0), (0.03 * s, 0.05, 1.0)),
+        "raise_sideways": ((s, 0.0, 0.05), (s, 0.05, 0.05)),
+        "raise_overhead": ((0.2 * s, 1.0, 0.05), (0.1 * s, 1.0, 0.0)),
+        "wave": ((0.75 * s, 0.4, 0.3), (0.15 * s, 1.0, 0.25)),
+        "guard": ((0.3 * s, -0.75, 0.55), (-0.3 * s, 0.75, 0.6)),
+        "punch": ((-0.12 * s, 0.08, 1.0), (-0.12 * s, 0.08, 1.0)),
+        "reach": ((0.08 * s, 0.3, 1.0), (0.05 * s, 0.3, 1.0)),
+        "point": ((0.6 * s, 0.12, 0.8), (0.65 * s, 0.18, 0.75)),
+        "clap_open": ((0.4 * s, -0.35, 0.85), (0.35 * s, 0.3, 0.9)),
+        "clap_closed": ((0.35 * s, -0.35, 0.85), (-0.6 * s, 0.25, 0.75)),
+        "cross": ((0.25 * s, -0.8, 0.4), (-0.95 * s, 0.1 + 0.06 * s, 0.25)),
+        "stretch": ((0.55 * s, 0.85, 0.0), (0.55 * s, 0.85, -0.05)),
+    }[name]
+    return unit(np.array(P[0], float)), unit(np.array(P[1], float))
+
+
+def nlerp(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
+    return unit(a * (1 - w)[:, None] + b * w[:, None])
+
+
+def chest_frame(joints: np.ndarray) -> np.ndarray:
+    """joints (T,22,3) -> (T,3,3) whose columns are the chest's left, up and forward axes."""
+    up = unit(joints[:, NECK] - joints[:, SPINE1])
+    left = joints[:, L_COLLAR] - joints[:, R_COLLAR]
+    left = unit(left - np.sum(left * up, -1, keepdims=True) * up)
+    return np.stack([left, up, np.cross(left, up)], axis=-1)
+
+
+def layer_arm(joints: np.ndarray, side: str, upper: np.ndarray, fore: np.ndarray,
+              w: np.ndarray) -> np.ndarray:
+    """Blend one arm of `joints` (T,22,3) towards the chest-frame directions upper, fore (T,3)
+    with weight w (T,); the shoulder stays, the elbow and wrist keep their bone lengths."""
+    S = SIDE[side]
+    out = joints.copy()
+    C = chest_frame(joints)
+    up_w, fo_w = apply(C, upper), apply(C, fore)
+    base_u = unit(joints[:, S["elbow"]] - joints[:, S["shoulder"]])
+    base_f = unit(joints[:, S["wrist"]] - joints[:, S["elbow"]])
+    u, f = nlerp(base_u, up_w, w), nlerp(base_f, fo_w, w)
+    out[:, S["elbow"]] = out[:, S["shoulder"]] + BONE[S["elbow"]] * u
+    out[:, S["wrist"]] = out[:, S["elbow"]] + BONE[S["wrist"]] * f
+    return out
+
+
+@dataclass
+class Step:
+    t_lift: float
+    t_land: float
+    t_ref: float          # the landing spot is under the hip at this time
+    lift: float           # apex height of the swing (m)
+
+
+@dataclass
+class Timeline:
+    """Channels of one motion of `n` frames at 20 fps; actions write into them, `render` draws."""
+    n: int
+    rng: np.random.Generator
+    v: np.ndarray = None           # (T,2) commanded velocity in the heading frame (x left, z fwd)
+    omega: np.ndarray = None       # (T,) yaw rate, rad/s (+ = counterclockwise from above)
+    shift: np.ndarray = None       # (T,2) extra heading-frame displacement of the body (jumps)
+    dh: np.ndarray = None          # (T,) pelvis height offset
+    dz: np.ndarray = None          # (T,) pelvis forward offset (heading frame, from the feet)
+    dx: np.ndarray = None          # (T,) pelvis sideways offset
+    pitch: np.ndarray = None       # (T,) torso forward bend (rad)
+    roll: np.ndarray = None        # (T,) torso sideways lean
+    twist: np.ndarray = None       # (T,) chest yaw relative to the pelvis
+    swing: np.ndarray = None       # (T,) arm swing amplitude (rad) used by the locomotion
+    elbow: np.ndarray = None       # (T,) elbow flexion of the base arms
+    steps: dict = field(default_factory=lambda: {"left": [], "right": []})
+    leg_offset: dict = None        # side -> (T,3) heading-frame offset of the ankle target
+    leg_w: dict = None             # side -> (T,) weight of that offset
+    foot_pitch: dict = None        # side -> (T,) extra toe-down pitch
+    arms: list = field(default_factory=list)   # (side, upper (T,3), fore (T,3), w (T,))
+    bob: list = field(default_factory=list)    # (t0, t1, gait) for pelvis bobbing
+
+    def __post_init__(self):
+        z = lambda *s: np.zeros((self.n,) + s)
+        self.v, self.omega, self.shift = z(2), z(), z(2)
+        self.dh, self.dz, self.dx, self.pitch, self.roll, self.twist = z(), z(), z(), z(), z(), z()
+        self.swing, self.elbow = z(), np.full(self.n, 0.25)
+        self.leg_offset = {s: z(3) for s in ("left", "right")}
+        self.leg_w = {s: z() for s in ("left", "right")}
+        self.foot_pitch = {s: z() for s in ("left", "right")}
+        self.t = np.arange(self.n) / FPS
+
+    @property
+    def duration(self) -> float:
+        return (self.n - 1) / FPS
+
+    # ---------------------------------------------------------------- locomotion and steps
+    def locomotion(self, t0: float, t1: float, gait: str, direction: str, speed: str,
+                   turn_rate: float = 0.0) -> None:
+        """Move between t0 and t1 (eased in and out) with footsteps; direction forward, backward,
+        left, right (sideways); turn_rate (rad/s) bends the path (a circle)."""
+        g = GAITS[gait]
+        v = g["speed"][speed]
+        d = {"forward": (0.0, 1.0), "backward": (0.0, -BACKWARD_SPEED),
+             "left": (SIDEWAYS_SPEED, 0.0), "right": (-SIDEWAYS_SPEED, 0.0)}[direction]
+        period = g["period"][speed] * (1.15 if direction in ("left", "right") else 1.0)
+        ramp = min(0.6, (t1 - t0) / 4) * (1.0 if gait == "walk" else 1.4)
+        w = envelope(self.t, t0, t1, ramp)
+        self.v += w[:, None] * v * np.array(d)
+        self.omega += w * turn_rate
+        self.pitch += w * g["lean"] * (1 if direction == "forward" else -0.3 if direction == "backward" else 0)
+        self.swing += w * g["swing"] * (1.0 if direction in ("forward", "backward") else 0.3)
+        self.elbow += w * (g["elbow"] - 0.25)
+        self._stepping(t0, t1, period, g["duty"], g["lift"])
+        self.bob.append((t0, t1, gait, period))
+
+    def turn(self, t0: float, t1: float, angle: float) -> None:
+        """Turn in place by `angle` rad (+ = left / counterclockwise) stepping."""
+        tt = np.clip((self.t - t0) / (t1 - t0), 0, 1)
+        rate = np.gradient(smoothstep(tt), self.t) * angle
+        self.omega += rate
+        n_steps = max(2, int(np.ceil(abs(angle) / 0.8)))
+        period = max(0.7, 2 * (t1 - t0) / (n_steps + 1))
+        self._stepping(t0, t1, period, 0.6, 0.06)
+
+    def _stepping(self, t0: float, t1: float, period: float, duty: float, lift: float) -> None:
+        first = self.rng.choice(["left", "right"])
+        other = "right" if first == "left" else "left"
+        swing = (1 - duty) * period
+        for side, off in ((first, 0.0), (other, period / 2)):
+            k = 0
+            while True:
+                lift_t = t0 + 0.05 + off + k * period
+                if lift_t > t1 - 0.05:
+                    break
+                land_t = lift_t + swing
+                self.steps[side].append(Step(lift_t, land_t, min(land_t + duty * period / 2, t1), lift))
+                k += 1
+
+    def jump(self, t0: float, forward: float, speed: str) -> float:
+        """One jump starting at t0 (crouch, flight, landing), `forward` metres; returns its end."""
+        k = SPEED_SCALE[speed] ** 0.5
+        crouch, flight, land = 0.35 * k, 0.42, 0.35 * k
+        apex = 9.81 * flight ** 2 / 8
+        ta, tb = t0 + crouch, t0 + crouch + flight
+        t = self.t
+        self.dh -= 0.13 * envelope(t, t0, ta + 0.05, crouch * 0.9) + 0.13 * envelope(t, tb - 0.05, tb + land, land * 0.5)
+        u = np.clip((t - ta) / flight, 0, 1)
+        self.dh += np.where((t > ta) & (t < tb), 4 * apex * u * (1 - u), 0.0)
+        self.shift[:, 1] += forward * np.clip(u, 0, 1)
+        self.pitch += 0.25 * envelope(t, t0, ta + 0.05, crouch * 0.9) + 0.2 * envelope(t, tb - 0.05, tb + land, land * 0.5)
+        for s in ("left", "right"):
+            self.steps[s].append(Step(ta, tb, tb, apex))
+        up_l, fo_l = _pose(1.0, "raise_forward")
+        for s, sg in (("left", 1.0), ("right", -1.0)):
+            U, F = _pose(sg, "raise_forward")
+            self.arms.append((s, np.tile(U, (self.n, 1)), np.tile(F, (self.n, 1)),
+                              0.6 * envelope(t, t0 + crouch * 0.6, tb + 0.1, 0.25)))
+        return tb + land
+
+    # ---------------------------------------------------------------- arms
+    def arm(self, t0: float, t1: float, side: str, action: str, speed: str, reps: int) -> None:
+        """One arm action for one arm between t0 and t1."""
+        s = SIDE[side]["sign"]
+        t = self.t
+        w = envelope(t, t0, t1, min(0.45, 0.3 * SPEED_SCALE[speed]))
+        if action in ("raise_forward", "raise_sideways", "raise_overhead", "reach", "point", "stretch", "cross"):
+            U, F = _pose(s, action)
+            U, F = np.tile(U, (self.n, 1)), np.tile(F, (self.n, 1))
+            if action == "reach":
+                self.pitch += 0.4 * w
+                self.dz -= 0.05 * w
+            if action == "stretch":
+                self.pitch -= 0.12 * w
+        elif action == "wave":
+            freq = 1.6 / SPEED_SCALE[speed]
+            a = 0.55 * np.sin(2 * np.pi * freq * (t - t0)) * smoothstep((t - t0) / 0.5)
+            U = np.tile(_pose(s, "wave")[0], (self.n, 1))
+            F = unit(np.stack([s * np.sin(a) + 0.1 * s, np.cos(a), np.full(self.n, 0.25)], -1))
+        elif action in ("punch", "clap"):
+            a_key, b_key = ("guard", "punch") if action == "punch" else ("clap_open", "clap_closed")
+            A, B = _pose(s, a_key), _pose(s, b_key)
+            p = self._pulses(t0 + 0.3, t1 - 0.3, reps, sharp=(action == "punch"))
+            U, F = nlerp(np.tile(A[0], (self.n, 1)), np.tile(B[0], (self.n, 1)), p), \
+                nlerp(np.tile(A[1], (self.n, 1)), np.tile(B[1], (self.n, 1)), p)
+            if action == "punch":
+                self.twist += -s * 0.25 * p   # the chest turns into the punch
+        else:
+            raise ValueError(f"unknown arm action {action!r}")
+        self.arms.append((side, U, F, w))
+
+    def _pulses(self, t0: float, t1: float, reps: int, sharp: bool) -> np.ndarray:
+        """reps bumps 0 -> 1 -> 0 evenly in [t0, t1]; sharp = fast out, slower back."""
+        out = np.zeros(self.n)
+        period = (t1 - t0) / reps
+        for r in range(reps):
+            a = t0 + r * period
+            u = np.clip((self.t - a) / period, 0, 1)
+            if sharp:
+                bump = np.where(u < 0.3, smoothstep(u / 0.3), smoothstep((1 - u) / 0.55))
+                bump = np.where(u >= 0.45, bump, np.minimum(1.0, bump))
+            else:
+                bump = np.sin(np.pi * u) ** 2
+            out = np.maximum(out, np.where((u > 0) & (u < 1), bump, 0.0))
+        return out
+
+    # ---------------------------------------------------------------- legs
+    def leg(self, t0: float, t1: float, side: str, action: str, speed: str, reps: int) -> None:
+        s = SIDE[side]["sign"]
+        t = self.t
+        w_env = envelope(t, t0, t1, 0.35)
+        if action == "stand_on_one_leg":
+            target, p = np.array([0.0, 0.32, -0.18]), w_env
+            self.arms.append(("left", np.tile(_pose(1, "raise_sideways")[0], (self.n, 1)),
+                              np.tile(_pose(1, "raise_sideways")[1], (self.n, 1)), 0.35 * w_env))
+            self.arms.append(("right", np.tile(_pose(-1, "raise_sideways")[0], (self.n, 1)),
+                              np.tile(_pose(-1, "raise_sideways")[1], (self.n, 1)), 0.35 * w_env))
+        else:
+            target = {"kick_forward": np.array([0.0, 0.55, 0.5]),
+                      "kick_sideways": np.array([0.5 * s, 0.42, 0.08]),
+                      "knee_raise": np.array([0.0, 0.42, 0.18])}[action]
+            p = self._pulses(t0 + 0.25, t1 - 0.25, reps, sharp=action.startswith("kick"))
+            if action == "kick_forward":
+                self.pitch -= 0.12 * p
+        self.leg_offset[side] += target[None] * np.where(p[:, None] > 0, 1.0, 0.0)
+        self.leg_w[side] = np.maximum(self.leg_w[side], p)
+        self.foot_pitch[side] += -0.5 * p if action.startswith("kick") else 0.4 * p
+        self.dx += -s * 0.07 * w_env          # weight over the standing foot
+        self.dh -= 0.02 * w_env
+
+    # ---------------------------------------------------------------- whole body
+    def squat(self, t0: float, t1: float, reps: int) -> None:
+        p = self._pulses(t0, t1, reps, sharp=False)
+        self.dh -= 0.36 * p
+        self.dz -= 0.13 * p
+        self.pitch += 0.5 * p
+        for s, sg in (("left", 1.0), ("right", -1.0)):
+            U, F = _pose(sg, "raise_forward")
+            self.arms.append((s, np.tile(U, (self.n, 1)), np.tile(F, (self.n, 1)), 0.7 * p))
+
+    def bow(self, t0: float, t1: float, reps: int) -> None:
+        p = self._pulses(t0, t1, reps, sharp=False)
+        self.pitch += 0.65 * p
+        self.dz -= 0.06 * p
+
+    def bend_over(self, t0: float, t1: float) -> None:
+        w = envelope(self.t, t0, t1, min(0.8, (t1 - t0) / 3))
+        self.pitch += 1.35 * w
+        self.dz -= 0.16 * w
+        self.dh -= 0.03 * w
+
+    def sit_down(self, t0: float, t1: float) -> None:
+        """Sit down on an (invisible) chair starting at t0 over t1 - t0 s; stays seated."""
+        u = smoothstep((self.t - t0) / (t1 - t0))
+        self.dh -= (H_STAND - 0.5) * u
+        self.dz -= 0.32 * u
+        self.pitch += 0.15 * u + 0.45 * np.sin(np.pi * np.clip((self.t - t0) / (t1 - t0), 0, 1))
+
+    # ---------------------------------------------------------------- rendering
+    def render(self) -> np.ndarray:
+        n, t = self.n, self.t
+        theta = np.cumsum(self.omega) / FPS
+        theta -= theta[0]
+        Ry = rot_y(theta)
+        vel = apply(Ry, np.stack([self.v[:, 0], np.zeros(n), self.v[:, 1]], -1))
+        root = np.cumsum(vel, 0) / FPS
+        root -= root[0]
+        root += apply(Ry, np.stack([self.shift[:, 0], np.zeros(n), self.shift[:, 1]], -1))
+
+        def stand_spot(side, i):
+            return root[i] + Ry[i] @ np.array([SIDE[side]["sign"] * 0.085, 0.0, 0.0])
+
+        ankles, yaw_f, lifted = {}, {}, {}
+        for side in ("left", "right"):
+            A = np.zeros((n, 3))
+            Y = np.zeros(n)
+            L = np.zeros(n)
+            pos, yaw, last = stand_spot(side, 0), 0.0, 0
+            for st in sorted(self.steps[side], key=lambda s: s.t_lift):
+                i0 = int(np.clip(round(st.t_lift * FPS), 0, n - 1))
+                i1 = int(np.clip(round(st.t_land * FPS), i0 + 1, n - 1))
+                A[last:i0 + 1], Y[last:i0 + 1] = pos, yaw
+                ir = int(np.clip(round(st.t_ref * FPS), 0, n - 1))
+                new, new_yaw = stand_spot(side, ir), theta[ir]
+                u = (np.arange(i0, i1 + 1) - i0) / max(i1 - i0, 1)
+                A[i0:i1 + 1] = pos + (new - pos) * smoothstep(u)[:, None]
+                L[i0:i1 + 1] = 4 * st.lift * u * (1 - u)
+                Y[i0:i1 + 1] = yaw + (new_yaw - yaw) * smoothstep(u)
+                pos, yaw, last = new, new_yaw, i1
+            A[last:], Y[last:] = pos, yaw
+            A[:, 1] = ANKLE_H + L
+            # leg actions: offset of the ankle target in the heading frame
+            off = apply(rot_y(Y), self.leg_offset[side]) * self.leg_w[side][:, None]
+            A = A + off
+            ankles[side], yaw_f[side], lifted[side] = A, Y, L + off[:, 1]
+
+        # pelvis: over the feet, offset by the actions, bobbing with the gait, limited by reach
+        feet_mid = (ankles["left"] + ankles["right"]) / 2
+        base = root * 0.0 + root
+        h = H_STAND + self.dh
+        for t0, t1, gait, period in self.bob:
+            w = envelope(t, t0, t1, 0.5)
+            g = GAITS[gait]
+            phase = 4 * np.pi * (t - t0) / period
+            h += w * g["bob"] * (np.cos(phase) if gait == "walk" else -np.cos(phase)) - w * 0.02 * (gait != "walk")
+        pelvis = base + apply(Ry, np.stack([self.dx, np.zeros(n), self.dz], -1))
+        hips = {s: pelvis + apply(Ry, HIP_OFF[s]) for s in ankles}
+
+        def limit(h, k):   # the pelvis no higher than the legs reach
+            for s in ankles:
+                dxz = np.linalg.norm((ankles[s] - hips[s])[:, [0, 2]], axis=-1)
+                reach = np.sqrt(np.maximum((k * LEG[s]) ** 2 - dxz ** 2, 0.04))
+                h = np.minimum(h, ankles[s][:, 1] + reach - HIP_OFF[s][1])
+            return h
+        for _ in range(2):
+            h = np.convolve(np.pad(limit(h, 0.985), 2, mode="edge"), np.array([1, 2, 3, 2, 1]) / 9.0, mode="valid")
+        h = limit(h, 0.99)
+        pelvis[:, 1] = h
+        for s in hips:
+            hips[s][:, 1] = h + HIP_OFF[s][1]
+
+        J = np.zeros((n, 22, 3))
+        J[:, 0] = pelvis
+        fwd = apply(Ry, np.array([0.0, 0.0, 1.0]))
+        for s, (hip, knee, ankle, foot) in (("left", (L_HIP, L_KNEE, L_ANKLE, L_FOOT)),
+                                           ("right", (R_HIP, R_KNEE, R_ANKLE, R_FOOT))):
+            J[:, hip] = hips[s]
+            pole = fwd + apply(Ry, np.array([SIDE[s]["sign"] * 0.15, 0.0, 0.0]))
+            J[:, knee], J[:, ankle] = two_bone_ik(hips[s], ankles[s], BONE[knee], BONE[ankle], pole)
+            lift = np.clip(lifted[s] / 0.1, 0, 1)
+            pitch = FOOT_PITCH + 0.25 * lift + self.foot_pitch[s]
+            toe = np.stack([np.zeros(n), -np.sin(pitch), np.cos(pitch)], -1)
+            J[:, foot] = J[:, ankle] + BONE[foot] * apply(rot_y(yaw_f[s]), toe)
+
+        # spine, head, collars, shoulders: fixed directions in a bent / leaning / twisted torso
+        spine = [(SPINE1, (0, 0.95, -0.3), 0.55), (SPINE2, (0, 0.98, 0.2), 0.8), (SPINE3, (0, 1, 0.05), 1.0),
+                 (NECK, (0, 0.97, 0.1), 1.0), (HEAD, (0, 0.85, 0.5), 1.0)]
+        for j, d, k in spine:
+            R = Ry @ rot_y(self.twist * k) @ rot_x(self.pitch * k) @ rot_z(self.roll * k)
+            parent = {SPINE1: 0, SPINE2: SPINE1, SPINE3: SPINE2, NECK: SPINE3, HEAD: NECK}[j]
+            J[:, j] = J[:, parent] + BONE[j] * apply(R, unit(np.array(d, float)))
+        Rc = Ry @ rot_y(self.twist) @ rot_x(self.pitch) @ rot_z(self.roll)
+        for s, (collar, shoulder, elbow, wrist) in (("left", (L_COLLAR, L_SHOULDER, L_ELBOW, L_WRIST)),
+                                                   ("right", (R_COLLAR, R_SHOULDER, R_ELBOW, R_WRIST))):
+            sg = SIDE[s]["sign"]
+            J[:, collar] = J[:, SPINE3] + BONE[collar] * apply(Rc, unit(np.array([0.53 * sg, 0.85, -0.05])))
+            J[:, shoulder] = J[:, collar] + BONE[shoulder] * apply(Rc, unit(np.array([0.88 * sg, -0.44, -0.12])))
+            # base arms hang in the heading frame (gravity), swinging against the other leg
+            other = ankles["right" if s == "left" else "left"]
+            lead = np.sum((other - pelvis) * fwd, -1)
+            a = np.clip(self.swing * lead / 0.35, -0.9, 0.9)
+            upper = np.stack([np.full(n, 0.12 * sg), -np.cos(a), np.sin(a)], -1)
+            fore = np.stack([np.full(n, 0.08 * sg), -np.cos(a + self.elbow), np.sin(a + self.elbow)], -1)
+            J[:, elbow] = J[:, shoulder] + BONE[elbow] * unit(apply(Ry, upper))
+            J[:, wrist] = J[:, elbow] + BONE[wrist] * unit(apply(Ry, fore))
+        for side, U, F, w in self.arms:
+            J = layer_arm(J, side, U, F, w)
+        return J
