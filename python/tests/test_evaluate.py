@@ -211,3 +211,28 @@ def test_evaluate_smoke(dataset, trained_evaluator, tmp_path):
     md = (tmp_path / "eval" / "results.md").read_text()
     assert "| Real |" in md and "| noise |" in md and "reps = 2 (field: 20)" in md
     assert res["meta"]["settings"]["reps"] == 2
+
+
+def test_evaluate_cli_with_trained_checkpoints(dataset, trained_evaluator, tmp_path, capsys):
+    """`attt2m train vq|gpt --preset tiny` checkpoints -> `attt2m evaluate run` through the CLI:
+    the generator row is produced by the torch checkpoint path with the seeded sampler."""
+    from attt2m import evaluate as E
+    from attt2m import train
+
+    vq, gpt = tmp_path / "vq", tmp_path / "gpt"
+    assert train.main(["vq", "--data", str(dataset), "--out", str(vq), "--preset", "tiny"]) == 0
+    assert train.main(["gpt", "--data", str(dataset), "--vq", str(vq), "--out", str(gpt), "--preset", "tiny"]) == 0
+    out = tmp_path / "eval"
+    args = ["run", "--data", str(dataset), "--evaluator", str(trained_evaluator), "--gpt", f"tiny={gpt}",
+            "--splits", "test", "--reps", "2", "--mm-texts", "3", "--mm-samples", "10", "--quiet", "--out", str(out)]
+    assert E.main(args) == 0
+    printed = capsys.readouterr().out
+    assert "test: reduced settings: reps = 2 (field: 20)" in printed and "| tiny |" in printed
+    res = json.loads((out / "results.json").read_text())
+    row = res["splits"]["test"]["rows"]["tiny"]
+    assert set(row) >= {"top1", "top2", "top3", "fid", "mm_dist", "diversity", "multimodality"}
+    assert all(np.isfinite(v[0]) for k, v in row.items() if k != "consistency")
+    # the same seeds give the same numbers: generation is seeded end to end
+    assert E.main(args[:-1] + [str(tmp_path / "eval2")]) == 0
+    again = json.loads((tmp_path / "eval2" / "results.json").read_text())["splits"]["test"]["rows"]["tiny"]
+    assert again == row
