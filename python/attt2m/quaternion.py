@@ -38,7 +38,7 @@ def qbetween(v0: np.ndarray, v1: np.ndarray) -> np.ndarray:
     w = np.linalg.norm(v0, axis=-1) * np.linalg.norm(v1, axis=-1) + (v0 * v1).sum(-1)
     q = np.concatenate([w[..., None], np.cross(v0, v1)], axis=-1)
     n = np.linalg.norm(q, axis=-1)
-    opposite = n < 1e-9 * np.maximum(np.linalg.norm(v0, axis=-1) ** 2, 1e-300)
+    opposite = n <= 1e-9 * np.linalg.norm(v0, axis=-1) * np.linalg.norm(v1, axis=-1)
     if np.any(opposite):
         a = v0[opposite]
         # any axis perpendicular to a: cross with the coordinate axis least aligned with it
