@@ -159,26 +159,28 @@ def _labels(data: Path, clip: str):
         raise ValueError(f"{p}: not valid JSON ({e})") from e
 
 
-def consistency(data: Path, items, captions, motions, skel) -> dict | None:
-    """Pass rate per check kind of check_motion on the joints of `motions` (raw features),
-    each judged against the labels of its item's clip. None when the dataset has no labels/."""
+def consistency(data: Path, items, motions, skel) -> dict | None:
+    """Pass rate per check kind of check_motion on the joints of `motions` (raw features), each
+    judged against labels/CLIP.json of its item's clip ("all" = every check of a motion passed).
+    Only whole clips are judged (a timed segment does not carry its clip's labels).
+    None when the dataset has no labels/ folder."""
     if not (data / "labels").is_dir():
         return None
     from attt2m.corpus.checks import check_motion
     from attt2m.features import recover_joints
 
     passed: dict[str, list[bool]] = {}
-    for it, cap, m in zip(items, captions, motions):
-        labels = _labels(data, it.clip)
+    skipped = 0
+    for it, m in zip(items, motions):
+        labels = _labels(data, it.clip) if it.name == it.clip else None
         if labels is None:
+            skipped += 1
             continue
         res = check_motion(recover_joints(np.asarray(m, np.float32), skel), labels)
         for kind, ok in res.items():
             passed.setdefault(kind, []).append(bool(ok))
-    rates = {k: float(np.mean(v)) for k, v in sorted(passed.items())}
-    counts = {k: len(v) for k, v in sorted(passed.items())}
-    every = [all(x) for x in zip(*passed.values())] if passed and len({len(v) for v in passed.values()}) == 1 else None
-    return {"rate": rates, "n": counts, **({"all": float(np.mean(every))} if every else {})}
+    return {"rate": {k: float(np.mean(v)) for k, v in sorted(passed.items())},
+            "n": {k: len(v) for k, v in sorted(passed.items())}, "not_judged": skipped}
 
 
 def evaluate_split(model, items, cache, rows: dict, s: Settings, data: Path, skel,
@@ -222,7 +224,7 @@ def evaluate_split(model, items, cache, rows: dict, s: Settings, data: Path, ske
             for k, v in r.items():
                 per[name].setdefault(k, []).append(float(v))
             if rep == 0:
-                c = consistency(data, its, caps, motions, skel)
+                c = consistency(data, its, motions, skel)
                 if c is not None:
                     cons[name] = c
     out = {}
@@ -244,6 +246,19 @@ def fmt(v) -> str:
         return "-"
     mean, ci = v
     return f"{mean:.3f} ± {ci:.3f}"
+
+
+def consistency_table(cons: dict) -> list[str]:
+    """Markdown lines: rows x check kinds, pass rates ("all" last)."""
+    kinds = sorted({k for c in cons.values() for k in c["rate"]} - {"all"})
+    kinds += ["all"] if any("all" in c["rate"] for c in cons.values()) else []
+    n = max((max(c["n"].values(), default=0) for c in cons.values()), default=0)
+    lines = [f"Caption-consistency pass rate (corpus checks on the joints, first repetition, "
+             f"up to {n} motions; a check counts only the motions whose labels it applies to):", "",
+             "| Method | " + " | ".join(kinds) + " |", "|---|" + "---|" * len(kinds)]
+    for name, c in cons.items():
+        lines.append(f"| {name} | " + " | ".join(f"{c['rate'][k]:.3f}" if k in c["rate"] else "-" for k in kinds) + " |")
+    return lines + [""]
 
 
 def markdown(results: dict) -> str:
@@ -268,16 +283,7 @@ def markdown(results: dict) -> str:
         lines.append("")
         cons = {n: r["consistency"] for n, r in res["rows"].items() if "consistency" in r}
         if cons:
-            kinds = sorted({k for c in cons.values() for k in c["rate"]})
-            lines.append("Caption-consistency pass rate (corpus checks on the joints; first repetition):")
-            lines.append("")
-            lines.append("| Method | " + " | ".join(kinds) + " | all |")
-            lines.append("|---|" + "---|" * (len(kinds) + 1))
-            for name, c in cons.items():
-                cells = [f"{c['rate'][k]:.3f} (n={c['n'][k]})" if k in c["rate"] else "-" for k in kinds]
-                cells.append(f"{c['all']:.3f}" if "all" in c else "-")
-                lines.append(f"| {name} | " + " | ".join(cells) + " |")
-            lines.append("")
+            lines += consistency_table(cons)
     return "\n".join(lines)
 
 

@@ -236,3 +236,37 @@ def test_evaluate_cli_with_trained_checkpoints(dataset, trained_evaluator, tmp_p
     assert E.main(args[:-1] + [str(tmp_path / "eval2")]) == 0
     again = json.loads((tmp_path / "eval2" / "results.json").read_text())["splits"]["test"]["rows"]["tiny"]
     assert again == row
+
+
+def test_caption_consistency_rates(dataset, trained_evaluator, tmp_path, monkeypatch):
+    """The consistency pass: check_motion runs on the joints of each motion against its clip's
+    labels; the table holds the pass rate per check kind. A stand-in check whose answer is
+    written in the labels makes the expected rates exact."""
+    import shutil
+
+    from attt2m import evaluate as E
+    from attt2m.corpus import checks
+
+    root = tmp_path / "data"
+    shutil.copytree(dataset, root)
+    (root / "labels").mkdir()
+    names = (root / "test.txt").read_text().split()
+    want = {n: i % 3 == 0 for i, n in enumerate(names)}
+    for n, ok in want.items():
+        (root / "labels" / f"{n}.json").write_text(json.dumps({"ok": ok}))
+    seen = []
+
+    def fake_check(joints, labels):
+        assert joints.ndim == 3 and joints.shape[1:] == (22, 3)   # recovered joints, not features
+        seen.append(len(joints))
+        return {"said": labels["ok"], "moves": True, "all": labels["ok"]}
+
+    monkeypatch.setattr(checks, "check_motion", fake_check)
+    s = E.Settings(reps=1, mm_texts=0)
+    res = E.run(root, trained_evaluator, {}, ["test"], s, tmp_path / "eval", progress=False)
+    c = res["splits"]["test"]["rows"]["Real"]["consistency"]
+    rate = np.mean(list(want.values()))
+    assert c["rate"] == {"all": pytest.approx(rate), "moves": 1.0, "said": pytest.approx(rate)}
+    assert c["n"]["said"] == len(names) == len(seen)
+    md = (tmp_path / "eval" / "results.md").read_text()
+    assert "| Method | moves | said | all |" in md
