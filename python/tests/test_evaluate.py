@@ -222,6 +222,12 @@ def test_evaluate_cli_with_trained_checkpoints(dataset, trained_evaluator, tmp_p
     vq, gpt = tmp_path / "vq", tmp_path / "gpt"
     assert train.main(["vq", "--data", str(dataset), "--out", str(vq), "--preset", "tiny"]) == 0
     assert train.main(["gpt", "--data", str(dataset), "--vq", str(vq), "--out", str(gpt), "--preset", "tiny"]) == 0
+    from attt2m.ablation import vq_errors
+    from attt2m.data import load_dataset
+
+    t4 = vq_errors(vq, dataset, "test")   # Table 4's measures over the whole test clips
+    assert t4["frames"] == sum(len(e.features) // 4 * 4 for e in load_dataset(dataset, "test"))
+    assert t4["rec"] > 0 and t4["commit"] > 0 and t4["step"] == 6
     out = tmp_path / "eval"
     args = ["run", "--data", str(dataset), "--evaluator", str(trained_evaluator), "--gpt", f"tiny={gpt}",
             "--splits", "test", "--reps", "2", "--mm-texts", "3", "--mm-samples", "10", "--quiet", "--out", str(out)]
@@ -270,3 +276,38 @@ def test_caption_consistency_rates(dataset, trained_evaluator, tmp_path, monkeyp
     assert c["n"]["said"] == len(names) == len(seen)
     md = (tmp_path / "eval" / "results.md").read_text()
     assert "| Method | moves | said | all |" in md
+
+
+def test_results_page_states_agreement(tmp_path):
+    """docs/results.md generator: our rows beside the paper's, each claim judged with the 95%
+    intervals (overlap = not resolved), plots written."""
+    from attt2m import results_page as P
+
+    abl = tmp_path / "abl"
+    (abl / "eval").mkdir(parents=True)
+    (abl / "plan.json").write_text(json.dumps({"data": "data/corpus", "out": str(abl), "vq_steps": 10,
+                                               "gpt_steps": 20, "budget_note": "proof run", "runs": {}}))
+    row = lambda t3, fid, ci=0.01: {"top1": [t3 - 0.2, ci], "top2": [t3 - 0.1, ci], "top3": [t3, ci],
+                                    "fid": [fid, ci], "mm_dist": [3.0, ci], "diversity": [9.0, ci]}
+    rows = {"Real": row(0.8, 0.0), "AS1": row(0.3, 5.0), "AS2": row(0.50, 2.0), "AS3": row(0.505, 2.0),
+            "AS4": row(0.6, 0.5), "AS5": row(0.7, 1.0)}
+    (abl / "eval" / "results.json").write_text(json.dumps({
+        "meta": {"created": "now", "evaluator": "e.pt", "evaluator_step": 5},
+        "splits": {"test": {"n_items": 64, "deviations": ["reps = 2 (field: 20)"], "rows": rows}}}))
+    (abl / "table4.json").write_text(json.dumps({"split": "test", "definition": "defs", "rows": {
+        "w/o BPST": {"rec": 0.5, "commit": 0.1}, "w/ BPST": {"rec": 0.4, "commit": 0.2}}}))
+    out = tmp_path / "docs" / "results.md"
+    assert P.main(["--ablation", str(abl), "--out", str(out)]) == 0
+    md = out.read_text()
+    lines = {l.split(" | ")[0]: l for l in md.splitlines() if l.startswith("| ")}
+    # AS4 has the better FID than AS5 here: the BPST claim disagrees on FID, agrees on R-precision
+    assert "agrees on top1, top2, top3; **disagrees** on fid" in lines["| BPST helps: AS4 (no BPST) is worse than AS5"]
+    # AS2 vs AS3 R-precision differ by 0.005 < the intervals: not resolved
+    assert "not resolved (95% intervals overlap) on top1, top2, top3, fid" in lines["| LA matters more than GA: AS2 is worse than AS3"]
+    assert "agrees on top1, top2, top3, fid" in lines["| Removing BPST and GLA (AS1) is worst: AS1 worse than AS5"]
+    assert "| AS5 | ✓ | ✓ | ✓ | 0.500 ± 0.010 | 0.600 ± 0.010 | 0.700 ± 0.010 | 1.000 ± 0.010 |" in md
+    assert "0.499 ± 0.003" in lines["| AS5"]   # the paper's AS5 top-1 beside ours
+    assert "reconstruction: the paper has BPST lower; ours is lower too (agrees)" in md
+    assert "commitment: the paper has BPST lower; ours is **not lower (disagrees)**" in md
+    assert "reduced budget**: proof run" in md and "reps = 2 (field: 20)" in md
+    assert (tmp_path / "docs" / "results" / "ablation.png").stat().st_size > 1000
