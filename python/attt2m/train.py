@@ -1,0 +1,514 @@
+"""`attt2m train vq|gpt`: both stages, one loop.
+
+    attt2m train vq  --data DIR --out RUN/vq  [--preset cpu|paper|tiny] [--set steps=3000 ...] [--no-bpst]
+    attt2m train gpt --data DIR --vq RUN/vq --out RUN/gpt [--preset ...] [--no-local] [--no-global]
+    torchrun --nproc_per_node N -m attt2m.cli train ...     (data parallel: gloo on CPU, nccl on GPU)
+
+Reads any folder in the HumanML3D layout (attt2m.data). Writes RUN/ckpt.pt (atomic), RUN/metrics.jsonl,
+RUN/curves.png and RUN/config.json. Running the same command again on an existing RUN resumes from
+ckpt.pt exactly: every step's batch and every random draw (dropout, code corruption, codebook reset)
+come from generators seeded by (seed, step, rank), so a resumed run repeats the uninterrupted one
+bit for bit; optimizer, scheduler and RNG states are saved too, and metrics past the checkpoint are
+dropped from metrics.jsonl on resume.
+
+The GPT stage tokenises the training motions (attt2m.data entries, <= 196 frames; timed captions are
+sub-clip entries) with the frozen VQ-VAE once (RUN/codes_SPLIT.pt) at the four 4-frame phases
+(T2M-GPT's augmentation); a training sample is one caption of an entry and one phase. Text features come from DATA/cache/text_minilm.npz
+(built on first use, see attt2m.text).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+
+from attt2m.config import TrainGPTConfig, TrainVQConfig, from_dict, preset, to_dict
+
+CKPT = "ckpt.pt"
+
+
+# ---------------------------------------------------------------- helpers
+def rank_world():
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
+def step_generator(seed: int, step: int, salt: int = 0) -> torch.Generator:
+    return torch.Generator().manual_seed((seed * 1_000_003 + step * 7_919 + salt) % (2 ** 63))
+
+
+def atomic_save(obj, path: Path):
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        torch.save(obj, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def lr_lambda(cfg):
+    decay_step = int(cfg.lr_decay_at * cfg.steps)
+
+    def f(step):
+        warm = min(1.0, (step + 1) / max(cfg.warmup, 1))
+        return warm * (cfg.lr_decay if step >= decay_step else 1.0)
+    return f
+
+
+def parse_value(old, text: str):
+    if isinstance(old, bool):
+        if text.lower() in ("1", "true", "yes", "on"):
+            return True
+        if text.lower() in ("0", "false", "no", "off"):
+            return False
+        raise ValueError(f"expected a boolean, got {text!r}")
+    if isinstance(old, tuple):
+        return tuple(float(t) for t in text.split(","))
+    return type(old)(text)
+
+
+def apply_overrides(cfg, sets: list[str]):
+    """`--set key=value` on the training config or (`model.key` or a unique model field) its model."""
+    for s in sets:
+        if "=" not in s:
+            raise ValueError(f"--set {s!r}: expected key=value")
+        key, val = s.split("=", 1)
+        key = key.removeprefix("model.")
+        target = cfg if key in {f.name for f in dataclasses.fields(cfg)} and key != "model" else cfg.model
+        if key not in {f.name for f in dataclasses.fields(target)}:
+            raise ValueError(f"--set {key}: no such field in {type(cfg).__name__} or {type(cfg.model).__name__}")
+        setattr(target, key, parse_value(getattr(target, key), val))
+    return cfg
+
+
+def read_jsonl(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        if line.strip():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:        # a torn last line after kill -9
+                break
+    return out
+
+
+def plot_curves(metrics: list[dict], path: Path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = sorted({k for m in metrics for k in m if k not in ("step", "split", "time", "lr")
+                   and isinstance(m[k], (int, float))})
+    if not keys:
+        return
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 2.8), squeeze=False)
+    for ax, k in zip(axes[0], keys):
+        for split in ("train", "val"):
+            pts = [(m["step"], m[k]) for m in metrics if m.get("split") == split and k in m]
+            if pts:
+                ax.plot(*zip(*pts), label=split, marker="o" if split == "val" else None, ms=3)
+        ax.set_title(k)
+        ax.set_xlabel("step")
+        if k in ("loss", "rec", "vel", "ce", "commit"):
+            ax.set_yscale("log")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+# ---------------------------------------------------------------- data
+def load_split(root, split, skel):
+    from attt2m.data import load_dataset
+
+    return load_dataset(root, split, skel=skel)
+
+
+class VQData:
+    """Normalised training windows; the batch of a step is a function of (seed, step)."""
+
+    def __init__(self, root, split, skel, window: int, mean, std):
+        entries = load_split(root, split, skel)
+        self.motions = [((e.features - mean) / std).astype(np.float32) for e in entries if len(e.features) >= window]
+        if not self.motions:
+            raise ValueError(f"{root}: no {split} motion has >= {window} frames (window)")
+        self.window = window
+
+    def batch(self, gen: torch.Generator, B: int) -> torch.Tensor:
+        idx = torch.randint(0, len(self.motions), (B,), generator=gen).tolist()
+        out = []
+        for i in idx:
+            m = self.motions[i]
+            s = int(torch.randint(0, len(m) - self.window + 1, (1,), generator=gen))
+            out.append(m[s:s + self.window])
+        return torch.from_numpy(np.stack(out))                          # (B, window, D)
+
+
+class GPTData:
+    """(caption, code sequence) pairs; the batch of a step is a function of (seed, step)."""
+
+    def __init__(self, items, text_cache, cfg_model):
+        self.items, self.text, self.cfg = items, text_cache, cfg_model
+        if not self.items:
+            raise ValueError("GPT data: no (caption, codes) pairs")
+
+    def batch(self, gen: torch.Generator, B: int):
+        K, end, pad, M = self.cfg.codebook_size, self.cfg.end_id, self.cfg.pad_id, self.cfg.max_codes
+        target = torch.full((B, M + 1), pad, dtype=torch.long)             # codes, end, pad...
+        words, sents = [], []
+        for b in range(B):
+            phases, captions = self.items[int(torch.randint(0, len(self.items), (1,), generator=gen))]
+            codes = phases[int(torch.randint(0, len(phases), (1,), generator=gen))][:M]   # clips <= 196 frames
+            cap = captions[int(torch.randint(0, len(captions), (1,), generator=gen))]
+            target[b, :len(codes)] = torch.from_numpy(codes.astype(np.int64))
+            target[b, len(codes)] = end
+            w, s_ = self.text[cap]
+            words.append(w)
+            sents.append(s_)
+        N = max(len(w) for w in words)
+        W = torch.zeros(B, N, words[0].shape[1])
+        mask = torch.zeros(B, N)
+        for b, w in enumerate(words):
+            W[b, :len(w)] = torch.from_numpy(w)
+            mask[b, :len(w)] = 1.0
+        return target, torch.from_numpy(np.stack(sents)), W, mask
+
+
+@torch.no_grad()
+def tokenise(vq, entries, mean, std, device) -> list:
+    """-> items: (code arrays of the 4 frame phases, [captions]) per entry (sub-clips are entries)."""
+    vq.eval()
+    fpc = vq.frames_per_code
+    items = []
+    for e in entries:
+        x = ((e.features - mean) / std).astype(np.float32)
+        phases = []
+        for ph in range(min(fpc, len(x) - fpc + 1)):
+            part = x[ph:]
+            part = part[:len(part) // fpc * fpc]
+            phases.append(vq.encode(torch.from_numpy(part)[None].to(device))[0].cpu().numpy().astype(np.int16))
+        if phases:
+            items.append((phases, [c.text for c in e.captions]))
+    return items
+
+
+# ---------------------------------------------------------------- the loop
+class Trainer:
+    def __init__(self, stage: str, cfg, args):
+        self.stage, self.cfg, self.args = stage, cfg, args
+        self.out = Path(args.out)
+        self.rank, self.world = rank_world()
+        if cfg.batch_size % self.world:
+            raise ValueError(f"batch_size {cfg.batch_size} is not divisible by {self.world} processes")
+        self.device = torch.device(args.device if args.device != "auto" else
+                                   (f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu"))
+        from attt2m.data import read_mean_std
+        from attt2m.skeleton import get_skeleton
+
+        self.data_dir = Path(args.data)
+        torch.manual_seed(cfg.seed)                                   # the initial weights
+        if stage == "vq":
+            self.skel = get_skeleton(cfg.model.skeleton)
+            self.mean, self.std = (a.astype(np.float32) for a in read_mean_std(self.data_dir))
+            if self.mean.shape != (self.skel.feature_dim,):
+                raise ValueError(f"{self.data_dir}/Mean.npy has shape {self.mean.shape}, skeleton "
+                                 f"{self.skel.name} needs ({self.skel.feature_dim},): pass --set skeleton=kit?")
+            from attt2m.vqvae import VQVAE
+
+            self.model = VQVAE(cfg.model, self.skel).to(self.device)
+            self.train_data = VQData(self.data_dir, "train", self.skel, cfg.window, self.mean, self.std)
+            self.val_data = self._maybe(lambda: VQData(self.data_dir, "val", self.skel, cfg.window, self.mean, self.std))
+        else:
+            from attt2m.gla import GLATransformer
+            from attt2m.text import ensure_cache
+
+            self.vq, vq_meta = load_vq(args.vq, self.device)
+            K = vq_meta["config"]["model"]["codebook_size"]
+            if K != cfg.model.codebook_size:                      # the generator must speak the VQ's codes
+                if self.rank == 0:
+                    print(f"[train] codebook_size {cfg.model.codebook_size} -> {K} (from the VQ checkpoint)", file=sys.stderr)
+                cfg.model.codebook_size = K
+            self.skel = get_skeleton(vq_meta["config"]["model"]["skeleton"])
+            self.mean, self.std = vq_meta["mean"], vq_meta["std"]
+            text = ensure_cache(self.data_dir) if self.rank == 0 else None
+            if self.world > 1:
+                dist.barrier()
+                text = text or ensure_cache(self.data_dir)
+            torch.manual_seed(cfg.seed)
+            self.model = GLATransformer(cfg.model).to(self.device)
+            self.train_data = GPTData(self.codes("train", vq_meta), text, cfg.model)
+            self.val_data = self._maybe(lambda: GPTData(self.codes("val", vq_meta), text, cfg.model))
+        self.net = self.model
+        if self.world > 1:
+            self.net = torch.nn.parallel.DistributedDataParallel(
+                self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None,
+                broadcast_buffers=False)
+        self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas),
+                                     weight_decay=cfg.weight_decay)
+        self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, lr_lambda(cfg))
+        self.step = 0
+
+    def _maybe(self, make):
+        try:
+            return make()
+        except (ValueError, FileNotFoundError) as e:
+            if self.rank == 0:
+                print(f"[train] no validation data ({e}); validating on nothing", file=sys.stderr)
+            return None
+
+    def codes(self, split, vq_meta):
+        """The split tokenised by the VQ-VAE, cached in OUT/codes_{split}.pt keyed by VQ checkpoint + data."""
+        path = self.out / f"codes_{split}.pt"
+        key = f"{vq_meta['path']}:{vq_meta['step']}:{self.data_dir.resolve()}"
+        if path.exists():
+            c = torch.load(path, weights_only=False)
+            if c.get("key") == key:
+                return c["items"]
+        entries = load_split(self.data_dir, split, self.skel)
+        items = tokenise(self.vq, entries, self.mean, self.std, self.device)
+        if self.rank == 0:
+            self.out.mkdir(parents=True, exist_ok=True)
+            atomic_save({"key": key, "items": items}, path)
+        return items
+
+    # ---- one step
+    def loss(self, batch, gen_eval: bool = False):
+        if self.stage == "vq":
+            x = batch.to(self.device)
+            _, L = self.net(x)
+            return L["loss"], {k: float(v.detach()) for k, v in L.items()}
+        target, sent, words, mask = (t.to(self.device) for t in batch)
+        inp = target[:, :-1]
+        if self.model.training:
+            inp = self.model.corrupt(inp)
+        logits = self.net(inp, sent, words, mask)                            # (B, M+1, K+1)
+        ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), target.reshape(-1),
+                             ignore_index=self.cfg.model.pad_id)
+        real = target != self.cfg.model.pad_id
+        acc = ((logits.argmax(-1) == target) & real).sum().float() / real.sum().clamp(min=1)
+        return ce, {"loss": float(ce.detach()), "acc": float(acc)}
+
+    def local_batch(self, data, gen):
+        b = data.batch(gen, self.cfg.batch_size)          # the global batch, identical on every rank
+        r, w = self.rank, self.world
+        if isinstance(b, torch.Tensor):
+            return b[r::w]
+        return tuple(t[r::w] for t in b)
+
+    @torch.no_grad()
+    def validate(self, n_batches: int = 4) -> dict | None:
+        if self.val_data is None:
+            return None
+        self.model.eval()
+        torch.manual_seed(self.cfg.seed)
+        sums: dict = {}
+        for i in range(n_batches):
+            b = self.local_batch(self.val_data, step_generator(self.cfg.seed, i, salt=99))
+            _, m = self.loss(b)
+            for k, v in m.items():
+                sums[k] = sums.get(k, 0.0) + v / n_batches
+        self.model.train()
+        if self.world > 1:
+            t = torch.tensor([sums[k] for k in sorted(sums)], dtype=torch.float64)
+            dist.all_reduce(t)
+            sums = {k: float(v) / self.world for k, v in zip(sorted(sums), t)}
+        return sums
+
+    # ---- checkpoints
+    def state(self) -> dict:
+        extra = {"mean": self.mean, "std": self.std, "skeleton": self.skel.name}
+        if self.stage == "gpt":
+            extra["vq"] = str(Path(self.args.vq).resolve())
+        return {"stage": self.stage, "config": to_dict(self.cfg), "model": self.model.state_dict(),
+                "optimizer": self.opt.state_dict(), "scheduler": self.sched.state_dict(), "step": self.step,
+                "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()},
+                "data": {"seed": self.cfg.seed, "order": "batch(step) = f(seed, step, rank)"},
+                "world_size": self.world, **extra}
+
+    def save(self):
+        if self.rank == 0:
+            atomic_save(self.state(), self.out / CKPT)
+
+    def resume(self, ck: dict):
+        self.model.load_state_dict(ck["model"])
+        self.opt.load_state_dict(ck["optimizer"])
+        self.sched.load_state_dict(ck["scheduler"])
+        self.step = int(ck["step"])
+        torch.set_rng_state(ck["rng"]["torch"])
+        np.random.set_state(ck["rng"]["numpy"])
+
+    # ---- run
+    def run(self):
+        cfg, out = self.cfg, self.out
+        metrics_path = out / "metrics.jsonl"
+        if self.rank == 0:
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "config.json").write_text(json.dumps({"stage": self.stage, **to_dict(cfg)}, indent=1))
+        ck_path = out / CKPT
+        if ck_path.exists():
+            self.resume(torch.load(ck_path, weights_only=False, map_location=self.device))
+            if self.rank == 0:
+                kept = [m for m in read_jsonl(metrics_path) if m["step"] <= self.step]
+                tmp = metrics_path.with_suffix(".tmp")
+                tmp.write_text("".join(json.dumps(m) + "\n" for m in kept))
+                os.replace(tmp, metrics_path)
+                print(f"[train] resumed {ck_path} at step {self.step}", file=sys.stderr)
+        elif self.rank == 0 and metrics_path.exists():
+            metrics_path.unlink()
+        kill_at = int(os.environ.get("ATTT2M_KILL_AT_STEP", "0"))   # crash injection for the resume test
+        n_params = sum(p.numel() for p in self.model.parameters())
+        bar = None
+        if self.rank == 0:
+            from tqdm import tqdm
+
+            bar = tqdm(total=cfg.steps, initial=self.step, desc=f"train {self.stage} ({n_params / 1e6:.2f}M)",
+                       mininterval=2.0, dynamic_ncols=True)
+        mf = open(metrics_path, "a") if self.rank == 0 else None
+        self.model.train()
+        acc: dict = {}
+        n_acc, t0 = 0, time.time()
+        while self.step < cfg.steps:
+            s = self.step
+            torch.manual_seed((cfg.seed * 1_000_003 + s * 7_919 + self.rank * 104_729 + 17) % (2 ** 63))
+            batch = self.local_batch(self.train_data, step_generator(cfg.seed, s))
+            loss, m = self.loss(batch)
+            self.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            self.opt.step()
+            self.sched.step()
+            self.step = s + 1
+            for k, v in m.items():
+                acc[k] = acc.get(k, 0.0) + v
+            n_acc += 1
+            last = self.step == cfg.steps
+            if self.step % cfg.log_every == 0 or last:
+                rec = {"step": self.step, "split": "train", **{k: v / n_acc for k, v in acc.items()},
+                       "lr": self.sched.get_last_lr()[0], "sec_per_step": (time.time() - t0) / n_acc}
+                acc, n_acc, t0 = {}, 0, time.time()
+                if mf:
+                    mf.write(json.dumps(rec) + "\n")
+                    mf.flush()
+                    bar.set_postfix({k: f"{rec[k]:.4g}" for k in ("loss", "perplexity", "acc") if k in rec})
+            if self.step % cfg.eval_every == 0 or last:
+                v = self.validate()
+                if v is not None and mf:
+                    mf.write(json.dumps({"step": self.step, "split": "val", **v}) + "\n")
+                    mf.flush()
+                if mf:
+                    plot_curves(read_jsonl(metrics_path), out / "curves.png")
+            if self.step % cfg.ckpt_every == 0 or last:
+                self.save()
+            if bar:
+                bar.update(1)
+            if kill_at and self.step == kill_at and self.rank == 0:
+                os.kill(os.getpid(), signal.SIGKILL)
+        if bar:
+            bar.close()
+        if mf:
+            mf.close()
+        return 0
+
+
+def load_vq(path, device="cpu"):
+    """A trained VQ-VAE from RUN/vq (or its ckpt.pt), frozen. -> (model, meta {config, mean, std, step, path})."""
+    from attt2m.config import TrainVQConfig
+    from attt2m.skeleton import get_skeleton
+    from attt2m.vqvae import VQVAE
+
+    p = Path(path)
+    p = p / CKPT if p.is_dir() else p
+    if not p.exists():
+        raise FileNotFoundError(f"VQ checkpoint {p} not found (train it with `attt2m train vq`)")
+    ck = torch.load(p, weights_only=False, map_location=device)
+    if ck.get("stage") != "vq":
+        raise ValueError(f"{p}: not a VQ checkpoint (stage {ck.get('stage')!r})")
+    cfg = from_dict(TrainVQConfig, ck["config"])
+    m = VQVAE(cfg.model, get_skeleton(cfg.model.skeleton)).to(device)
+    m.load_state_dict(ck["model"])
+    m.eval()
+    for q in m.parameters():
+        q.requires_grad_(False)
+    return m, {"config": ck["config"], "mean": np.asarray(ck["mean"], np.float32),
+               "std": np.asarray(ck["std"], np.float32), "step": ck["step"], "path": str(p.resolve())}
+
+
+def load_gpt(path, device="cpu"):
+    from attt2m.gla import GLATransformer
+
+    p = Path(path)
+    p = p / CKPT if p.is_dir() else p
+    if not p.exists():
+        raise FileNotFoundError(f"GPT checkpoint {p} not found (train it with `attt2m train gpt`)")
+    ck = torch.load(p, weights_only=False, map_location=device)
+    if ck.get("stage") != "gpt":
+        raise ValueError(f"{p}: not a GPT checkpoint (stage {ck.get('stage')!r})")
+    cfg = from_dict(TrainGPTConfig, ck["config"])
+    m = GLATransformer(cfg.model).to(device)
+    m.load_state_dict(ck["model"])
+    return m.eval(), {"config": ck["config"], "step": ck["step"], "path": str(p.resolve()), "vq": ck.get("vq")}
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(prog="attt2m train", description="train the VQ-VAE (vq) or the GLA generator (gpt)")
+    ap.add_argument("stage", choices=["vq", "gpt"])
+    ap.add_argument("--data", required=True, help="dataset folder in the HumanML3D layout")
+    ap.add_argument("--out", required=True, help="run folder (resumed when it holds ckpt.pt)")
+    ap.add_argument("--vq", help="gpt only: the VQ run folder or its ckpt.pt")
+    ap.add_argument("--preset", default="cpu", help="cpu (default, the shipped model) | paper | tiny")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a config field, e.g. --set steps=3000 --set d_model=128")
+    ap.add_argument("--no-bpst", action="store_true", help="vq: plain temporal conv encoder (w/o BPST, AS4)")
+    ap.add_argument("--no-local", action="store_true", help="gpt: drop Trans_local (w/o LA)")
+    ap.add_argument("--no-global", action="store_true", help="gpt: drop the sentence token from Trans_global (w/o GA)")
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch default)")
+    ap.add_argument("--device", default="auto", help="auto | cpu | cuda")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    if a.stage == "gpt" and not a.vq:
+        raise SystemExit("attt2m train gpt: --vq RUN/vq is required (the frozen VQ-VAE that tokenises motions)")
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if torch.cuda.is_available() and a.device != "cpu" else "gloo")
+    try:
+        ck_path = Path(a.out) / CKPT
+        cls = TrainVQConfig if a.stage == "vq" else TrainGPTConfig
+        if ck_path.exists():                               # resume: the run's own config (+ --set steps=...)
+            cfg = from_dict(cls, torch.load(ck_path, weights_only=False, map_location="cpu")["config"])
+        else:
+            cfg = preset(a.stage, a.preset)
+        apply_overrides(cfg, a.set)
+        if a.no_bpst:
+            cfg.model.bpst = False
+        if a.no_local:
+            cfg.model.local_attention = False
+        if a.no_global:
+            cfg.model.global_attention = False
+        return Trainer(a.stage, cfg, a).run()
+    finally:
+        if dist.is_initialized():
+            dist.destroy_process_group()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

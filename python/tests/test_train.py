@@ -1,0 +1,87 @@
+"""Training CLI of both stages on a tiny synthetic HumanML3D-layout folder: checkpoints, metrics,
+exact resume after kill -9 (crash injected with ATTT2M_KILL_AT_STEP, a real SIGKILL)."""
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from attt2m import train
+from train_helpers import write_dataset
+
+torch.set_num_threads(1)
+ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return write_dataset(tmp_path_factory.mktemp("ds"))
+
+
+@pytest.fixture(scope="module")
+def vq_run(data, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "vq"
+    assert train.main(["vq", "--data", str(data), "--out", str(out), "--preset", "tiny", "--threads", "1"]) == 0
+    return out
+
+
+def losses(run: Path, split="train"):
+    return [(m["step"], m["loss"]) for m in train.read_jsonl(run / "metrics.jsonl") if m["split"] == split]
+
+
+def cli(args, **env):
+    return subprocess.run([sys.executable, "-m", "attt2m.cli", "train", *args, "--threads", "1"],
+                          env={**ENV, **env}, capture_output=True, text=True, timeout=120)
+
+
+def test_vq_run_outputs(vq_run):
+    ck = torch.load(vq_run / "ckpt.pt", weights_only=False)
+    assert ck["step"] == 6 and ck["stage"] == "vq"
+    assert {"config", "model", "optimizer", "scheduler", "rng", "mean", "std"} <= set(ck)
+    tr = losses(vq_run)
+    assert [s for s, _ in tr] == [1, 2, 3, 4, 5, 6]
+    assert len(losses(vq_run, "val")) == 2                      # eval_every 3
+    assert (vq_run / "curves.png").stat().st_size > 1000
+    cfg = json.loads((vq_run / "config.json").read_text())
+    assert cfg["stage"] == "vq" and cfg["model"]["codebook_size"] == 32
+
+
+def test_gpt_run_tokenises_and_trains(data, vq_run, tmp_path):
+    out = tmp_path / "gpt"
+    assert train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(out), "--preset", "tiny",
+                       "--set", "d_model=16"]) == 0
+    ck = torch.load(out / "ckpt.pt", weights_only=False)
+    assert ck["step"] == 6 and ck["config"]["model"]["d_model"] == 16
+    items = torch.load(out / "codes_train.pt", weights_only=False)["items"]
+    assert len(items) >= 6 and all(len(ph) == 4 for ph, _ in items)           # four frame phases
+    assert all(int(c.max()) < 32 for ph, _ in items for c in ph)
+    assert (data / "cache" / "text_minilm.npz").exists()
+    assert all(l == l and l < 10 for _, l in losses(out))
+
+
+@pytest.mark.parametrize("stage", ["vq", "gpt"])
+def test_kill9_resume_repeats_the_uninterrupted_run(stage, data, vq_run, tmp_path):
+    extra = ["--vq", str(vq_run)] if stage == "gpt" else []
+    common = [stage, "--data", str(data), "--preset", "tiny", "--set", "steps=9", *extra]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert train.main([*common, "--out", str(a)]) == 0
+    r = cli([*common, "--out", str(b)], ATTT2M_KILL_AT_STEP="7")   # checkpoint at 6, killed after 7
+    assert r.returncode == -signal.SIGKILL, r.stderr[-2000:]
+    assert torch.load(b / "ckpt.pt", weights_only=False)["step"] == 6
+    assert [s for s, _ in losses(b)] == list(range(1, 8))
+    assert train.main([*common, "--out", str(b)]) == 0             # resumes in this process
+    assert losses(b) == losses(a)                                   # bit-identical floats, steps 1..9
+    sa = torch.load(a / "ckpt.pt", weights_only=False)["model"]
+    sb = torch.load(b / "ckpt.pt", weights_only=False)["model"]
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_bad_override_and_missing_vq(data, tmp_path):
+    with pytest.raises(ValueError, match="no_such_field"):
+        train.main(["vq", "--data", str(data), "--out", str(tmp_path / "x"), "--preset", "tiny", "--set", "no_such_field=1"])
+    with pytest.raises(FileNotFoundError, match="VQ checkpoint"):
+        train.main(["gpt", "--data", str(data), "--out", str(tmp_path / "y"), "--preset", "tiny", "--vq", str(tmp_path)])
