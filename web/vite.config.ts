@@ -12,7 +12,8 @@ const isolation = {
 
 export default defineConfig({
   root: fileURLToPath(new URL(".", import.meta.url)),
-  publicDir: fileURLToPath(new URL("../public", import.meta.url)),
+  // ATTT2M_PUBLIC_DIR serves another folder holding models/ (development against a scratch export)
+  publicDir: process.env.ATTT2M_PUBLIC_DIR ?? fileURLToPath(new URL("../public", import.meta.url)),
   base: "./",
   build: {
     outDir: "dist",

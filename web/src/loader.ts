@@ -31,10 +31,10 @@ async function openCache(): Promise<Cache | null> {
   }
 }
 
-async function download(url: string, f: FileEntry, onProgress: Progress): Promise<ArrayBuffer> {
+async function download(url: string, f: FileEntry, signal: AbortSignal, onProgress: Progress): Promise<ArrayBuffer> {
   let res: Response;
   try {
-    res = await fetch(url, { cache: "no-cache" });
+    res = await fetch(url, { cache: "no-cache", signal });
   } catch (e) {
     throw new LoadError(`could not download ${f.path}: ${(e as Error).message}`, "Check that the server is still running (npm run demo) and reload.");
   }
@@ -75,7 +75,7 @@ async function download(url: string, f: FileEntry, onProgress: Progress): Promis
 }
 
 /** One model file, verified against its sha256; `fromCache` says where it came from. */
-export async function loadFile(base: URL, f: FileEntry, onProgress: Progress): Promise<{ data: ArrayBuffer; fromCache: boolean }> {
+export async function loadFile(base: URL, f: FileEntry, signal: AbortSignal, onProgress: Progress): Promise<{ data: ArrayBuffer; fromCache: boolean }> {
   const cache = await openCache();
   const key = cacheKey(base, f);
   const hit = cache ? await cache.match(key) : undefined;
@@ -87,7 +87,7 @@ export async function loadFile(base: URL, f: FileEntry, onProgress: Progress): P
     }
     await cache?.delete(key); // corrupt cache entry: fetch it again
   }
-  const data = await download(new URL(f.path, base).href, f, onProgress);
+  const data = await download(new URL(f.path, base).href, f, signal, onProgress);
   const got = await sha256Hex(data);
   if (got !== f.sha256) {
     throw new LoadError(

@@ -49,7 +49,18 @@ const ui = {
   hmPromptPick: $("hm-prompt-pick"),
   hmPrompt: $<HTMLSelectElement>("hm-prompt"),
   heatmap: $("heatmap"),
+  stageMsg: $("stage-msg"),
 };
+
+function stageMessage(title: string | null, detail = "", kind: "info" | "error" = "info"): void {
+  ui.stageMsg.hidden = title === null;
+  ui.stageMsg.dataset.kind = kind;
+  const t = document.createElement("strong");
+  t.textContent = title ?? "";
+  const d = document.createElement("span");
+  d.textContent = detail;
+  ui.stageMsg.replaceChildren(t, d);
+}
 
 const EXAMPLES = [
   "a person walks forward and waves with the left hand",
@@ -89,8 +100,11 @@ let comparePlayers: Player[] = [];
 const heatmap = new Heatmap(ui.heatmap);
 
 // ---------- worker ----------
+let failed = false;
 function fatal(message: string, hint: string): void {
+  failed = true;
   window.__attt2m.error = message;
+  stageMessage(`Could not start: ${message}`, hint, "error");
   setStatus(`Could not start: ${message}`, "error", hint);
   ui.loadbar.hidden = true;
   for (const b of [ui.generate, ui.newSample]) b.disabled = true;
@@ -114,6 +128,7 @@ const send = (m: ToWorker): void => worker?.postMessage(m);
 const mb = (n: number): string => (n / 1048576).toFixed(1);
 
 function onWorker(m: FromWorker): void {
+  if (failed) return;
   switch (m.type) {
     case "progress":
       ui.loadbar.hidden = false;
@@ -152,6 +167,7 @@ function onReady(mf: Manifest, fromCache: boolean, ms: number): void {
   ui.modelInfo.textContent = `model ${mf.model_version} · ${mf.skeleton.name} ${mf.skeleton.n_joints} joints @ ${mf.skeleton.fps} fps`;
   ui.modelInfo.title = `trained on: ${mf.training_data}`;
   mainPlayer = new Player(ui.canvas, mf.skeleton);
+  stageMessage("Type a prompt and press Generate", "or pick one of the examples");
   fillSelect(ui.hmLayer, mf.generator.n_layer_local, "layer");
   fillSelect(ui.hmHead, mf.generator.n_head, "head");
   for (const b of [ui.generate, ui.newSample]) b.disabled = false;
@@ -356,6 +372,7 @@ function showMotions(): void {
     ui.hmPrompt.replaceChildren(...shown.map((m, k) => new Option(`${k + 1}: ${m.text.slice(0, 40)}`, String(k))));
   }
   mainPlayer?.setMotion(motions[0] ?? null);
+  if (motions.length) stageMessage(null);
   showHeatmap();
 }
 

@@ -89,7 +89,7 @@ export class Player {
     this.rootMarker.rotation.x = -Math.PI / 2;
     this.scene.add(this.rootMarker);
 
-    this.camera.position.set(2.6, 1.8, 3.6);
+    this.camera.position.set(2.0, 1.55, 2.9);
     this.controls = new OrbitControls(this.camera, canvas);
     this.controls.target.set(0, 0.9, 0);
     this.controls.enableDamping = true;

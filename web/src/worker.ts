@@ -54,16 +54,20 @@ async function init(modelsUrl: string): Promise<void> {
   const loaded: Record<string, number> = {};
   let allCached = true;
   const data = {} as Record<FileKey, ArrayBuffer>;
+  const abort = new AbortController(); // the first failure stops the other downloads
   await Promise.all(
     keys.map(async (k) => {
-      const r = await loadFile(base, manifest.files[k], (n) => {
+      const r = await loadFile(base, manifest.files[k], abort.signal, (n) => {
         loaded[k] = n;
         post({ type: "progress", loaded: Object.values(loaded).reduce((a, b) => a + b, 0), total });
       });
       data[k] = r.data;
       allCached &&= r.fromCache;
     }),
-  );
+  ).catch((e: unknown) => {
+    abort.abort();
+    throw e;
+  });
   const dec = new TextDecoder();
   let tokenizer: PromptTokenizer;
   try {

@@ -1,0 +1,138 @@
+import { test, expect } from "@playwright/test";
+import { generate, openReady, watch } from "./helpers";
+
+test("bad prompts give a clear message or a graceful motion, and run no script", async ({ page }) => {
+  const w = watch(page);
+  await openReady(page);
+  const status = page.getByTestId("status");
+  for (const empty of ["", "   \n\t "]) {
+    await page.getByTestId("prompt").fill(empty);
+    await page.getByTestId("generate").click();
+    await expect(status).toHaveAttribute("data-kind", "error");
+    await expect(status).toContainText("Type a prompt first");
+  }
+  const long = "a person walks forward and then turns around ".repeat(45).slice(0, 2000);
+  const r1 = await generate(page, long, 1);
+  expect(r1.tokens.length).toBeGreaterThan(0);
+  await expect(status).toContainText("cut to the first 62 word pieces");
+  await expect(page.getByTestId("heatmap").locator("[data-word]")).toHaveCount(62);
+
+  const r2 = await generate(page, "😀🕺💃", 2);
+  expect(r2.tokens.length).toBeGreaterThan(0);
+  await expect(status).toContainText("[UNK]");
+  await expect(page.getByTestId("heatmap").locator("[data-word]")).toHaveCount(1);
+
+  for (const xss of ["<img src=x onerror=alert(1)>", "<img src=x onerror=\"window.__pwned=1\"><script>window.__pwned=2</script>"]) {
+    const r = await generate(page, xss, 3);
+    expect(r.text).toBe(xss);
+    expect(await page.locator("img").count()).toBe(0);
+    expect(await page.locator("main script").count()).toBe(0);
+    expect(await page.evaluate(() => (window as unknown as { __pwned?: number }).__pwned)).toBeUndefined();
+  }
+  // the swap view with a hostile prompt: captions are text too
+  await page.getByTestId("prompt").fill("<b onmouseover=alert(1)>left</b>");
+  await page.evaluate(() => (window.__attt2m.last = null));
+  await page.getByTestId("swap").click();
+  await page.waitForFunction(() => window.__attt2m.last !== null);
+  expect(await page.locator("b").count()).toBe(0);
+  expect(w.errors).toEqual([]);
+});
+
+test("a bad seed is refused with a message", async ({ page }) => {
+  await openReady(page);
+  await page.getByTestId("prompt").fill("a person jumps");
+  await page.getByTestId("seed").fill("");
+  await page.getByTestId("generate").click();
+  await expect(page.getByTestId("status")).toContainText("not a whole number");
+});
+
+test("a missing model file shows the error state, naming the file and the fix", async ({ page }) => {
+  const w = watch(page);
+  await page.route("**/models/generator_step.onnx", (r) => r.fulfill({ status: 404, body: "not found" }));
+  await page.goto("/");
+  const status = page.getByTestId("status");
+  await expect(status).toHaveAttribute("data-kind", "error");
+  await expect(status).toContainText("generator_step.onnx");
+  await expect(status).toContainText("HTTP 404");
+  await expect(status).toContainText("re-run the ONNX export");
+  await expect(page.getByTestId("stage-msg")).toContainText("generator_step.onnx");
+  await expect(page.getByTestId("generate")).toBeDisabled();
+  await page.waitForTimeout(500); // later progress from the other files must not overwrite it
+  await expect(status).toHaveAttribute("data-kind", "error");
+  expect(w.errors).toEqual([]);
+});
+
+test("a corrupted model file fails its hash check", async ({ page }) => {
+  await page.route("**/models/vq_decoder.onnx", async (r) => {
+    const res = await r.fetch();
+    const body = Buffer.from(await res.body());
+    body[body.length - 1] ^= 0xff;
+    await r.fulfill({ status: 200, body, headers: { "content-type": "application/octet-stream" } });
+  });
+  await page.goto("/");
+  await expect(page.getByTestId("status")).toContainText("vq_decoder.onnx failed its hash check");
+});
+
+test("a missing manifest says that no model is exported", async ({ page }) => {
+  await page.route("**/models/manifest.json", (r) => r.fulfill({ status: 404, body: "" }));
+  await page.goto("/");
+  await expect(page.getByTestId("status")).toContainText("manifest.json could not be loaded (HTTP 404)");
+});
+
+test("a manifest with a bad field names the field", async ({ page }) => {
+  await page.route("**/models/manifest.json", async (r) => {
+    const m = await (await r.fetch()).json();
+    m.skeleton.parents = m.skeleton.parents.slice(1);
+    await r.fulfill({ status: 200, json: m });
+  });
+  await page.goto("/");
+  await expect(page.getByTestId("status")).toContainText('"skeleton.parents"');
+});
+
+test("no WebAssembly: the page says so", async ({ page }) => {
+  await page.addInitScript(() => {
+    // @ts-expect-error simulate a browser without WebAssembly
+    delete globalThis.WebAssembly;
+  });
+  await page.goto("/");
+  await expect(page.getByTestId("status")).toContainText("WebAssembly");
+  await expect(page.getByTestId("status")).toHaveAttribute("data-kind", "error");
+});
+
+test("second visit loads the model from the browser cache", async ({ page }) => {
+  await openReady(page);
+  expect(await page.evaluate(() => window.__attt2m.fromCache)).toBe(false);
+  const onnx: string[] = [];
+  page.on("request", (r) => r.url().endsWith(".onnx") && onnx.push(r.url()));
+  await page.reload();
+  await page.waitForFunction(() => window.__attt2m?.ready === true);
+  expect(await page.evaluate(() => window.__attt2m.fromCache)).toBe(true);
+  expect(onnx, "model files were downloaded again").toEqual([]);
+  await expect(page.getByTestId("status")).toContainText("from the browser cache");
+});
+
+test("Content-Security-Policy: no inline script, no eval; the app works under it", async ({ page }) => {
+  const w = watch(page);
+  await openReady(page);
+  const csp = await page.locator('meta[http-equiv="Content-Security-Policy"]').getAttribute("content");
+  expect(csp).toContain("script-src 'self' 'wasm-unsafe-eval'");
+  expect(csp).not.toContain("unsafe-inline");
+  expect(csp).not.toMatch(/'unsafe-eval'/);
+  const violations: string[] = [];
+  await page.exposeFunction("__violation", (d: string) => violations.push(d));
+  await page.evaluate(() => {
+    document.addEventListener("securitypolicyviolation", (e) => (window as unknown as { __violation: (d: string) => void }).__violation(e.violatedDirective));
+    const s = document.createElement("script");
+    s.textContent = "window.__inline = 1";
+    document.body.append(s);
+    // a string handed to setTimeout is compiled by the page itself: eval-like, so blocked
+    (setTimeout as unknown as (code: string, ms: number) => void)("window.__evaled = 1", 0);
+  });
+  await page.waitForTimeout(300);
+  const ran = await page.evaluate(() => [(window as unknown as { __inline?: number }).__inline, (window as unknown as { __evaled?: number }).__evaled]);
+  expect(ran).toEqual([undefined, undefined]);
+  expect(violations.length).toBeGreaterThanOrEqual(2);
+  expect(violations.every((d) => d.startsWith("script-src"))).toBe(true);
+  await generate(page, "a person jumps", 0); // WebAssembly inference runs under the policy
+  expect(w.errors).toEqual([]);
+});

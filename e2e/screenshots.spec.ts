@@ -1,0 +1,40 @@
+// Screenshots of each view for docs/web.md: SCREENSHOTS=1 npx playwright test --config e2e/playwright.config.ts screenshots
+import { test } from "@playwright/test";
+import { generate, openReady } from "./helpers";
+
+const out = (name: string): string => new URL(`../docs/img/${name}.png`, import.meta.url).pathname;
+test.skip(!process.env.SCREENSHOTS, "set SCREENSHOTS=1 to (re)write docs/img/*.png");
+
+test("generate view with heatmap (1280x800)", async ({ page }) => {
+  await openReady(page);
+  await generate(page, "a person walks forward and waves with the left hand", 7);
+  await page.waitForTimeout(1500);
+  await page.screenshot({ path: out("generate"), fullPage: true });
+  await page.getByTestId("heatmap").screenshot({ path: out("heatmap") });
+});
+
+test("word-swap compare view", async ({ page }) => {
+  await openReady(page);
+  await page.getByTestId("prompt").fill("a person walks forward and waves with the left hand");
+  await page.getByTestId("seed").fill("7");
+  await page.evaluate(() => (window.__attt2m.last = null));
+  await page.getByTestId("swap").first().click();
+  await page.waitForFunction(() => window.__attt2m.results.length === 2 && window.__attt2m.last !== null);
+  await page.waitForTimeout(1500);
+  await page.screenshot({ path: out("compare"), fullPage: true });
+});
+
+test("narrow window", async ({ page }) => {
+  await page.setViewportSize({ width: 420, height: 860 });
+  await openReady(page);
+  await generate(page, "a person jumps up and down", 2);
+  await page.waitForTimeout(1000);
+  await page.screenshot({ path: out("narrow"), fullPage: true });
+});
+
+test("loading and error states", async ({ page }) => {
+  await page.route("**/models/generator_step.onnx", (r) => r.fulfill({ status: 404, body: "not found" }));
+  await page.goto("/");
+  await page.waitForFunction(() => window.__attt2m.error !== null);
+  await page.screenshot({ path: out("error") });
+});

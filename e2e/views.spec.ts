@@ -1,0 +1,114 @@
+import { test, expect } from "@playwright/test";
+import { readFileSync } from "node:fs";
+import { generate, openReady, watch } from "./helpers";
+
+test("word swap: one click compares two prompts with the same seed, differing word highlighted", async ({ page }) => {
+  const w = watch(page);
+  await openReady(page);
+  await page.getByTestId("prompt").fill("a person waves with the left hand");
+  await page.getByTestId("seed").fill("5");
+  const chip = page.getByTestId("swap");
+  await expect(chip).toHaveText("left → right");
+  await page.evaluate(() => (window.__attt2m.last = null));
+  await chip.click();
+  await page.waitForFunction(() => window.__attt2m.last !== null && window.__attt2m.results.length === 2);
+  const [a, b] = await page.evaluate(() => window.__attt2m.results);
+  expect(a.text).toBe("a person waves with the left hand");
+  expect(b.text).toBe("a person waves with the right hand");
+  expect(a.seed).toBe(5);
+  expect(b.seed).toBe(5);
+  expect(JSON.stringify(a.joints) === JSON.stringify(b.joints), "the two prompts gave the same motion").toBe(false);
+  const compare = page.getByTestId("compare");
+  await expect(compare).toBeVisible();
+  await expect(compare.locator("canvas")).toHaveCount(2);
+  await expect(page.getByTestId("compare-caption-1").locator("mark")).toHaveText(["right"]);
+  await expect(page.getByTestId("compare-caption-0").locator("mark")).toHaveText(["left"]);
+  // synchronised playback: one clock drives both players
+  await page.getByTestId("play").click();
+  await page.getByTestId("scrub").fill("8");
+  await expect(page.getByTestId("time")).toContainText("0.40");
+  // the URL holds both prompts and the view
+  const url = new URL(page.url());
+  expect(url.searchParams.getAll("p")).toEqual([a.text, b.text]);
+  expect(url.searchParams.get("view")).toBe("compare");
+  expect(w.errors).toEqual([]);
+});
+
+test("compare view holds up to four prompts", async ({ page }) => {
+  const w = watch(page);
+  await openReady(page);
+  await page.getByTestId("prompt").fill("a person walks forward slowly");
+  await page.getByTestId("tab-compare").click();
+  await page.getByTestId("add-variant").click();
+  await page.getByTestId("add-variant").click();
+  await expect(page.getByTestId("add-variant")).toBeDisabled();
+  await page.getByTestId("variant-3").fill("a person jumps");
+  await page.evaluate(() => (window.__attt2m.last = null));
+  await page.getByTestId("generate").click();
+  await page.waitForFunction(() => window.__attt2m.last !== null, null, { timeout: 150_000 });
+  const rs = await page.evaluate(() => window.__attt2m.results.map((r) => r.text));
+  expect(rs).toEqual(["a person walks forward slowly", "a person runs forward slowly", "a person walks backward slowly", "a person jumps"]);
+  await expect(page.getByTestId("compare").locator("canvas")).toHaveCount(4);
+  expect(w.errors).toEqual([]);
+});
+
+test("heatmap: one row per typed word; hover moves the time marker; playhead column highlighted", async ({ page }) => {
+  const w = watch(page);
+  await openReady(page);
+  const prompt = "A person walks forward, then turns LEFT counterclockwise.";
+  const last = await generate(page, prompt, 9);
+  const rows = page.getByTestId("heatmap").locator("[data-word]");
+  const words = await rows.evaluateAll((els) => els.map((e) => (e as HTMLElement).dataset.word));
+  expect(words).toEqual(["A", "person", "walks", "forward", ",", "then", "turns", "LEFT", "counterclockwise", "."]);
+  await expect(rows.first().locator(".hm-cell")).toHaveCount(last.tokens.length);
+  // layers and heads: every option re-renders the same rows
+  const layers = await page.getByTestId("hm-layer").locator("option").count();
+  const heads = await page.getByTestId("hm-head").locator("option").count();
+  expect(layers).toBeGreaterThan(1);
+  expect(heads).toBeGreaterThan(1);
+  await page.getByTestId("hm-layer").selectOption({ index: 1 });
+  await page.getByTestId("hm-head").selectOption({ index: heads - 1 });
+  await expect(rows).toHaveCount(words.length);
+  await page.getByTestId("play").click(); // pause
+  const k = Math.min(3, last.tokens.length - 1);
+  await rows.nth(2).locator(".hm-cell").nth(k).hover();
+  await expect(page.getByTestId("scrub")).toHaveValue(String(4 * k));
+  await expect(rows.nth(0).locator(".hm-cell").nth(k)).toHaveClass(/now/);
+  expect(w.errors).toEqual([]);
+});
+
+test("share link reproduces the motion; BVH and JSON downloads", async ({ page, context }) => {
+  const w = watch(page);
+  await openReady(page);
+  await page.getByTestId("length").selectOption("4");
+  const last = await generate(page, "a man kicks with the right leg", 77);
+  expect(last.tokens.length).toBe(20); // 4 s at 20 fps = 80 frames = 20 codes
+  const url = page.url();
+  expect(new URL(url).searchParams.get("seed")).toBe("77");
+
+  const other = await context.newPage();
+  const w2 = watch(other);
+  await other.goto(url);
+  await other.waitForFunction(() => window.__attt2m.last !== null, null, { timeout: 120_000 });
+  const again = await other.evaluate(() => window.__attt2m.last!);
+  expect(again.text).toBe(last.text);
+  expect(again.tokens).toEqual(last.tokens);
+  expect(await other.getByTestId("prompt").inputValue()).toBe(last.text);
+  expect(await other.getByTestId("length").inputValue()).toBe("4");
+
+  const [dj] = await Promise.all([page.waitForEvent("download"), page.getByTestId("download-json").click()]);
+  expect(dj.suggestedFilename()).toBe("a-man-kicks-with-the-right-leg-seed77.json");
+  const json = JSON.parse(readFileSync((await dj.path())!, "utf8"));
+  expect(Object.keys(json).sort()).toEqual(["fps", "joints", "seed", "text", "tokens"]);
+  expect(json.tokens).toEqual(last.tokens);
+  expect(json.joints.length).toBe(80);
+  expect(json.fps).toBe(20);
+
+  const [db] = await Promise.all([page.waitForEvent("download"), page.getByTestId("download-bvh").click()]);
+  const bvh = readFileSync((await db.path())!, "utf8");
+  expect(bvh.startsWith("HIERARCHY\nROOT pelvis")).toBe(true);
+  expect(bvh).toContain("Frames: 80");
+  expect(bvh).toContain("Frame Time: 0.050000");
+  expect(w.errors).toEqual([]);
+  expect(w2.errors).toEqual([]);
+});
