@@ -63,8 +63,10 @@ def _standing_action(rng, cat: str | None = None) -> dict:
         a["side"] = "both"
     if act == "turn":
         a["angle"] = str(rng.choice(["left", "right", "around"]))
-    if act in ("bend_over", "sit_down", "turn", "stand_on_one_leg", "cross", "stretch"):
-        a["speed"] = str(rng.choice(["slow", "normal"], p=[0.3, 0.7])) if act != "turn" else a["speed"]
+    if act in ("bend_over", "sit_down", "cross", "stretch"):
+        a["speed"] = str(rng.choice(["slow", "normal"], p=[0.3, 0.7]))
+    if act in ("turn", "stand_on_one_leg", "jump_in_place", "jump_forward"):
+        a["speed"] = None          # no speed word: their pace is not varied
     return a
 
 
@@ -86,7 +88,7 @@ def _locomotion_action(rng, straight_only: bool = False) -> dict:
 
 
 def action_duration(a: dict, rng) -> float:
-    k = SPEED_SCALE[a.get("speed", "normal")]
+    k = SPEED_SCALE[a.get("speed") or "normal"]
     act, reps = a["action"], a.get("reps") or 1
     if a["category"] in ("arm", "arms"):
         if act in ("punch", "clap"):
@@ -110,13 +112,13 @@ def _apply(tl: Timeline, a: dict, t0: float, t1: float, rng) -> None:
         for s in (["left", "right"] if a["side"] == "both" else [a["side"]]):
             tl.arm(t0, t1, s, act, a["speed"], a.get("reps") or 1)
     elif cat == "leg":
-        tl.leg(t0, t1, a["side"], act, a["speed"], a.get("reps") or 1)
+        tl.leg(t0, t1, a["side"], act, a.get("reps") or 1)
     elif act == "squat":
         tl.squat(t0, t1, a["reps"])
     elif act == "bow":
         tl.bow(t0, t1, a["reps"])
     elif act == "bend_over":
-        tl.bend_over(t0, t1)
+        tl.bend_over(t0, t1, a["speed"])
     elif act == "sit_down":
         tl.sit_down(t0, t1)
     elif act == "turn":
@@ -125,7 +127,7 @@ def _apply(tl: Timeline, a: dict, t0: float, t1: float, rng) -> None:
     elif act.startswith("jump"):
         t = t0
         for _ in range(a["reps"]):
-            t = tl.jump(t, float(rng.uniform(0.5, 0.75)) if act == "jump_forward" else 0.0, a["speed"]) + 0.05
+            t = tl.jump(t, float(rng.uniform(0.5, 0.75)) if act == "jump_forward" else 0.0) + 0.05
     elif cat == "locomotion":
         rate = 0.0
         if a["path"] == "circle":
@@ -173,7 +175,7 @@ def sample_spec(seed: int, i: int) -> dict:
         if side == "both" and act in ("punch", "point"):
             side = str(rng.choice(["left", "right"]))
         arm = {"category": "arm" if side != "both" else "arms", "action": act, "side": side,
-               "speed": "normal", "reps": None}
+               "speed": None, "reps": None}
         d = max(_loco_duration(loco, rng), 4.0)
         loco["start"], loco["end"] = 0.1, 0.1 + d
         arm["start"], arm["end"] = 0.1 + 0.2 * d, 0.1 + 0.85 * d

@@ -29,6 +29,7 @@ VERBS = {
     "run": ("runs", "running"), "sprint": ("sprints", "sprinting"), "spin": ("spins", "spinning"),
     "crawl": ("crawls", "crawling"), "roll": ("rolls", "rolling"), "get": ("gets", "getting"),
     "dance": ("dances", "dancing"), "flip": ("flips", "flipping"), "go": ("goes", "going"),
+    "face": ("faces", "facing"),
 }
 # non-verb words: word -> (lemma, POS)
 LEXICON = {
@@ -61,6 +62,7 @@ LEXICON = {
     "with": ("with", "ADP"), "to": ("to", "ADP"), "at": ("at", "ADP"), "across": ("across", "ADP"),
     "on": ("on", "ADP"), "of": ("of", "ADP"), "from": ("from", "ADP"), "while": ("while", "SCONJ"),
     "and": ("and", "CCONJ"), "together": ("together", "ADV"), "again": ("again", "ADV"),
+    "off": ("off", "ADP"),
 }
 
 SIDED = "{poss} {side}"
@@ -154,7 +156,7 @@ def _render(template: str, form: int, poss: str, obj: str, side: str | None) -> 
 
 
 def _modifiers(a: dict, rng: np.random.Generator) -> tuple[str, str]:
-    speed = rng.choice(SPEED_WORDS[a.get("speed", "normal")])
+    speed = rng.choice(SPEED_WORDS[a.get("speed") or "normal"])
     reps = rng.choice(REP_WORDS[a["reps"]]) if a.get("reps") and a.get("show_reps", True) else ""
     return str(speed), str(reps)
 

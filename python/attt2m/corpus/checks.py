@@ -21,10 +21,10 @@ SPEED_RATIO = (0.79, 1.29)   # effector speed / reference: below = slow, above =
 # 95th percentile of the effector speed (m/s, body frame) of each action at normal pace,
 # measured on the built corpus (docs/corpus.md); slow and quick versions sit at ~0.6x / ~1.7x
 SPEED_REF = {
-    "wave": 2.0, "raise_forward": 1.6, "raise_sideways": 1.6, "raise_overhead": 1.6, "punch": 3.0,
-    "reach": 1.6, "point": 1.6, "clap": 1.6, "cross": 1.2, "stretch": 1.6, "kick_forward": 2.5,
-    "kick_sideways": 2.2, "knee_raise": 1.8, "stand_on_one_leg": 1.0, "squat": 0.8,
-    "jump_in_place": 2.0, "jump_forward": 2.0, "bow": 1.0, "bend_over": 1.0,
+    "wave": 5.2, "raise_forward": 3.3, "raise_sideways": 3.7, "raise_overhead": 6.7, "punch": 3.0,
+    "reach": 3.6, "point": 3.6, "clap": 3.2, "cross": 2.7, "stretch": 6.2, "kick_forward": 3.6,
+    "kick_sideways": 3.4, "knee_raise": 1.2, "squat": 0.6, "bow": 0.5, "bend_over": 1.6,
+    "sit_down": 0.45,
 }
 # locomotion speed (m/s of the pelvis over the ground) at slow / normal / quick pace
 LOCO_SPEED = {"walk": (0.7, 1.15, 1.6), "jog": (1.7, 2.1, 2.5), "run": (2.7, 3.2, 3.8)}
@@ -63,82 +63,79 @@ class Motion:
         return np.stack([np.minimum(y[:, L_ANKLE], y[:, L_FOOT]), np.minimum(y[:, R_ANKLE], y[:, R_FOOT])], -1)
 
 
-def count_bumps(signal: np.ndarray, rel: float = 0.55) -> int:
-    """Number of separate excursions of `signal` above min + rel * (max - min)."""
+def count_bumps(signal: np.ndarray, hi: float = 0.7, lo: float = 0.4) -> int:
+    """Number of excursions of `signal` above min + hi * range, each ended by a fall below
+    min + lo * range (hysteresis, so a plateau or jitter is not counted twice)."""
     if np.ptp(signal) < 1e-6:
         return 0
-    thr = signal.min() + rel * np.ptp(signal)
-    above = signal > thr
-    return int(np.sum(above[1:] & ~above[:-1]) + above[0])
+    a, b = signal.min() + hi * np.ptp(signal), signal.min() + lo * np.ptp(signal)
+    n, armed = 0, True
+    for x in signal:
+        if armed and x > a:
+            n, armed = n + 1, False
+        elif not armed and x < b:
+            armed = True
+    return n
 
 
 def _speed_class(ratio: float) -> str:
     return "slow" if ratio < SPEED_RATIO[0] else "fast" if ratio > SPEED_RATIO[1] else "normal"
 
 
+def _arm_does(act: str, L: np.ndarray, s: str) -> bool:
+    """Does arm `s` do `act` in the heading-frame joints L (n,22,3) of a window?"""
+    S, sg = SIDE[s], SIDE[s]["sign"]
+    wr, sh, el = L[:, S["wrist"]], L[:, S["shoulder"]], L[:, S["elbow"]]
+    d = wr - sh                                  # shoulder -> wrist
+    r = np.linalg.norm(d, axis=-1)
+    if act == "wave":
+        up = wr[:, 1] > sh[:, 1] - 0.05
+        osc = (wr - el)[up, 0]
+        crossings = np.sum(np.diff(np.sign(osc - osc.mean())) != 0) if up.sum() > 4 else 0
+        return up.mean() > 0.35 and crossings >= 3
+    if act == "raise_forward":
+        return np.mean((d[:, 2] > 0.4) & (np.abs(d[:, 1]) < 0.2) & (np.abs(d[:, 0]) < 0.25) & (r > 0.45)) > 0.3
+    if act == "raise_sideways":
+        return np.mean((sg * d[:, 0] > 0.4) & (np.abs(d[:, 1]) < 0.2) & (d[:, 2] < 0.25)) > 0.3
+    if act == "raise_overhead":
+        return np.mean(wr[:, 1] > L[:, HEAD, 1] + 0.05) > 0.3
+    if act == "punch":
+        return bool(np.any((d[:, 2] > 0.42) & (np.abs(d[:, 1]) < 0.2) & (r > 0.45)))
+    if act == "reach":
+        return wr[:, 2].max() > 0.58 and L[:, NECK, 2].max() > 0.1
+    if act == "point":
+        az = np.degrees(np.arctan2(sg * d[:, 0], d[:, 2]))
+        return np.mean((r > 0.42) & (az > 15) & (az < 60) & (np.abs(d[:, 1]) < 0.25)) > 0.3
+    if act == "clap":
+        gap = np.linalg.norm(L[:, L_WRIST] - L[:, R_WRIST], axis=-1)
+        return gap.min() < 0.15 and np.min(L[gap < 0.15, L_WRIST, 2]) > 0.15
+    if act == "cross":
+        return np.mean((sg * wr[:, 0] < -0.02) & (wr[:, 2] > 0.05)) > 0.3
+    if act == "stretch":
+        gap = np.linalg.norm(L[:, L_WRIST] - L[:, R_WRIST], axis=-1)
+        return np.mean((wr[:, 1] > sh[:, 1] + 0.2) & (gap > 0.7)) > 0.3
+    raise ValueError(f"labels: unknown arm action {act!r}")
+
+
 def _arm(m: Motion, a: dict, w: slice) -> dict:
-    L = m.local[w]
-    out = {}
+    """side: the named arm(s) do the action and, for one arm, the other does not."""
+    L, act = m.local[w], a["action"]
+    if a["side"] not in ("left", "right", "both"):
+        raise ValueError(f"labels: arm action {act!r} needs side left/right/both, got {a['side']!r}")
     sides = ["left", "right"] if a["side"] == "both" else [a["side"]]
-    other = {"left": "right", "right": "left"}
-
-    def lift(s):   # wrist height above the pelvis, 90th percentile in the window
-        return np.percentile(L[:, SIDE[s]["wrist"], 1], 90)
-
-    if a["side"] == "both":
-        out["side"] = bool(min(lift("left"), lift("right")) > -0.02 and abs(lift("left") - lift("right")) < 0.25)
-    else:
-        s = a["side"]
-        out["side"] = bool(lift(s) > lift(other[s]) + 0.12)
-    act = a["action"]
-    ok = []
-    for s in sides:
-        S, sg = SIDE[s], SIDE[s]["sign"]
-        wr, sh, el = L[:, S["wrist"]], L[:, S["shoulder"]], L[:, S["elbow"]]
-        d = wr - sh                                  # shoulder -> wrist in the heading frame
-        hi = d[:, 1] > -0.25                         # frames with the arm up
-        if act == "wave":
-            up = wr[:, 1] > sh[:, 1] - 0.05
-            osc = (wr - el)[up, 0]
-            crossings = np.sum(np.diff(np.sign(osc - osc.mean())) != 0) if up.sum() > 4 else 0
-            ok.append(up.mean() > 0.35 and crossings >= 3)
-        elif act == "raise_forward":
-            f = (d[:, 2] > 0.4) & (np.abs(d[:, 1]) < 0.2) & (np.abs(d[:, 0]) < 0.25)
-            ok.append(f.mean() > 0.3)
-        elif act == "raise_sideways":
-            f = (sg * d[:, 0] > 0.4) & (np.abs(d[:, 1]) < 0.2) & (d[:, 2] < 0.25)
-            ok.append(f.mean() > 0.3)
-        elif act == "raise_overhead":
-            ok.append(np.mean(wr[:, 1] > L[:, HEAD, 1] + 0.05) > 0.3)
-        elif act == "punch":
-            ext = d[:, 2]
-            ok.append(np.max(ext) > 0.42 and np.max(np.abs(d[:, 1])[ext > 0.42]) < 0.3 if np.any(ext > 0.42) else False)
-        elif act == "reach":
-            ok.append(np.max(wr[:, 2]) > 0.62 and np.max(L[:, NECK, 2]) > 0.1)
-        elif act == "point":
-            r = np.linalg.norm(d, axis=-1)
-            az = np.degrees(np.arctan2(sg * d[:, 0], d[:, 2]))
-            f = (r > 0.42) & (az > 15) & (az < 60) & (np.abs(d[:, 1]) < 0.25)
-            ok.append(f.mean() > 0.3)
-        elif act == "clap":
-            gap = np.linalg.norm(L[:, L_WRIST] - L[:, R_WRIST], axis=-1)
-            ok.append(gap.min() < 0.15 and np.min(L[gap < 0.15, L_WRIST, 2]) > 0.15)
-        elif act == "cross":
-            f = (sg * wr[:, 0] < -0.02) & (wr[:, 2] > 0.05)
-            ok.append(f.mean() > 0.3)
-        elif act == "stretch":
-            gap = np.linalg.norm(L[:, L_WRIST] - L[:, R_WRIST], axis=-1)
-            f = (wr[:, 1] > sh[:, 1] + 0.2) & (gap > 0.7)
-            ok.append(f.mean() > 0.3)
-        else:
-            raise ValueError(f"labels: unknown arm action {act!r}")
-    out["action"] = bool(all(ok))
+    does = {s: bool(_arm_does(act, L, s)) for s in ("left", "right")}
+    out = {"action": all(does[s] for s in sides)}
+    if a["side"] != "both" and act not in ("clap", "cross", "stretch"):
+        other = "right" if a["side"] == "left" else "left"
+        out["side"] = does[a["side"]] and not does[other]
     eff = [SIDE[s]["wrist"] for s in sides]
     v = max(np.percentile(m.speed(e, w), 95) for e in eff)
-    out["speed"] = _speed_class(v / SPEED_REF[act]) == a.get("speed", "normal")
+    if a.get("speed"):
+        out["speed"] = _speed_class(v / SPEED_REF[act]) == a["speed"]
     if a.get("reps"):
-        if act == "punch":
-            sig = np.max([L[:, SIDE[s]["wrist"], 2] - L[:, SIDE[s]["shoulder"], 2] for s in sides], 0)
+        if act == "punch":   # forward reach of the straight arm (a bent guard counts as 0)
+            sig = np.max([np.where(np.linalg.norm(L[:, SIDE[s]["wrist"]] - L[:, SIDE[s]["shoulder"]], axis=-1) > 0.42,
+                                   L[:, SIDE[s]["wrist"], 2] - L[:, SIDE[s]["shoulder"], 2], 0.0) for s in sides], 0)
         else:
             sig = -np.linalg.norm(L[:, L_WRIST] - L[:, R_WRIST], axis=-1)
         out["reps"] = count_bumps(sig) == a["reps"]
@@ -170,8 +167,9 @@ def _leg(m: Motion, a: dict, w: slice) -> dict:
     else:
         raise ValueError(f"labels: unknown leg action {act!r}")
     out["action"] = bool(ok)
-    v = np.percentile(m.speed(S["ankle"], w), 95)
-    out["speed"] = _speed_class(v / SPEED_REF[act]) == a.get("speed", "normal")
+    if a.get("speed"):
+        v = np.percentile(m.speed(S["ankle"], w), 95)
+        out["speed"] = _speed_class(v / SPEED_REF[act]) == a["speed"]
     if a.get("reps") and sig is not None:
         out["reps"] = count_bumps(sig) == a["reps"]
     return out
@@ -215,11 +213,10 @@ def _body(m: Motion, a: dict, w: slice) -> dict:
     else:
         raise ValueError(f"labels: unknown body action {act!r}")
     out["action"] = bool(ok)
-    if act in SPEED_REF:
-        eff = {"squat": PELVIS, "bow": HEAD, "bend_over": HEAD}.get(act)
-        v = np.percentile(np.linalg.norm(np.diff(J[:, PELVIS], axis=0), axis=-1) * FPS, 95) if eff is None \
-            else np.percentile(np.linalg.norm(np.diff(J[:, eff], axis=0), axis=-1) * FPS, 95)
-        out["speed"] = _speed_class(v / SPEED_REF[act]) == a.get("speed", "normal")
+    if a.get("speed"):
+        eff = {"bow": HEAD, "bend_over": HEAD}.get(act, PELVIS)
+        v = np.percentile(np.linalg.norm(np.diff(J[:, eff], axis=0), axis=-1) * FPS, 95)
+        out["speed"] = _speed_class(v / SPEED_REF[act]) == a["speed"]
     if a.get("reps") and sig is not None:
         out["reps"] = count_bumps(sig) == a["reps"]
     return out
@@ -238,7 +235,7 @@ def _locomotion(m: Motion, a: dict, w: slice) -> dict:
     v_loc = np.einsum("tij,tj->ti", R, vel)
     mid = slice(n // 5, n - n // 5) if n > 10 else slice(0, n - 1)
     vx, vz = v_loc[mid, 0].mean(), v_loc[mid, 2].mean()
-    spd = np.hypot(v_loc[mid, 0], v_loc[mid, 2]).mean()
+    spd = np.percentile(np.hypot(v_loc[:, 0], v_loc[:, 2]), 75)
     d = a["direction"]
     out["direction"] = bool({"forward": vz > 2 * abs(vx) and vz > 0.3, "backward": -vz > 2 * abs(vx) and -vz > 0.2,
                              "left": vx > 2 * abs(vz) and vx > 0.2, "right": -vx > 2 * abs(vz) and -vx > 0.2}[d])

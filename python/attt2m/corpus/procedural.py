@@ -29,9 +29,9 @@ GAITS = {
     "walk": dict(speed={"slow": 0.7, "normal": 1.15, "fast": 1.6}, period={"slow": 1.35, "normal": 1.1, "fast": 0.95},
                  duty=0.62, lift=0.08, bob=0.022, swing=0.35, elbow=0.35, lean=0.03),
     "jog": dict(speed={"slow": 1.7, "normal": 2.1, "fast": 2.5}, period={"slow": 0.82, "normal": 0.76, "fast": 0.7},
-                duty=0.42, lift=0.14, bob=0.04, swing=0.5, elbow=1.35, lean=0.1),
+                duty=0.35, lift=0.14, bob=0.04, swing=0.5, elbow=1.35, lean=0.1),
     "run": dict(speed={"slow": 2.7, "normal": 3.2, "fast": 3.8}, period={"slow": 0.74, "normal": 0.68, "fast": 0.62},
-                duty=0.36, lift=0.2, bob=0.05, swing=0.7, elbow=1.5, lean=0.18),
+                duty=0.3, lift=0.2, bob=0.05, swing=0.7, elbow=1.5, lean=0.18),
 }
 BACKWARD_SPEED = 0.6    # backward and sideways locomotion goes at this fraction of the speed
 SIDEWAYS_SPEED = 0.5
@@ -49,16 +49,23 @@ def _pose(s: float, name: str):
         "punch": ((-0.12 * s, 0.08, 1.0), (-0.12 * s, 0.08, 1.0)),
         "reach": ((0.08 * s, 0.3, 1.0), (0.05 * s, 0.3, 1.0)),
         "point": ((0.6 * s, 0.12, 0.8), (0.65 * s, 0.18, 0.75)),
-        "clap_open": ((0.4 * s, -0.35, 0.85), (0.35 * s, 0.3, 0.9)),
-        "clap_closed": ((0.35 * s, -0.35, 0.85), (-0.6 * s, 0.25, 0.75)),
-        "cross": ((0.25 * s, -0.8, 0.4), (-0.95 * s, 0.1 + 0.06 * s, 0.25)),
+        "clap_open": ((0.1 * s, -0.3, 0.95), (0.45 * s, 0.3, 0.85)),
+        "clap_closed": ((0.1 * s, -0.3, 0.95), (-0.75 * s, 0.3, 0.6)),
+        "cross": ((-0.15 * s, -0.7, 0.7), (-1.0 * s, 0.12 + 0.08 * s, 0.05 + 0.05 * s)),
         "stretch": ((0.55 * s, 0.85, 0.0), (0.55 * s, 0.85, -0.05)),
     }[name]
     return unit(np.array(P[0], float)), unit(np.array(P[1], float))
 
 
-def nlerp(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
-    return unit(a * (1 - w)[:, None] + b * w[:, None])
+def slerp(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Unit vectors a, b (T,3), weight w (T,): rotate a towards b by the fraction w of the angle."""
+    a, b = unit(a), unit(b)
+    ang = np.arccos(np.clip(np.sum(a * b, -1), -1.0, 1.0))[:, None]
+    s = np.sin(ang)
+    small = s[:, 0] < 1e-4
+    wa = np.where(small[:, None], (1 - w)[:, None], np.sin((1 - w)[:, None] * ang) / np.maximum(s, 1e-9))
+    wb = np.where(small[:, None], w[:, None], np.sin(w[:, None] * ang) / np.maximum(s, 1e-9))
+    return unit(wa * a + wb * b)
 
 
 def chest_frame(joints: np.ndarray) -> np.ndarray:
@@ -79,7 +86,7 @@ def layer_arm(joints: np.ndarray, side: str, upper: np.ndarray, fore: np.ndarray
     up_w, fo_w = apply(C, upper), apply(C, fore)
     base_u = unit(joints[:, S["elbow"]] - joints[:, S["shoulder"]])
     base_f = unit(joints[:, S["wrist"]] - joints[:, S["elbow"]])
-    u, f = nlerp(base_u, up_w, w), nlerp(base_f, fo_w, w)
+    u, f = slerp(base_u, up_w, w), slerp(base_f, fo_w, w)
     out[:, S["elbow"]] = out[:, S["shoulder"]] + BONE[S["elbow"]] * u
     out[:, S["wrist"]] = out[:, S["elbow"]] + BONE[S["wrist"]] * f
     return out
@@ -91,6 +98,7 @@ class Step:
     t_land: float
     t_ref: float          # the landing spot is under the hip at this time
     lift: float           # apex height of the swing (m)
+    shape: float = 1.0    # exponent of the swing arc: 1 = parabola, < 1 = quick lift-off (running)
 
 
 @dataclass
@@ -147,7 +155,7 @@ class Timeline:
         self.pitch += w * g["lean"] * (1 if direction == "forward" else -0.3 if direction == "backward" else 0)
         self.swing += w * g["swing"] * (1.0 if direction in ("forward", "backward") else 0.3)
         self.elbow += w * (g["elbow"] - 0.25)
-        self._stepping(t0, t1, period, g["duty"], g["lift"])
+        self._stepping(t0, t1, period, g["duty"], g["lift"], 1.0 if gait == "walk" else 0.5)
         self.bob.append((t0, t1, gait, period))
 
     def turn(self, t0: float, t1: float, angle: float) -> None:
@@ -159,7 +167,8 @@ class Timeline:
         period = max(0.7, 2 * (t1 - t0) / (n_steps + 1))
         self._stepping(t0, t1, period, 0.6, 0.06)
 
-    def _stepping(self, t0: float, t1: float, period: float, duty: float, lift: float) -> None:
+    def _stepping(self, t0: float, t1: float, period: float, duty: float, lift: float,
+                  shape: float = 1.0) -> None:
         first = self.rng.choice(["left", "right"])
         other = "right" if first == "left" else "left"
         swing = (1 - duty) * period
@@ -170,13 +179,12 @@ class Timeline:
                 if lift_t > t1 - 0.05:
                     break
                 land_t = lift_t + swing
-                self.steps[side].append(Step(lift_t, land_t, min(land_t + duty * period / 2, t1), lift))
+                self.steps[side].append(Step(lift_t, land_t, min(land_t + duty * period / 2, t1), lift, shape))
                 k += 1
 
-    def jump(self, t0: float, forward: float, speed: str) -> float:
+    def jump(self, t0: float, forward: float) -> float:
         """One jump starting at t0 (crouch, flight, landing), `forward` metres; returns its end."""
-        k = SPEED_SCALE[speed] ** 0.5
-        crouch, flight, land = 0.35 * k, 0.42, 0.35 * k
+        crouch, flight, land = 0.35, 0.42, 0.35
         apex = 9.81 * flight ** 2 / 8
         ta, tb = t0 + crouch, t0 + crouch + flight
         t = self.t
@@ -187,7 +195,6 @@ class Timeline:
         self.pitch += 0.25 * envelope(t, t0, ta + 0.05, crouch * 0.9) + 0.2 * envelope(t, tb - 0.05, tb + land, land * 0.5)
         for s in ("left", "right"):
             self.steps[s].append(Step(ta, tb, tb, apex))
-        up_l, fo_l = _pose(1.0, "raise_forward")
         for s, sg in (("left", 1.0), ("right", -1.0)):
             U, F = _pose(sg, "raise_forward")
             self.arms.append((s, np.tile(U, (self.n, 1)), np.tile(F, (self.n, 1)),
@@ -195,17 +202,19 @@ class Timeline:
         return tb + land
 
     # ---------------------------------------------------------------- arms
-    def arm(self, t0: float, t1: float, side: str, action: str, speed: str, reps: int) -> None:
-        """One arm action for one arm between t0 and t1."""
+    def arm(self, t0: float, t1: float, side: str, action: str, speed: str | None, reps: int) -> None:
+        """One arm action for one arm between t0 and t1 (speed None = normal pace)."""
+        speed = speed or "normal"
         s = SIDE[side]["sign"]
         t = self.t
-        w = envelope(t, t0, t1, min(0.45, 0.3 * SPEED_SCALE[speed]))
+        ramp = 0.3 * SPEED_SCALE[speed]
+        w = envelope(t, t0, t1, ramp)
         if action in ("raise_forward", "raise_sideways", "raise_overhead", "reach", "point", "stretch", "cross"):
             U, F = _pose(s, action)
             U, F = np.tile(U, (self.n, 1)), np.tile(F, (self.n, 1))
             if action == "reach":
-                self.pitch += 0.4 * w
-                self.dz -= 0.05 * w
+                self.pitch += 0.5 * w
+                self.dz -= 0.06 * w
             if action == "stretch":
                 self.pitch -= 0.12 * w
         elif action == "wave":
@@ -216,9 +225,9 @@ class Timeline:
         elif action in ("punch", "clap"):
             a_key, b_key = ("guard", "punch") if action == "punch" else ("clap_open", "clap_closed")
             A, B = _pose(s, a_key), _pose(s, b_key)
-            p = self._pulses(t0 + 0.3, t1 - 0.3, reps, sharp=(action == "punch"))
-            U, F = nlerp(np.tile(A[0], (self.n, 1)), np.tile(B[0], (self.n, 1)), p), \
-                nlerp(np.tile(A[1], (self.n, 1)), np.tile(B[1], (self.n, 1)), p)
+            p = self._pulses(t0 + ramp, t1 - ramp, reps, sharp=(action == "punch"))
+            U, F = slerp(np.tile(A[0], (self.n, 1)), np.tile(B[0], (self.n, 1)), p), \
+                slerp(np.tile(A[1], (self.n, 1)), np.tile(B[1], (self.n, 1)), p)
             if action == "punch":
                 self.twist += -s * 0.25 * p   # the chest turns into the punch
         else:
@@ -241,7 +250,7 @@ class Timeline:
         return out
 
     # ---------------------------------------------------------------- legs
-    def leg(self, t0: float, t1: float, side: str, action: str, speed: str, reps: int) -> None:
+    def leg(self, t0: float, t1: float, side: str, action: str, reps: int) -> None:
         s = SIDE[side]["sign"]
         t = self.t
         w_env = envelope(t, t0, t1, 0.35)
@@ -279,8 +288,8 @@ class Timeline:
         self.pitch += 0.65 * p
         self.dz -= 0.06 * p
 
-    def bend_over(self, t0: float, t1: float) -> None:
-        w = envelope(self.t, t0, t1, min(0.8, (t1 - t0) / 3))
+    def bend_over(self, t0: float, t1: float, speed: str) -> None:
+        w = envelope(self.t, t0, t1, 0.6 * SPEED_SCALE[speed])
         self.pitch += 1.35 * w
         self.dz -= 0.16 * w
         self.dh -= 0.03 * w
@@ -320,7 +329,7 @@ class Timeline:
                 new, new_yaw = stand_spot(side, ir), theta[ir]
                 u = (np.arange(i0, i1 + 1) - i0) / max(i1 - i0, 1)
                 A[i0:i1 + 1] = pos + (new - pos) * smoothstep(u)[:, None]
-                L[i0:i1 + 1] = 4 * st.lift * u * (1 - u)
+                L[i0:i1 + 1] = st.lift * (4 * u * (1 - u)) ** st.shape
                 Y[i0:i1 + 1] = yaw + (new_yaw - yaw) * smoothstep(u)
                 pos, yaw, last = new, new_yaw, i1
             A[last:], Y[last:] = pos, yaw
