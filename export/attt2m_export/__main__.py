@@ -1,0 +1,169 @@
+"""Export trained checkpoints to what the web app serves (docs/contract.md, docs/export.md):
+
+    PYTHONPATH=export .venv/bin/python -m attt2m_export --vq runs/vq --gpt runs/gpt --out public/models \
+        [--eval runs/eval/results.json] [--training-data "..."] [--model-version V]
+
+writes text_encoder.onnx (int8 weights), generator_step.onnx, vq_decoder.onnx (fp32), tokenizer.json,
+tokenizer_config.json, golden.json and manifest.json (sizes + sha256 of every file) into --out.
+Before the manifest is written, the fp32 graphs are checked against PyTorch (logits, decoded
+features within 1e-4): a failed check writes no manifest.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import golden as golden_mod
+from . import manifest as manifest_mod
+from . import text_encoder as te
+from .generator_step import export_generator_step
+from .vq_decoder import DecoderGraph, export_vq_decoder
+
+MAX_BYTES = 40_000_000
+PARITY_ATOL = 1e-4
+FILES = {"text_encoder": "text_encoder.onnx", "generator_step": "generator_step.onnx",
+         "vq_decoder": "vq_decoder.onnx", "tokenizer": "tokenizer.json",
+         "tokenizer_config": "tokenizer_config.json"}
+
+
+def check_parity(gpt, graph: DecoderGraph, out: Path) -> dict:
+    """Quick self-check of the fp32 graphs against PyTorch on random inputs (the thorough version is
+    export/tests/test_parity.py). Raises when a difference exceeds PARITY_ATOL."""
+    import onnxruntime as ort
+    import torch
+
+    g = torch.Generator().manual_seed(0)
+    cfg = gpt.cfg
+    N = 6
+    sentence = torch.randn(1, cfg.text_dim, generator=g)
+    words = torch.randn(1, N, cfg.text_dim, generator=g)
+    mask = torch.ones(1, N)
+    past = gpt.empty_cache(1)
+    step = ort.InferenceSession(str(out / FILES["generator_step"]), providers=["CPUExecutionProvider"])
+    worst = {"logits": 0.0, "cross_attention": 0.0, "features": 0.0}
+    code = 0
+    for p in range(min(cfg.max_codes, 8)):
+        with torch.no_grad():
+            logits, k, v, cross = gpt.step(torch.tensor([[code]]), torch.tensor([p]), sentence, words, mask, *past)
+        o_logits, _, _, o_cross = step.run(None, {
+            "code": np.array([[code]], np.int64), "position": np.array([p], np.int64),
+            "sentence": sentence.numpy(), "words": words.numpy(), "word_mask": mask.numpy(),
+            "past_key": past[0].numpy(), "past_value": past[1].numpy()})
+        worst["logits"] = max(worst["logits"], float(np.abs(o_logits - logits.numpy()).max()))
+        worst["cross_attention"] = max(worst["cross_attention"], float(np.abs(o_cross - cross.numpy()).max()))
+        past = (k, v)
+        code = int(torch.randint(0, cfg.codebook_size, (1,), generator=g))
+    dec = ort.InferenceSession(str(out / FILES["vq_decoder"]), providers=["CPUExecutionProvider"])
+    codes = torch.randint(0, cfg.codebook_size, (1, 7), generator=g)
+    with torch.no_grad():
+        ref = graph(codes).numpy()
+    worst["features"] = float(np.abs(dec.run(None, {"codes": codes.numpy()})[0] - ref).max())
+    bad = {k: v for k, v in worst.items() if not v <= PARITY_ATOL}
+    if bad:
+        raise RuntimeError(f"export parity check failed (max |onnx - torch| > {PARITY_ATOL}): {bad}")
+    return worst
+
+
+def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluation: str | Path | None = None,
+           training_data: str | None = None, model_version: str | None = None,
+           temperature: float = 1.0, top_k: int = 0, min_codes: int = 1, max_bytes: int = MAX_BYTES,
+           prompts=golden_mod.PROMPTS) -> dict:
+    import torch
+
+    from attt2m.onnx_backend import OnnxBackend
+    from attt2m.skeleton import get_skeleton
+    from attt2m.train import load_gpt, load_vq
+
+    torch.set_num_threads(min(torch.get_num_threads(), 2))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    evaluation_dict = manifest_mod.read_evaluation(Path(evaluation) if evaluation else None)
+    gpt_model, gpt_meta = load_gpt(gpt)
+    vq = vq or gpt_meta.get("vq")
+    if not vq:
+        raise ValueError(f"{gpt}: the checkpoint names no VQ-VAE; pass --vq")
+    vq_model, vq_meta = load_vq(vq)
+    mean, std = vq_meta["mean"], vq_meta["std"]
+    skel = get_skeleton(vq_model.skel_name)
+    cfg = gpt_model.cfg
+    if vq_model.cfg.codebook_size != cfg.codebook_size:
+        raise ValueError(f"{vq_meta['path']}: codebook_size {vq_model.cfg.codebook_size} != "
+                         f"{gpt_meta['path']}: {cfg.codebook_size}")
+
+    for stale in ("manifest.json", "golden.json"):  # a half-finished export must not look complete
+        (out / stale).unlink(missing_ok=True)
+    with tempfile.TemporaryDirectory() as work:
+        te.export_text_encoder(out, Path(work))
+    te.write_tokenizer_files(out)
+    export_generator_step(gpt_model, out / FILES["generator_step"])
+    decoder = DecoderGraph(vq_model, mean, std)
+    export_vq_decoder(decoder, out / FILES["vq_decoder"])
+    parity = check_parity(gpt_model, decoder, out)
+
+    if model_version is None:  # content-addressed: the three graphs' sha256
+        model_version = "attt2m-" + manifest_mod.hash_files([out / FILES[k] for k in
+                                                             ("text_encoder", "generator_step", "vq_decoder")])[:12]
+    if training_data is None:  # the checkpoints do not record their dataset
+        training_data = "not recorded (export without --training-data)"
+    common = dict(
+        out=out, skel=skel, mean=mean, std=std,
+        text={"max_tokens": te.MAX_TOKENS, "dim": te.DIM, **te.special_ids(out / FILES["tokenizer"]),
+              "lowercase": True, "files": {"tokenizer": FILES["tokenizer"],
+                                           "tokenizer_config": FILES["tokenizer_config"]}},
+        generator={"codebook_size": cfg.codebook_size, "end_id": cfg.end_id, "pad_id": cfg.pad_id,
+                   "max_codes": cfg.max_codes, "frames_per_code": vq_model.frames_per_code,
+                   "n_layer_global": cfg.n_layer_global,
+                   "n_layer_local": cfg.n_layer_local if cfg.local_attention else 0,
+                   "n_head": cfg.n_head, "head_dim": cfg.head_dim, "d_model": cfg.d_model},
+        sampling={"rng": "mulberry32", "temperature": float(temperature), "top_k": int(top_k),
+                  "min_codes": int(min_codes)},
+        model_version=model_version, training_data=training_data, evaluation=evaluation_dict)
+
+    # golden.json comes from the exported files themselves, read through a manifest of them
+    manifest_mod.write_manifest(manifest_mod.build_manifest(files=FILES, **common), out)
+    backend = OnnxBackend(out)
+    golden_mod.write_golden(golden_mod.build_golden(backend, skel, prompts), out)
+    files = {**FILES, "golden": "golden.json"}
+    manifest = manifest_mod.build_manifest(files=files, **common)
+    try:
+        total = manifest_mod.check_budget(manifest["files"], max_bytes)
+    except RuntimeError:
+        (out / "manifest.json").unlink()  # over budget: no manifest, the web will not load it
+        raise
+    manifest_mod.write_manifest(manifest, out)
+    return {"out": str(out), "model_version": model_version, "gpt": gpt_meta["path"], "gpt_step": gpt_meta["step"],
+            "vq": vq_meta["path"], "vq_step": vq_meta["step"], "total_bytes": total, "parity_max_abs": parity,
+            "files": {k: e["bytes"] for k, e in manifest["files"].items()}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m attt2m_export", description=__doc__.split("\n")[0])
+    ap.add_argument("--vq", default=None, help="attt2m train vq run dir (RUN/ckpt.pt) or checkpoint file "
+                    "(default: the VQ-VAE the gpt checkpoint names)")
+    ap.add_argument("--gpt", required=True, help="attt2m train gpt run dir or checkpoint file")
+    ap.add_argument("--out", default="public/models", help="output folder (default public/models)")
+    ap.add_argument("--eval", default=None, help="results.json of `attt2m evaluate run` (else evaluation: null)")
+    ap.add_argument("--training-data", default=None, help="description of the training data for the manifest")
+    ap.add_argument("--model-version", default=None, help="default: attt2m-<sha256 of the graphs, 12 hex>")
+    ap.add_argument("--temperature", type=float, default=1.0, help="sampling default for the web (1 = the paper)")
+    ap.add_argument("--top-k", type=int, default=0, help="sampling default for the web (0 = full softmax)")
+    ap.add_argument("--min-codes", type=int, default=1,
+                    help="sampling default: end is blocked before this many codes (1: never an empty motion)")
+    ap.add_argument("--max-bytes", type=int, default=MAX_BYTES, help="fail when the files total more (default 40 MB)")
+    a = ap.parse_args(argv)
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    report = export(a.vq, a.gpt, a.out, evaluation=a.eval, training_data=a.training_data,
+                    model_version=a.model_version, temperature=a.temperature, top_k=a.top_k,
+                    min_codes=a.min_codes, max_bytes=a.max_bytes)
+    print(json.dumps(report, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""`golden.json`: what the web tests compare against (docs/contract.md), computed by running the
+exported files through `attt2m.onnx_backend` (the same path the browser takes: int8 text encoder,
+generator_step with its KV cache, the Mulberry32 sampler, vq_decoder) and
+`attt2m.features.recover_joints`."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+PROMPTS = [
+    ("a person walks forward and then turns around", 0),
+    ("a person waves with the left hand", 1),
+    ("a person waves with the right hand", 1),
+    ("someone jumps up and down three times", 42),
+    ("a man kicks with his right leg, then bows.", 7),
+    ("the person sits down on a chair 🙂", 2026),
+    ("run", 4294967295),
+    ("with both arms outstretched at the side, bent at the elbow, the person raises arms straight "
+     "overhead, before returning to the original position", 123456789),
+]
+RECOVERY_FRAMES = 24
+
+
+def sample_frames(T: int) -> list[int]:
+    return sorted({0, T // 2, T - 1}) if T else []
+
+
+def golden_case(backend, skel, text: str, seed: int) -> dict:
+    from attt2m.features import recover_joints
+
+    g = backend.generate(text, seed)
+    joints = recover_joints(g.features, skel) if len(g.features) else np.zeros((0, skel.n_joints, 3))
+    frames = sample_frames(len(joints))
+    return {"text": text, "seed": seed, "ids": g.text.ids, "tokens": g.codes, "frames": len(g.features),
+            "joints_sample": {"frames": frames, "values": joints[frames].astype(float).tolist()}}
+
+
+def build_golden(backend, skel, prompts=PROMPTS) -> dict:
+    from attt2m.features import recover_joints
+
+    cases = [golden_case(backend, skel, t, s) for t, s in prompts]
+    # recovery fixture: the decoded features of the first case that has frames
+    feats = next((backend.decode(c["tokens"]) for c in cases if c["tokens"]), None)
+    if feats is None:
+        raise ValueError("golden: every golden prompt ended at once (no codes), no recovery fixture")
+    feats = feats[:RECOVERY_FRAMES]
+    return {"model_version": backend.manifest["model_version"],
+            "sampling": backend.manifest["sampling"], "cases": cases,
+            "recovery": {"features": feats.astype(float).tolist(),
+                         "joints": recover_joints(feats, skel).astype(float).tolist()}}
+
+
+def write_golden(golden: dict, out: Path) -> Path:
+    p = out / "golden.json"
+    p.write_text(json.dumps(golden) + "\n", encoding="utf-8")
+    return p

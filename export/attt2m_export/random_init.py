@@ -1,0 +1,66 @@
+"""Random-init checkpoints in `attt2m train`'s format (what `attt2m.train.load_vq/load_gpt` read), for
+the parity tests and for a development export before a trained model exists:
+
+    PYTHONPATH=export .venv/bin/python -m attt2m_export.random_init --preset tiny --out /tmp/rand
+    PYTHONPATH=export .venv/bin/python -m attt2m_export --gpt /tmp/rand/gpt --out public/models
+
+The VQ codebook is filled with N(0, 1) rows (an untrained EMA codebook is all zeros, which would
+decode every code to the same frames); Mean/Std are HumanML3D-like: mean 0, std in [0.5, 1.5).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+
+def write_random_checkpoints(out: str | Path, preset_name: str = "tiny", seed: int = 0,
+                             max_codes: int | None = None) -> tuple[Path, Path]:
+    from attt2m.config import preset, to_dict
+    from attt2m.gla import GLATransformer
+    from attt2m.skeleton import get_skeleton
+    from attt2m.train import CKPT
+    from attt2m.vqvae import VQVAE
+
+    out = Path(out)
+    torch.manual_seed(seed)
+    vq_cfg, gpt_cfg = preset("vq", preset_name), preset("gpt", preset_name)
+    gpt_cfg.model.codebook_size = vq_cfg.model.codebook_size
+    if max_codes is not None:
+        gpt_cfg.model.max_codes = max_codes
+    skel = get_skeleton(vq_cfg.model.skeleton)
+    vq = VQVAE(vq_cfg.model, skel)
+    with torch.no_grad():
+        vq.quantizer.codebook.normal_()
+        vq.quantizer.initted.fill_(True)
+    rng = np.random.default_rng(seed)
+    mean = np.zeros(skel.feature_dim, np.float32)
+    std = (0.5 + rng.random(skel.feature_dim)).astype(np.float32)
+    gpt = GLATransformer(gpt_cfg.model)
+    vq_path, gpt_path = out / "vq" / CKPT, out / "gpt" / CKPT
+    vq_path.parent.mkdir(parents=True, exist_ok=True)
+    gpt_path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"stage": "vq", "config": to_dict(vq_cfg), "model": vq.state_dict(), "step": 0,
+                "mean": mean, "std": std, "skeleton": skel.name}, vq_path)
+    torch.save({"stage": "gpt", "config": to_dict(gpt_cfg), "model": gpt.state_dict(), "step": 0,
+                "mean": mean, "std": std, "skeleton": skel.name, "vq": str(vq_path.parent.resolve())}, gpt_path)
+    return vq_path.parent, gpt_path.parent
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m attt2m_export.random_init", description=__doc__.split("\n")[0])
+    ap.add_argument("--out", required=True, help="writes OUT/vq/ckpt.pt and OUT/gpt/ckpt.pt")
+    ap.add_argument("--preset", default="tiny", help="attt2m.config preset: tiny | cpu | paper")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-codes", type=int, default=None, help="override the preset's max_codes")
+    a = ap.parse_args(argv)
+    vq, gpt = write_random_checkpoints(a.out, a.preset, a.seed, a.max_codes)
+    print(f"{vq}\n{gpt}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
