@@ -1,0 +1,162 @@
+"""`attt2m generate PROMPT --seed S --out motion.npy motion.json motion.bvh`
+
+Backends (same three calls: `text(prompt)`, `sample(text, seed, ...)`, `decode(codes)`):
+- torch: `--checkpoint RUN` (RUN/vq/ckpt.pt + RUN/gpt/ckpt.pt), or `--gpt GPT_RUN` (its checkpoint
+  names the VQ run it was trained on) with an optional `--vq VQ_RUN`;
+- onnx (default when no checkpoint is given): `attt2m.onnx_backend.OnnxBackend` over the shipped
+  files in public/models (or `--models DIR`), no torch imported.
+
+Outputs, chosen by extension (several `--out` files at once):
+- .npy: joints (T, J, 3) float32, metres, y up, frame 0 facing +z (HumanML3D `new_joints`);
+- .json: {text, seed, fps, tokens, joints (T x J x 3), frames, skeleton, backend, sampling};
+- .bvh: rotations by IK from the joints, offsets from the skeleton (attt2m.bvh).
+Joints are attt2m.features.recover_joints of the de-normalised decoded features.
+Torch imports stay inside the torch backend.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from attt2m.sample import sample_tokens
+
+DEFAULT_SAMPLING = {"temperature": 1.0, "top_k": 0, "min_codes": 1}   # torch backend defaults
+
+
+@dataclass
+class Text:
+    ids: list[int]
+    pieces: list[str]
+    words: np.ndarray          # (N, 384) f32
+    sentence: np.ndarray       # (384,) f32
+
+
+class TorchBackend:
+    """Trained checkpoints through PyTorch (TorchStepper: KV-cache steps of GLATransformer.step)."""
+
+    def __init__(self, gpt: str | Path, vq: str | Path | None = None, device: str = "cpu"):
+        import torch
+
+        from attt2m.skeleton import get_skeleton
+        from attt2m.text import TextEncoder
+        from attt2m.train import load_gpt, load_vq
+
+        torch.set_grad_enabled(False)
+        self.gpt, gmeta = load_gpt(gpt, device)
+        vq = vq or gmeta.get("vq")
+        if vq is None:
+            raise ValueError(f"{gpt}: the GPT checkpoint names no VQ run; pass --vq")
+        self.vq, vmeta = load_vq(vq, device)
+        K = self.gpt.cfg.codebook_size
+        if vmeta["config"]["model"]["codebook_size"] != K:
+            raise ValueError(f"codebook mismatch: GPT {gpt} has K={K}, VQ {vq} has "
+                             f"{vmeta['config']['model']['codebook_size']}")
+        self.mean, self.std = vmeta["mean"], vmeta["std"]
+        self.skel = get_skeleton(vmeta["config"]["model"]["skeleton"])
+        self.encoder = TextEncoder()
+        self.sampling = dict(DEFAULT_SAMPLING)
+        self.name = "torch"
+        self._torch = torch
+
+    def text(self, prompt: str) -> Text:
+        enc = self.encoder.tokenizer.encode(prompt)
+        words, sentence = self.encoder.encode([prompt])
+        return Text(ids=list(enc.ids), pieces=list(enc.tokens[1:-1]), words=words[0], sentence=sentence[0])
+
+    def sample(self, text: Text, seed: int, temperature=None, top_k=None, min_codes=None):
+        from attt2m.gla import TorchStepper
+
+        s = self.sampling
+        step = TorchStepper(self.gpt, text.words, text.sentence, kv_cache=True)
+        codes = sample_tokens(step, seed=seed, end_id=self.gpt.cfg.end_id, max_codes=self.gpt.cfg.max_codes,
+                              min_codes=int(s["min_codes"] if min_codes is None else min_codes),
+                              temperature=float(s["temperature"] if temperature is None else temperature),
+                              top_k=int(s["top_k"] if top_k is None else top_k))
+        return codes, np.stack(step.attention)
+
+    def decode(self, codes: list[int]) -> np.ndarray:
+        """codes (M,) -> de-normalised features (4M, D)."""
+        if not codes:
+            return np.zeros((0, len(self.mean)), np.float32)
+        x = self.vq.decode(self._torch.tensor([codes], dtype=self._torch.long))[0].numpy()
+        return (x * self.std + self.mean).astype(np.float32)
+
+
+def make_backend(args):
+    if args.checkpoint or args.gpt:
+        gpt = args.gpt or Path(args.checkpoint) / "gpt"
+        vq = args.vq or (Path(args.checkpoint) / "vq" if args.checkpoint else None)
+        return TorchBackend(gpt, vq)
+    from attt2m.onnx_backend import OnnxBackend
+
+    b = OnnxBackend(args.models)
+    b.name = "onnx"
+    return b
+
+
+def backend_skeleton(backend):
+    from attt2m.skeleton import get_skeleton
+
+    if hasattr(backend, "skel"):
+        return backend.skel
+    return get_skeleton(backend.manifest["skeleton"]["name"])
+
+
+def run(backend, prompt: str, seed: int, outs: list[str], **sampling) -> dict:
+    from attt2m.features import recover_joints
+
+    skel = backend_skeleton(backend)
+    text = backend.text(prompt)
+    codes, attention = backend.sample(text, seed, **sampling)
+    if not codes:
+        raise ValueError(f"generate: the model ended at once for {prompt!r} (seed {seed}); use --min-codes > 0")
+    features = backend.decode(codes)
+    joints = recover_joints(features, skel)                                      # (T, J, 3)
+    result = {"text": prompt, "seed": int(seed), "fps": float(skel.fps), "tokens": [int(c) for c in codes],
+              "frames": int(len(joints)), "skeleton": skel.name, "backend": getattr(backend, "name", "?"),
+              "sampling": {k: v for k, v in sampling.items() if v is not None},
+              "joints": np.round(joints.astype(np.float64), 5).tolist()}
+    for out in outs:
+        p = Path(out)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        if p.suffix == ".npy":
+            np.save(p, joints.astype(np.float32))
+        elif p.suffix == ".json":
+            p.write_text(json.dumps(result))
+        elif p.suffix == ".bvh":
+            from attt2m.bvh import write_bvh
+
+            write_bvh(p, joints, skel)
+        else:
+            raise ValueError(f"--out {out}: unknown extension {p.suffix!r} (use .npy, .json or .bvh)")
+    result["attention"] = attention
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="attt2m generate", description="generate a motion from a prompt")
+    ap.add_argument("prompt")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", nargs="+", required=True, help="motion.npy motion.json motion.bvh (any of them)")
+    ap.add_argument("--checkpoint", help="run folder with vq/ckpt.pt and gpt/ckpt.pt (torch backend)")
+    ap.add_argument("--gpt", help="GPT run folder or ckpt.pt (torch backend)")
+    ap.add_argument("--vq", help="VQ run folder or ckpt.pt (default: the one the GPT was trained on)")
+    ap.add_argument("--models", help="ONNX model folder with manifest.json (default public/models)")
+    ap.add_argument("--temperature", type=float)
+    ap.add_argument("--top-k", type=int)
+    ap.add_argument("--min-codes", type=int)
+    a = ap.parse_args(argv)
+    backend = make_backend(a)
+    r = run(backend, a.prompt, a.seed, a.out, temperature=a.temperature, top_k=a.top_k, min_codes=a.min_codes)
+    print(json.dumps({"text": r["text"], "seed": r["seed"], "codes": len(r["tokens"]), "frames": r["frames"],
+                      "backend": r["backend"], "out": a.out}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,68 @@
+import ast
+import json
+import pathlib
+
+import numpy as np
+import pytest
+import torch
+
+from attt2m import generate, train
+from attt2m.bvh import read_bvh
+from train_helpers import write_dataset
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    data = write_dataset(tmp_path_factory.mktemp("ds"))
+    run = tmp_path_factory.mktemp("run")
+    assert train.main(["vq", "--data", str(data), "--out", str(run / "vq"), "--preset", "tiny", "--set", "steps=2"]) == 0
+    assert train.main(["gpt", "--data", str(data), "--vq", str(run / "vq"), "--out", str(run / "gpt"),
+                       "--preset", "tiny", "--set", "steps=2"]) == 0
+    return run
+
+
+def test_generate_cli_writes_all_three(run, tmp_path):
+    outs = [str(tmp_path / f"m.{e}") for e in ("npy", "json", "bvh")]
+    assert generate.main(["a person waves with the left hand", "--seed", "7", "--checkpoint", str(run),
+                          "--min-codes", "3", "--out", *outs]) == 0
+    r = json.loads((tmp_path / "m.json").read_text())
+    assert r["text"] == "a person waves with the left hand" and r["seed"] == 7 and r["fps"] == 20.0
+    M = len(r["tokens"])
+    assert 3 <= M <= 12 and all(0 <= t < 32 for t in r["tokens"])            # tiny: K = 32, max 12 codes
+    joints = np.array(r["joints"])
+    assert joints.shape == (4 * M, 22, 3) and r["frames"] == 4 * M
+    npy = np.load(tmp_path / "m.npy")
+    np.testing.assert_allclose(npy, joints, atol=1e-5)
+    b = read_bvh(tmp_path / "m.bvh")
+    assert len(b["names"]) == 22 and b["motion"].shape[0] == 4 * M and b["frame_time"] == pytest.approx(0.05)
+
+
+def test_seeded_and_backend_calls_agree(run):
+    be = generate.TorchBackend(run / "gpt")                 # the VQ run comes from the GPT checkpoint
+    a = generate.run(be, "a man jumps", 3, [], min_codes=2)
+    b = generate.run(be, "a man jumps", 3, [], min_codes=2)
+    assert a["tokens"] == b["tokens"] and a["joints"] == b["joints"]
+    seqs = {tuple(generate.run(be, "a man jumps", s, [], min_codes=2)["tokens"]) for s in range(6)}
+    assert len(seqs) > 1                                    # the seed matters
+    att = a["attention"]                                    # (steps, n_layer_local, H, N)
+    assert att.shape[1:3] == (1, 2) and np.allclose(att[1:].sum(-1), 1, atol=1e-5) and (att[0] == 0).all()
+    from attt2m.features import recover_joints
+
+    feats = be.decode(a["tokens"])
+    np.testing.assert_allclose(np.round(recover_joints(feats), 5), np.array(a["joints"]), atol=1e-5)
+
+
+def test_bad_extension(run, tmp_path):
+    with pytest.raises(ValueError, match="unknown extension"):
+        generate.main(["walk", "--checkpoint", str(run), "--min-codes", "1", "--out", str(tmp_path / "m.txt")])
+
+
+def test_no_torch_at_module_level():
+    src = pathlib.Path(generate.__file__).read_text()
+    top = [n for n in ast.parse(src).body if isinstance(n, (ast.Import, ast.ImportFrom))]
+    mods = {a.name for n in top if isinstance(n, ast.Import) for a in n.names} | \
+           {n.module for n in top if isinstance(n, ast.ImportFrom)}
+    assert not any(m and m.split(".")[0] == "torch" for m in mods)
+    assert not ({"attt2m.train", "attt2m.gla", "attt2m.vqvae"} & mods)
