@@ -1,0 +1,148 @@
+"""attt2m.onnx_backend: the shipped-files path of `attt2m generate` (no torch), on a random-init
+tiny export written in tmp_path."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    if str(REPO / "export") not in sys.path:
+        sys.path.insert(0, str(REPO / "export"))
+    from attt2m_export.__main__ import export
+    from attt2m_export.random_init import write_random_checkpoints
+
+    d = tmp_path_factory.mktemp("backend")
+    vq, gpt = write_random_checkpoints(d / "runs", "tiny", seed=1)
+    export(vq, gpt, d / "models", training_data="random init (test)")
+    return d / "models", vq, gpt
+
+
+def test_backend_does_not_import_torch(exported):
+    out = exported[0]
+    code = (
+        "import json, sys\n"
+        "from attt2m.onnx_backend import OnnxBackend\n"
+        f"g = OnnxBackend({str(out)!r}).generate('a person walks forward', seed=5)\n"
+        "print(json.dumps({'codes': g.codes, 'frames': len(g.features),\n"
+        "                  'torch': 'torch' in sys.modules, 'transformers': 'transformers' in sys.modules}))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["torch"] is False and res["transformers"] is False
+    assert res["frames"] == 4 * len(res["codes"]) and len(res["codes"]) >= 1
+
+
+def test_same_tokens_and_features_as_the_torch_checkpoint(exported):
+    import torch
+
+    from attt2m.gla import TorchStepper
+    from attt2m.onnx_backend import OnnxBackend
+    from attt2m.sample import sample_tokens
+    from attt2m.train import load_gpt, load_vq
+
+    out, vq_dir, gpt_dir = exported
+    b = OnnxBackend(out)
+    gpt, _ = load_gpt(gpt_dir)
+    vq, meta = load_vq(vq_dir)
+    for prompt, seed in [("a person walks forward", 0), ("a person waves", 1), ("jump twice", 99),
+                         ("the man sits down", 2 ** 31), ("run!", 7)]:
+        g = b.generate(prompt, seed)
+        ref = sample_tokens(TorchStepper(gpt, g.text.words, g.text.sentence), seed=seed, end_id=gpt.cfg.end_id,
+                            max_codes=gpt.cfg.max_codes, min_codes=b.sampling["min_codes"])
+        assert g.codes == ref, prompt
+        with torch.no_grad():
+            x = vq.decode(torch.tensor([ref]))[0].numpy() * meta["std"] + meta["mean"]
+        np.testing.assert_allclose(g.features, x, atol=1e-4, rtol=0)
+
+
+def test_text_features_agree_with_the_torch_text_encoder(exported):
+    from attt2m.onnx_backend import OnnxBackend
+    from attt2m.text import TextEncoder
+
+    b = OnnxBackend(exported[0])
+    prompts = ["a person walks forward", "someone does a cartwheel -- then bows; 3 times!"]
+    words, sentence = TextEncoder().encode(prompts)
+    for p, w, s in zip(prompts, words, sentence):
+        t = b.text(p)
+        assert t.words.shape == w.shape
+        cos = (t.words * w).sum(-1) / np.linalg.norm(t.words, axis=-1) / np.linalg.norm(w, axis=-1)
+        assert cos.min() >= 0.999
+        assert float(t.sentence @ s) >= 0.999
+
+
+def tampered(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_a_changed_file_is_named(exported, tmp_path):
+    from attt2m.onnx_backend import ManifestError, OnnxBackend
+
+    d = tampered(exported[0], tmp_path / "m")
+    p = d / "generator_step.onnx"
+    data = bytearray(p.read_bytes())
+    data[-1] ^= 0xFF
+    p.write_bytes(bytes(data))
+    with pytest.raises(ManifestError, match=r"generator_step\.onnx: sha256 [0-9a-f]{64} does not match manifest files\.generator_step"):
+        OnnxBackend(d)
+
+
+def test_missing_or_truncated_files_are_named(exported, tmp_path):
+    from attt2m.onnx_backend import ManifestError, OnnxBackend
+
+    d = tampered(exported[0], tmp_path / "m")
+    (d / "vq_decoder.onnx").write_bytes((d / "vq_decoder.onnx").read_bytes()[:100])
+    with pytest.raises(ManifestError, match=r"vq_decoder\.onnx: 100 bytes, manifest files\.vq_decoder says"):
+        OnnxBackend(d)
+    shutil.copy(exported[0] / "vq_decoder.onnx", d / "vq_decoder.onnx")
+    (d / "tokenizer.json").unlink()
+    with pytest.raises(ManifestError, match=r"tokenizer\.json: missing \(manifest files\.tokenizer\)"):
+        OnnxBackend(d)
+
+
+def test_bad_manifests(exported, tmp_path):
+    from attt2m.onnx_backend import ManifestError, OnnxBackend
+
+    with pytest.raises(ManifestError, match="no manifest"):
+        OnnxBackend(tmp_path)
+    d = tampered(exported[0], tmp_path / "m")
+    m = json.loads((d / "manifest.json").read_text())
+    del m["generator"]["end_id"]
+    (d / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ManifestError, match=r"manifest\.json: field generator\.end_id missing"):
+        OnnxBackend(d)
+    (d / "manifest.json").write_text("{")
+    with pytest.raises(ManifestError, match=r"manifest\.json: not JSON"):
+        OnnxBackend(d)
+
+
+def test_decode_rejects_codes_outside_the_codebook(exported):
+    from attt2m.onnx_backend import OnnxBackend
+
+    b = OnnxBackend(exported[0])
+    assert b.decode([]).shape == (0, 263)
+    with pytest.raises(ValueError, match=r"codes must lie in \[0, 32\), got min 0 max 32"):
+        b.decode([0, 32])
+
+
+def test_default_models_dir_is_public_models():
+    from attt2m.onnx_backend import DEFAULT_MODELS
+
+    assert DEFAULT_MODELS == REPO / "public" / "models"
+
+
+def test_attt2m_export_shim_runs_the_exporter():
+    r = subprocess.run([sys.executable, "-m", "attt2m.cli", "export", "--help"], capture_output=True,
+                       text=True, timeout=120, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    assert "--gpt" in r.stdout and "--eval" in r.stdout
