@@ -1,5 +1,6 @@
 import { test, expect } from "@playwright/test";
-import { readFileSync } from "node:fs";
+import { readFileSync, existsSync } from "node:fs";
+import { execFileSync } from "node:child_process";
 import { generate, openReady, watch } from "./helpers";
 
 test("word swap: one click compares two prompts with the same seed, differing word highlighted", async ({ page }) => {
@@ -109,6 +110,29 @@ test("share link reproduces the motion; BVH and JSON downloads", async ({ page, 
   expect(bvh.startsWith("HIERARCHY\nROOT pelvis")).toBe(true);
   expect(bvh).toContain("Frames: 80");
   expect(bvh).toContain("Frame Time: 0.050000");
+  if (existsSync("/usr/bin/blender")) {
+    // Blender imports it: 22 bones, 80 frames at 20 fps, the root where the motion has it.
+    // (Debian's Blender 3.4 importer opens files with mode 'rU', gone in Python 3.11: patched here.)
+    const script = [
+      "import bpy, builtins, json, sys",
+      "import io_anim_bvh.import_bvh as ib",
+      "ib.open = lambda p, m='r', *a, **k: builtins.open(p, m.replace('U', ''), *a, **k)",
+      "bpy.ops.wm.read_factory_settings(use_empty=True)",
+      "bpy.ops.import_anim.bvh(filepath=sys.argv[-1], update_scene_fps=True)",
+      "arm = [o for o in bpy.data.objects if o.type == 'ARMATURE'][0]",
+      "sc = bpy.context.scene; r = arm.animation_data.action.frame_range; sc.frame_set(int(r[0]) + 10)",
+      "print('RESULT' + json.dumps({'bones': len(arm.data.bones), 'frames': int(r[1] - r[0] + 1), 'fps': sc.render.fps / sc.render.fps_base, 'root': list(arm.matrix_world @ arm.pose.bones['pelvis'].head)}))",
+    ].join("\n");
+    const out = execFileSync("/usr/bin/blender", ["-b", "--factory-startup", "--python-expr", script, "--", (await db.path())!], { encoding: "utf8", timeout: 120_000 });
+    const line = out.split("\n").find((l) => l.startsWith("RESULT"));
+    expect(line, out.slice(-2000)).toBeTruthy();
+    const res = JSON.parse(line!.slice(6));
+    expect(res.bones).toBe(22);
+    expect(res.frames).toBe(80);
+    expect(res.fps).toBeCloseTo(20, 5);
+    const [x, y, z] = last.joints[10][0]; // Blender is z up: (x, y, z) -> (x, -z, y)
+    res.root.forEach((v: number, i: number) => expect(v).toBeCloseTo([x, -z, y][i], 3));
+  }
   expect(w.errors).toEqual([]);
   expect(w2.errors).toEqual([]);
 });

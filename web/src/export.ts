@@ -39,6 +39,16 @@ export function motionBvh(m: ExportMotion, fps: number, parents: number[], names
     return d.lengthSq() > 1e-12 ? d.normalize().multiplyScalar(len) : new Vector3(0, len, 0);
   });
 
+  // the second direction of the two-vector frame: the child least parallel to the primary one
+  const second = children.map((ch) => {
+    let best = ch[1] ?? -1;
+    let score = -1;
+    for (const c of ch.slice(1)) {
+      const s = rest[c].clone().normalize().cross(rest[ch[0]].clone().normalize()).length();
+      if (s > score + 1e-9) [best, score] = [c, s];
+    }
+    return best;
+  });
   const frame = (a: Vector3, b: Vector3): Matrix4 => {
     const e1 = a.clone().normalize();
     const e2 = a.clone().cross(b).normalize();
@@ -55,8 +65,9 @@ export function motionBvh(m: ExportMotion, fps: number, parents: number[], names
         if (ch.length === 1 || v0.lengthSq() < 1e-12) {
           G[j] = new Quaternion().setFromUnitVectors(rest[ch[0]].clone().normalize(), v0.normalize());
         } else {
-          const v1 = pos(t, ch[1]).sub(pos(t, j));
-          const Fr = frame(rest[ch[0]], rest[ch[1]]);
+          const c1 = second[j];
+          const v1 = pos(t, c1).sub(pos(t, j));
+          const Fr = frame(rest[ch[0]], rest[c1]);
           const Fv = frame(v0, v1);
           G[j] = new Quaternion().setFromRotationMatrix(Fv.multiply(Fr.transpose()));
         }
