@@ -25,6 +25,7 @@ import dataclasses
 import json
 import sys
 import time
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -207,20 +208,22 @@ def evaluate_split(model, items, cache, rows: dict, s: Settings, data: Path, ske
         mm_idx = rng.choice(n, min(s.mm_texts, n), replace=False)
         mm_seeds = rng.integers(0, 2 ** 32, size=(len(mm_idx), s.mm_samples)).tolist()
         for name, gen in rows.items():
+            # each row draws from its own stream: its numbers do not depend on the other rows
+            row_rng = np.random.default_rng([s.seed, rep, zlib.crc32(name.encode())])
             if gen is None:  # Real: a second, independent draw of the real motions
-                motions = [crop(it.features, model.cfg, rng) for it in its]
+                motions = [crop(it.features, model.cfg, row_rng) for it in its]
             else:
                 motions = gen(caps, seeds)
             emb = embed_motions(model, motions)
             top, mmd = metrics.r_precision(text_emb, emb, batch_size=s.batch)
             r = {"top1": top[0], "top2": top[1], "top3": top[2], "mm_dist": mmd,
                  "fid": metrics.fid(real_emb, emb),
-                 "diversity": metrics.diversity(emb, div_pairs, rng)}
+                 "diversity": metrics.diversity(emb, div_pairs, row_rng)}
             if gen is not None and s.mm_texts > 0:
                 mm_caps = [c for c in (caps[i] for i in mm_idx) for _ in range(s.mm_samples)]
                 mm_m = gen(mm_caps, [x for row in mm_seeds for x in row])
                 mm_emb = embed_motions(model, mm_m).reshape(len(mm_idx), s.mm_samples, -1)
-                r["multimodality"] = metrics.multimodality(mm_emb, s.mm_pairs, rng)
+                r["multimodality"] = metrics.multimodality(mm_emb, s.mm_pairs, row_rng)
             for k, v in r.items():
                 per[name].setdefault(k, []).append(float(v))
             if rep == 0:

@@ -191,8 +191,8 @@ def test_train_evaluator_writes_checkpoint_log_and_plot(trained_evaluator):
 def test_evaluate_smoke(dataset, trained_evaluator, tmp_path):
     from attt2m import evaluate as E
 
-    rng = np.random.default_rng(5)
-    noise = lambda caps, seeds: [rng.normal(size=(48, D)).astype(np.float32) * 3.0 for _ in caps]
+    noise = lambda caps, seeds: [np.random.default_rng(sd).normal(size=(48, D)).astype(np.float32) * 3.0
+                                 for sd in seeds]
     s = E.Settings(reps=2, mm_texts=4, mm_samples=10, diversity_pairs=300)
     res = E.run(dataset, trained_evaluator, {}, ["test", "test_unseen"], s, tmp_path / "eval",
                 progress=False, generators={"noise": noise})
@@ -211,6 +211,12 @@ def test_evaluate_smoke(dataset, trained_evaluator, tmp_path):
     md = (tmp_path / "eval" / "results.md").read_text()
     assert "| Real |" in md and "| noise |" in md and "reps = 2 (field: 20)" in md
     assert res["meta"]["settings"]["reps"] == 2
+    # a row's numbers do not depend on which other rows are evaluated with it
+    quiet = lambda caps, seeds: [np.random.default_rng(sd + 1).normal(size=(40, D)).astype(np.float32)
+                                 for sd in seeds]
+    more = E.run(dataset, trained_evaluator, {}, ["test"], s, tmp_path / "eval_more", progress=False,
+                 generators={"quiet": quiet, "noise": noise})
+    assert more["splits"]["test"]["rows"]["noise"] == res["splits"]["test"]["rows"]["noise"]
 
 
 def test_evaluate_cli_with_trained_checkpoints(dataset, trained_evaluator, tmp_path, capsys):
