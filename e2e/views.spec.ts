@@ -100,7 +100,9 @@ test("share link reproduces the motion; BVH and JSON downloads", async ({ page, 
   const [dj] = await Promise.all([page.waitForEvent("download"), page.getByTestId("download-json").click()]);
   expect(dj.suggestedFilename()).toBe("a-man-kicks-with-the-right-leg-seed77.json");
   const json = JSON.parse(readFileSync((await dj.path())!, "utf8"));
-  expect(Object.keys(json).sort()).toEqual(["fps", "joints", "seed", "text", "tokens"]);
+  for (const k of ["text", "seed", "fps", "tokens", "joints", "frames", "skeleton"]) expect(json).toHaveProperty(k);
+  expect(json.text).toBe(last.text);
+  expect(json.seed).toBe(77);
   expect(json.tokens).toEqual(last.tokens);
   expect(json.joints.length).toBe(80);
   expect(json.fps).toBe(20);

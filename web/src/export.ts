@@ -10,10 +10,19 @@ export interface ExportMotion {
   joints: Float32Array; // (T, J, 3)
 }
 
-export function motionJson(m: ExportMotion, fps: number, J: number): string {
+export interface JsonMeta {
+  fps: number;
+  J: number;
+  skeleton: string;
+  sampling: Record<string, number>;
+}
+
+/** The same fields as Python's `attt2m generate --out motion.json`, joints rounded to 5 decimals. */
+export function motionJson(m: ExportMotion, meta: JsonMeta): string {
+  const J = meta.J;
   const r = (v: number): number => Math.round(v * 1e5) / 1e5;
   const joints = Array.from({ length: m.frames }, (_, t) => Array.from({ length: J }, (_, j) => [0, 1, 2].map((c) => r(m.joints[(t * J + j) * 3 + c]))));
-  return JSON.stringify({ text: m.text, seed: m.seed, fps, tokens: m.tokens, joints });
+  return JSON.stringify({ text: m.text, seed: m.seed, fps: meta.fps, tokens: m.tokens, frames: m.frames, skeleton: meta.skeleton, backend: "onnxruntime-web", sampling: meta.sampling, joints });
 }
 
 /**

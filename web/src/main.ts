@@ -94,6 +94,8 @@ let view: View = "single";
 let variants: string[] = []; // compare prompts after the main one
 let motions: Motion[] = [];
 let requestId = 0;
+let requestCodes: number | null = null; // the fixed length of the newest request (null = model decides)
+let motionCodes: number | null = null; // ... of the motions shown
 let timeline = new Timeline(20);
 let mainPlayer: Player | null = null;
 let comparePlayers: Player[] = [];
@@ -227,7 +229,8 @@ function generate(): void {
     return;
   }
   requestId += 1;
-  send({ type: "generate", id: requestId, prompts: ps.map((p) => p.slice(0, MAX_PROMPT_CHARS)), seed, codes: lengthCodes() });
+  requestCodes = lengthCodes();
+  send({ type: "generate", id: requestId, prompts: ps.map((p) => p.slice(0, MAX_PROMPT_CHARS)), seed, codes: requestCodes });
   setStatus("Generating…", "busy");
   history.replaceState(null, "", writeShare({ prompts: ps, seed, length: ui.length.value, view }));
 }
@@ -239,6 +242,7 @@ function toNested(m: Motion, J: number): number[][][] {
 function onResult(ms: Motion[], elapsed: number): void {
   if (!manifest) return;
   motions = ms;
+  motionCodes = requestCodes;
   const J = manifest.skeleton.n_joints;
   const results = ms.map((m) => ({ text: m.text, seed: m.seed, tokens: m.tokens, joints: toNested(m, J) }));
   window.__attt2m.results = results;
@@ -474,7 +478,9 @@ ui.bvh.addEventListener("click", () => {
 ui.json.addEventListener("click", () => {
   const m = current();
   if (!m || !manifest) return;
-  download(`${fileStem(m.text, m.seed)}.json`, motionJson(m, manifest.skeleton.fps, manifest.skeleton.n_joints), "application/json");
+  const codes = motionCodes;
+  const sampling = { temperature: manifest.sampling.temperature, top_k: manifest.sampling.top_k, min_codes: codes ?? manifest.sampling.min_codes, max_codes: codes ?? manifest.generator.max_codes };
+  download(`${fileStem(m.text, m.seed)}.json`, motionJson(m, { fps: manifest.skeleton.fps, J: manifest.skeleton.n_joints, skeleton: manifest.skeleton.name, sampling }), "application/json");
 });
 document.addEventListener("keydown", (e) => {
   const t = e.target as HTMLElement;

@@ -106,9 +106,10 @@ describe("motionBvh", () => {
 });
 
 describe("motionJson", () => {
-  it("has {text, seed, fps, tokens, joints} with (T, J, 3) joints", () => {
-    const j = JSON.parse(motionJson(motion, 20, J));
-    expect(Object.keys(j)).toEqual(["text", "seed", "fps", "tokens", "joints"]);
+  it("has Python's fields {text, seed, fps, tokens, frames, skeleton, backend, sampling, joints (T, J, 3)}", () => {
+    const j = JSON.parse(motionJson(motion, { fps: 20, J, skeleton: "t2m", sampling: { top_k: 0 } }));
+    expect(Object.keys(j)).toEqual(["text", "seed", "fps", "tokens", "frames", "skeleton", "backend", "sampling", "joints"]);
+    expect(j.frames).toBe(T);
     expect(j.joints.length).toBe(T);
     expect(j.joints[0].length).toBe(J);
     expect(j.joints[5][7][1]).toBeCloseTo(joints[5][7][1], 4);
