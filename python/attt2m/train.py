@@ -394,6 +394,10 @@ class Trainer:
             self.opt.step()
             self.sched.step()
             self.step = s + 1
+            if self.world > 1:                                        # log the mean over ranks
+                t = torch.tensor([m[k] for k in sorted(m)], dtype=torch.float64)
+                dist.all_reduce(t)
+                m = {k: float(v) / self.world for k, v in zip(sorted(m), t)}
             for k, v in m.items():
                 acc[k] = acc.get(k, 0.0) + v
             n_acc += 1
