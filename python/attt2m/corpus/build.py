@@ -247,7 +247,8 @@ def render(spec: dict) -> tuple[np.ndarray, dict]:
     base = None
     acts = spec["actions"]
     if spec["composition"] == "while" and acts[0]["direction"] in ("forward", "backward") \
-            and acts[0]["path"] == "straight" and acts[0]["gait"] == "walk" and rng.random() < 0.5:
+            and acts[0]["path"] == "straight" and acts[0]["gait"] == "walk" and acts[0]["speed"] != "fast" \
+            and rng.random() < 0.6:
         base = mocap.locomotion_base(acts[0], n, rng)
     for a in acts:
         if base is None or a["category"] != "locomotion":

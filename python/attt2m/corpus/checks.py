@@ -235,7 +235,8 @@ def _locomotion(m: Motion, a: dict, w: slice) -> dict:
     v_loc = np.einsum("tij,tj->ti", R, vel)
     mid = slice(n // 5, n - n // 5) if n > 10 else slice(0, n - 1)
     vx, vz = v_loc[mid, 0].mean(), v_loc[mid, 2].mean()
-    spd = np.percentile(np.hypot(v_loc[:, 0], v_loc[:, 2]), 75)
+    sp = np.hypot(v_loc[:, 0], v_loc[:, 2])
+    spd = np.median(sp[sp >= 0.7 * np.percentile(sp, 90)])     # cruising speed (ramps left out)
     d = a["direction"]
     out["direction"] = bool({"forward": vz > 2 * abs(vx) and vz > 0.3, "backward": -vz > 2 * abs(vx) and -vz > 0.2,
                              "left": vx > 2 * abs(vz) and vx > 0.2, "right": -vx > 2 * abs(vz) and -vx > 0.2}[d])
@@ -305,3 +306,27 @@ def check_motion(joints: np.ndarray, labels: dict) -> dict[str, bool]:
             res[k] = bool(res.get(k, True) and v)
     res["all"] = bool(all(res.values()))
     return res
+
+
+CONTACT_H = 0.015       # a foot joint within this height (m) of its lowest level in the clip, in
+                        # this frame and both neighbours, is in contact with the floor
+
+
+def plausibility(joints: np.ndarray) -> dict[str, float]:
+    """Physical measures of joints (T,22,3), floor at y = 0: the spread of each bone's length (m,
+    max over bones), how far any joint goes below the floor (m), and the largest horizontal slide
+    (m per frame of 1/20 s) of a foot joint (ankle or toe) in contact in both frames (so the
+    touch-down and lift-off frames are not counted as contact)."""
+    from .rig import PARENTS
+    j = np.asarray(joints, dtype=np.float64)
+    bones = np.linalg.norm(j[:, 1:] - j[:, PARENTS[1:]], axis=-1)
+    feet = j[:, [L_ANKLE, L_FOOT, R_ANKLE, R_FOOT]]
+    y = feet[..., 1]
+    low = y < np.maximum(y.min(0), 0.0) + CONTACT_H
+    inner = low.copy()
+    inner[1:-1] = low[:-2] & low[1:-1] & low[2:]
+    contact = inner[1:] & inner[:-1]
+    slide = np.linalg.norm(np.diff(feet[..., [0, 2]], axis=0), axis=-1)
+    return {"bone_spread": float(np.ptp(bones, axis=0).max()),
+            "below_floor": float(max(0.0, -j[..., 1].min())),
+            "foot_slide": float(slide[contact].max()) if contact.any() else 0.0}

@@ -147,7 +147,7 @@ def _source(clip: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def load_t2m(clip: str, rate: float = 1.0) -> np.ndarray:
     """A whole clip on the t2m skeleton at 20 fps, canonicalised: (T,22,3)."""
     times, root, dirs = _source(clip)
-    return canonicalise(resample(times, root, dirs, rate=rate))
+    return canonicalise(lock_feet(canonicalise(resample(times, root, dirs, rate=rate))))
 
 
 def tiled(clip: str, cycles: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -178,7 +178,7 @@ def locomotion_base(a: dict, n: int, rng) -> np.ndarray:
     j = j[k:k + n]
     if a["direction"] == "backward":
         j = j[::-1]
-    return canonicalise(j)
+    return canonicalise(lock_feet(canonicalise(j)))
 
 
 def layer_arms(base: np.ndarray, tl) -> np.ndarray:
@@ -187,4 +187,40 @@ def layer_arms(base: np.ndarray, tl) -> np.ndarray:
     j = base
     for side, U, F, w in tl.arms:
         j = layer_arm(j, side, U, F, w)
+    return j
+
+
+def lock_feet(joints: np.ndarray, h: float = 0.02, v_max: float = 0.6) -> np.ndarray:
+    """Remove foot sliding of a retargeted clip: where an ankle is near its lowest level and slow,
+    pin it at the middle of that contact span (eased in and out over 3 frames) and re-solve the
+    leg by two-bone IK, the knee bending the way it did; the toe keeps its direction."""
+    from .rig import PARENTS, two_bone_ik
+    j = joints.copy()
+    T = len(j)
+    for hip, knee, ankle, foot in ((L_HIP, L_KNEE, L_ANKLE, L_FOOT), (R_HIP, R_KNEE, R_ANKLE, R_FOOT)):
+        a = j[:, ankle]
+        speed = np.r_[0.0, np.linalg.norm(np.diff(a[:, [0, 2]], axis=0), axis=-1) * FPS]
+        contact = (a[:, 1] < a[:, 1].min() + h) & (speed < v_max)
+        target = a.copy()
+        w = np.zeros(T)
+        i = 0
+        while i < T:
+            if not contact[i]:
+                i += 1
+                continue
+            k = i
+            while k < T and contact[k]:
+                k += 1
+            mid = (i + k - 1) // 2
+            target[i:k, [0, 2]] = a[mid, [0, 2]]
+            w[i:k] = 1.0
+            i = k
+        # ease the weight at the edges of each span
+        w = np.convolve(np.pad(w, 2, mode="edge"), np.ones(5) / 5, mode="valid")
+        goal = a * (1 - w[:, None]) + target * w[:, None]
+        toe_dir = unit(j[:, foot] - j[:, ankle])
+        pole = j[:, knee] - (j[:, hip] + a) / 2
+        kn, an = two_bone_ik(j[:, hip], goal, BONE[knee], BONE[ankle], pole)
+        j[:, knee], j[:, ankle] = kn, an
+        j[:, foot] = an + BONE[foot] * toe_dir
     return j

@@ -261,8 +261,8 @@ class Timeline:
             self.arms.append(("right", np.tile(_pose(-1, "raise_sideways")[0], (self.n, 1)),
                               np.tile(_pose(-1, "raise_sideways")[1], (self.n, 1)), 0.35 * w_env))
         else:
-            target = {"kick_forward": np.array([0.0, 0.55, 0.5]),
-                      "kick_sideways": np.array([0.5 * s, 0.42, 0.08]),
+            target = {"kick_forward": np.array([0.0, 0.5, 0.68]),
+                      "kick_sideways": np.array([0.62 * s, 0.42, 0.05]),
                       "knee_raise": np.array([0.0, 0.42, 0.18])}[action]
             p = self._pulses(t0 + 0.25, t1 - 0.25, reps, sharp=action.startswith("kick"))
             if action == "kick_forward":
