@@ -146,3 +146,40 @@ def test_attt2m_export_shim_runs_the_exporter():
                        text=True, timeout=120, cwd=REPO)
     assert r.returncode == 0, r.stderr
     assert "--gpt" in r.stdout and "--eval" in r.stdout
+
+
+def test_generate_cli_default_backend_is_onnx_without_torch(exported, tmp_path):
+    """`attt2m generate` with no checkpoint runs this backend and imports no torch."""
+    out = tmp_path / "m.json"
+    code = (
+        "import json, sys\n"
+        "from attt2m.generate import main\n"
+        f"rc = main(['a person walks forward', '--seed', '3', '--models', {str(exported[0])!r}, '--out', {str(out)!r}])\n"
+        "print(json.dumps({'rc': rc, 'torch': 'torch' in sys.modules}))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res == {"rc": 0, "torch": False}
+    m = json.loads(out.read_text())
+    assert m["backend"] == "onnx" and m["frames"] == 4 * len(m["tokens"])
+
+
+def test_same_tokens_as_attt2m_generate_torch_backend(exported):
+    """generate's own torch backend (TorchBackend.sample) and this one agree token for token when
+    they sample from the same text features. (End to end each has its own text encoder, fp32 MiniLM
+    vs the int8 graph, cosine >= 0.999; on this fixture that flips one sample of "jump" at code 8,
+    so end-to-end equality is not a property of the two paths and is not asserted.)"""
+    from attt2m.generate import TorchBackend
+    from attt2m.onnx_backend import OnnxBackend
+
+    out, vq_dir, gpt_dir = exported
+    t, o = TorchBackend(gpt_dir, vq_dir), OnnxBackend(out)
+    for i, prompt in enumerate(["a person walks forward", "a person waves with the left hand", "jump",
+                                "the man sits down on a chair and stands up again", "dance, spin, bow!"]):
+        tt, ot = t.text(prompt), o.text(prompt)
+        assert tt.ids == ot.ids and tt.pieces == ot.pieces
+        codes, att = o.sample(ot, i)
+        ref, ref_att = t.sample(ot, i)
+        assert codes == ref, prompt
+        np.testing.assert_allclose(att, ref_att, atol=1e-4, rtol=0)
+        np.testing.assert_allclose(o.decode(codes), t.decode(ref), atol=1e-4, rtol=0)
