@@ -210,7 +210,8 @@ def sample_spec(seed: int, i: int) -> dict:
         acts = [a1, a2]
     else:
         clip = mocap.CLIPS[int(rng.integers(len(mocap.CLIPS)))]
-        a = {"category": "mocap", "action": mocap.ACTION[clip], "clip": clip}
+        a = {"category": "mocap", "action": mocap.ACTION[clip], "clip": clip,
+             "rate": round(float(rng.uniform(0.85, 1.15)), 3)}     # a little time-warp for variety
         acts, comp = [a], "single"
         return {"seed": seed, "index": i, "kind": kind, "composition": comp, "actions": acts, "pre": pre, "post": post}
     end = max(a["end"] for a in acts) + post
@@ -231,7 +232,7 @@ def render(spec: dict) -> tuple[np.ndarray, dict]:
     rng = np.random.default_rng([spec["seed"], spec["index"], 7])
     if spec["kind"] == "mocap":
         a = spec["actions"][0]
-        j = mocap.load_t2m(a["clip"])
+        j = mocap.load_t2m(a["clip"], rate=a["rate"])
         pre, post = int(spec["pre"] * FPS), int(spec["post"] * FPS)
         j = np.concatenate([np.repeat(j[:1], pre, 0), j, np.repeat(j[-1:], post, 0)])
         n_max = int(MAX_S * FPS) + 1
