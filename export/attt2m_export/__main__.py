@@ -15,6 +15,7 @@ import json
 import os
 import sys
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -158,6 +159,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-bytes", type=int, default=MAX_BYTES, help="fail when the files total more (default 40 MB)")
     a = ap.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    import torch
+    import transformers
+
+    # the tracer's notes on constant shapes are expected (the parity check below is what counts)
+    warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
+    warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torch\.onnx")
+    warnings.filterwarnings("ignore", message=".*legacy TorchScript-based ONNX export.*")
+    transformers.logging.set_verbosity_error()
     report = export(a.vq, a.gpt, a.out, evaluation=a.eval, training_data=a.training_data,
                     model_version=a.model_version, temperature=a.temperature, top_k=a.top_k,
                     min_codes=a.min_codes, max_bytes=a.max_bytes)
