@@ -210,6 +210,7 @@ def evaluate_split(model, items, cache, rows: dict, s: Settings, data: Path, ske
         for name, gen in rows.items():
             # each row draws from its own stream: its numbers do not depend on the other rows
             row_rng = np.random.default_rng([s.seed, rep, zlib.crc32(name.encode())])
+            t_row = time.time()
             if gen is None:  # Real: a second, independent draw of the real motions
                 motions = [crop(it.features, model.cfg, row_rng) for it in its]
             else:
@@ -226,6 +227,9 @@ def evaluate_split(model, items, cache, rows: dict, s: Settings, data: Path, ske
                 r["multimodality"] = metrics.multimodality(mm_emb, s.mm_pairs, row_rng)
             for k, v in r.items():
                 per[name].setdefault(k, []).append(float(v))
+            if progress:
+                print(f"  rep {rep + 1}/{s.reps} {name}: top3 {r['top3']:.3f} fid {r['fid']:.3f} "
+                      f"({time.time() - t_row:.1f}s)", file=sys.stderr, flush=True)
             if rep == 0:
                 c = consistency(data, its, motions, skel)
                 if c is not None:
