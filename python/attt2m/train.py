@@ -192,21 +192,32 @@ class GPTData:
 
 
 @torch.no_grad()
-def tokenise(vq, entries, mean, std, device) -> list:
-    """-> items: (code arrays of the 4 frame phases, [captions]) per entry (sub-clips are entries)."""
+def tokenise(vq, entries, mean, std, device, batch: int = 64) -> list:
+    """-> items: (code arrays of the 4 frame phases, [captions]) per entry (sub-clips are entries).
+    Windows of equal length are encoded together (no padding, so codes do not depend on batching)."""
     vq.eval()
     fpc = vq.frames_per_code
-    items = []
-    for e in entries:
+    jobs = []                                                        # (entry index, phase, frames)
+    for i, e in enumerate(entries):
         x = ((e.features - mean) / std).astype(np.float32)
-        phases = []
         for ph in range(min(fpc, len(x) - fpc + 1)):
             part = x[ph:]
-            part = part[:len(part) // fpc * fpc]
-            phases.append(vq.encode(torch.from_numpy(part)[None].to(device))[0].cpu().numpy().astype(np.int16))
-        if phases:
-            items.append((phases, [c.text for c in e.captions]))
-    return items
+            jobs.append((i, ph, part[:len(part) // fpc * fpc]))
+    codes: dict = {}
+    by_len: dict = {}
+    for j, (_, _, part) in enumerate(jobs):
+        by_len.setdefault(len(part), []).append(j)
+    for idx in by_len.values():
+        for c in range(0, len(idx), batch):
+            chunk = idx[c:c + batch]
+            xb = torch.from_numpy(np.stack([jobs[j][2] for j in chunk])).to(device)
+            out = vq.encode(xb).cpu().numpy().astype(np.int16)
+            for j, row in zip(chunk, out):
+                codes[j] = row
+    items: dict = {}
+    for j, (i, ph, _) in enumerate(jobs):
+        items.setdefault(i, []).append(codes[j])
+    return [(items[i], [c.text for c in entries[i].captions]) for i in sorted(items)]
 
 
 # ---------------------------------------------------------------- the loop
