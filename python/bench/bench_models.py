@@ -34,6 +34,7 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--preset", default="cpu")
     ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--gen-threads", type=int, default=1, help="threads for the generation timing (the web runs 1)")
     ap.add_argument("--words", type=int, default=12, help="word pieces per caption")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
@@ -75,6 +76,7 @@ def main():
 
     gpt.eval()
     vq.eval()
+    torch.set_num_threads(a.gen_threads)
     w, st = torch.randn(N, 384), F.normalize(torch.randn(384), dim=0)
     gen = {}
     with torch.no_grad():
@@ -85,11 +87,10 @@ def main():
                 assert len(codes) == M
                 vq.decode(torch.tensor([codes]))
             t = timeit(run, 3)
-            step = TorchStepper(gpt, w, st, kv_cache=kv)
-            ts = timeit(lambda: sample_tokens(step.__class__(gpt, w, st, kv_cache=kv), seed=0, end_id=cfg.end_id,
+            ts = timeit(lambda: sample_tokens(TorchStepper(gpt, w, st, kv_cache=kv), seed=0, end_id=cfg.end_id,
                                               max_codes=M, min_codes=M), 3)
             gen[name] = {"seconds_196_frames_incl_decode": t, "seconds_49_steps": ts, "ms_per_step": 1000 * ts / M}
-    res["generate"] = gen
+    res["generate"] = {"threads": a.gen_threads, **gen}
     print(json.dumps(res, indent=1))
 
 
