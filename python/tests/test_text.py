@@ -61,3 +61,21 @@ def test_cache_roundtrip(enc, tmp_path):
     np.testing.assert_allclose(s, s0[0], atol=2e-3)
     with pytest.raises(KeyError, match="not in text cache"):
         c["unknown caption"]
+
+
+def test_text_cache_cli_covers_every_caption(enc, tmp_path, capsys):
+    import json
+
+    from attt2m import cli
+    from attt2m.text import cache_path, dataset_captions
+    from train_helpers import write_dataset
+
+    root = write_dataset(tmp_path / "ds")
+    assert cli.main(["text-cache", str(root)]) == 0
+    info = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    caps = set(dataset_captions(root))
+    assert info["captions"] == len(caps)
+    c = TextCache(cache_path(root))
+    assert set(c.captions) == caps
+    w, s = c["a person walks forward"]
+    assert w.shape == (len(enc.ids("a person walks forward")) - 2, 384)
