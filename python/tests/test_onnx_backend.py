@@ -183,3 +183,18 @@ def test_same_tokens_as_attt2m_generate_torch_backend(exported):
         assert codes == ref, prompt
         np.testing.assert_allclose(att, ref_att, atol=1e-4, rtol=0)
         np.testing.assert_allclose(o.decode(codes), t.decode(ref), atol=1e-4, rtol=0)
+
+
+def test_shipped_models_verify_and_reproduce_their_golden_file():
+    """public/models as committed: every sha256 matches and golden.json replays (first 3 cases)."""
+    from attt2m.onnx_backend import DEFAULT_MODELS, OnnxBackend
+
+    if not (DEFAULT_MODELS / "manifest.json").is_file():
+        pytest.skip(f"no exported model in {DEFAULT_MODELS} (run the export, docs/export.md)")
+    b = OnnxBackend()
+    golden = json.loads((DEFAULT_MODELS / "golden.json").read_text())
+    assert golden["model_version"] == b.manifest["model_version"]
+    for case in golden["cases"][:3]:
+        g = b.generate(case["text"], case["seed"])
+        assert g.codes == case["tokens"], case["text"]
+        assert len(g.features) == case["frames"]
