@@ -149,7 +149,16 @@ def _loco_duration(a: dict, rng) -> float:
 
 
 def sample_spec(seed: int, i: int) -> dict:
+    """The spec of motion i: drawn again (same generator) until it fits in MAX_S, so slow
+    actions are never squeezed."""
     rng = np.random.default_rng([seed, i])
+    while True:
+        spec = _draw(rng, seed, i)
+        if spec is not None:
+            return spec
+
+
+def _draw(rng, seed: int, i: int) -> dict | None:
     kind = str(rng.choice(["standing", "locomotion", "while", "then", "mocap"], p=[0.42, 0.18, 0.16, 0.18, 0.06]))
     pre = float(rng.uniform(0.25, 0.7))
     post = float(rng.uniform(0.4, 0.8))
@@ -217,10 +226,9 @@ def sample_spec(seed: int, i: int) -> dict:
     end = max(a["end"] for a in acts) + post
     if acts[0]["category"] == "locomotion" and comp != "then":
         end = acts[0]["end"] + 0.05
-    duration = float(np.clip(end, MIN_S, MAX_S))
-    for a in acts:   # shrink a too long clip proportionally
-        if end > MAX_S:
-            a["start"], a["end"] = a["start"] * MAX_S / end, a["end"] * MAX_S / end
+    if end > MAX_S:
+        return None
+    duration = float(max(end, MIN_S))
     # sit_down stays seated: its window ends with the clip
     if acts[-1]["action"] == "sit_down":
         acts[-1]["end"] = min(acts[-1]["end"], duration - 0.4)
@@ -343,10 +351,14 @@ def build(out: Path, seed: int = 0, limit: int | None = None, n_motions: int = 1
                 p.unlink()
     if not names["train"]:
         raise ValueError(f"corpus {out}: no training motion (limit {limit} too small?)")
-    feats = np.concatenate([np.load(out / "new_joint_vecs" / f"{n}.npy") for n in names["train"]])
-    mean = feats.mean(0).astype(np.float32)
-    std = feats.std(0).astype(np.float32)
-    std = np.where(std < 1e-4, np.float32(1.0), std).astype(np.float32)
+    s1, s2, count = 0.0, 0.0, 0
+    for n in names["train"]:      # running sums in float64: the features never sit in memory at once
+        f = np.load(out / "new_joint_vecs" / f"{n}.npy").astype(np.float64)
+        s1, s2, count = s1 + f.sum(0), s2 + (f * f).sum(0), count + len(f)
+    mean64 = s1 / count
+    std64 = np.sqrt(np.maximum(s2 / count - mean64 ** 2, 0.0))
+    mean = mean64.astype(np.float32)
+    std = np.where(std64 < 1e-4, 1.0, std64).astype(np.float32)
     np.save(out / "Mean.npy", mean)
     np.save(out / "Std.npy", std)
     stats = {"motions": len(rows), "seed": seed, "splits": {s: len(v) for s, v in names.items()},
