@@ -52,8 +52,9 @@ def test_layout(corpus):
         if m in which:
             assert which[m] == which[n], n
     # Mean/Std are the training split's statistics
-    feats = np.concatenate([np.load(corpus / "new_joint_vecs" / f"{n}.npy") for n in splits["train"]])
-    np.testing.assert_allclose(mean, feats.mean(0), rtol=1e-4, atol=1e-5)
+    feats = np.concatenate([np.load(corpus / "new_joint_vecs" / f"{n}.npy") for n in splits["train"]]).astype(np.float64)
+    np.testing.assert_allclose(mean, feats.mean(0), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(std, np.where(feats.std(0) < 1e-4, 1.0, feats.std(0)), rtol=1e-4, atol=1e-6)
     for n in names:
         f = np.load(corpus / "new_joint_vecs" / f"{n}.npy")
         j = np.load(corpus / "new_joints" / f"{n}.npy")
