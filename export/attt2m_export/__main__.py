@@ -24,6 +24,7 @@ from . import golden as golden_mod
 from . import manifest as manifest_mod
 from . import text_encoder as te
 from .generator_step import export_generator_step
+from .quantize import BLOCK, round_weights_fp16, store_fp16
 from .vq_decoder import DecoderGraph, export_vq_decoder
 
 MAX_BYTES = 40_000_000
@@ -33,9 +34,10 @@ FILES = {"text_encoder": "text_encoder.onnx", "generator_step": "generator_step.
          "tokenizer_config": "tokenizer_config.json"}
 
 
-def check_parity(gpt, graph: DecoderGraph, out: Path) -> dict:
-    """Quick self-check of the fp32 graphs against PyTorch on random inputs (the thorough version is
-    export/tests/test_parity.py). Raises when a difference exceeds PARITY_ATOL."""
+def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARITY_ATOL) -> dict:
+    """Max |onnx - torch| of the written generator/decoder graphs on random inputs (the thorough
+    version is export/tests/test_parity.py). Raises when a difference exceeds `atol` (None: only
+    measure)."""
     import onnxruntime as ort
     import torch
 
@@ -65,16 +67,19 @@ def check_parity(gpt, graph: DecoderGraph, out: Path) -> dict:
     with torch.no_grad():
         ref = graph(codes).numpy()
     worst["features"] = float(np.abs(dec.run(None, {"codes": codes.numpy()})[0] - ref).max())
-    bad = {k: v for k, v in worst.items() if not v <= PARITY_ATOL}
+    bad = {k: v for k, v in worst.items() if atol is not None and not v <= atol}
     if bad:
-        raise RuntimeError(f"export parity check failed (max |onnx - torch| > {PARITY_ATOL}): {bad}")
+        raise RuntimeError(f"export parity check failed (max |onnx - torch| > {atol}): {bad}")
     return worst
 
 
 def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluation: str | Path | None = None,
            training_data: str | None = None, model_version: str | None = None,
            temperature: float = 1.0, top_k: int = 0, min_codes: int = 1, max_bytes: int = MAX_BYTES,
-           prompts=golden_mod.PROMPTS) -> dict:
+           graph_weights: str = "fp32", prompts=golden_mod.PROMPTS) -> dict:
+    import copy
+
+    import onnx
     import torch
 
     from attt2m.onnx_backend import OnnxBackend
@@ -89,6 +94,8 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     vq = vq or gpt_meta.get("vq")
     if not vq:
         raise ValueError(f"{gpt}: the checkpoint names no VQ-VAE; pass --vq")
+    if graph_weights not in ("fp32", "fp16"):
+        raise ValueError(f"--graph-weights {graph_weights!r}: choose fp32 or fp16")
     vq_model, vq_meta = load_vq(vq)
     mean, std = vq_meta["mean"], vq_meta["std"]
     skel = get_skeleton(vq_model.skel_name)
@@ -105,7 +112,17 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     export_generator_step(gpt_model, out / FILES["generator_step"])
     decoder = DecoderGraph(vq_model, mean, std)
     export_vq_decoder(decoder, out / FILES["vq_decoder"])
-    parity = check_parity(gpt_model, decoder, out)
+    if graph_weights == "fp32":
+        parity = check_parity(gpt_model, decoder, out)
+        deviation = None
+    else:  # fp16 storage: exact against torch with the same rounded weights; say how far from fp32
+        for key in ("generator_step", "vq_decoder"):
+            onnx.save(store_fp16(onnx.load(str(out / FILES[key]))), str(out / FILES[key]))
+        ref_gpt, ref_decoder = copy.deepcopy(gpt_model), copy.deepcopy(decoder)
+        round_weights_fp16(ref_gpt)
+        round_weights_fp16(ref_decoder)
+        parity = check_parity(ref_gpt, ref_decoder, out)
+        deviation = check_parity(gpt_model, decoder, out, atol=None)
 
     if model_version is None:  # content-addressed: the three graphs' sha256
         model_version = "attt2m-" + manifest_mod.hash_files([out / FILES[k] for k in
@@ -124,7 +141,10 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
                    "n_head": cfg.n_head, "head_dim": cfg.head_dim, "d_model": cfg.d_model},
         sampling={"rng": "mulberry32", "temperature": float(temperature), "top_k": int(top_k),
                   "min_codes": int(min_codes)},
-        model_version=model_version, training_data=training_data, evaluation=evaluation_dict)
+        model_version=model_version, training_data=training_data, evaluation=evaluation_dict,
+        precision={"text_encoder": f"int8 weights (blocks of {BLOCK}), fp32 compute",
+                   "generator_step": f"{graph_weights} weights, fp32 compute",
+                   "vq_decoder": f"{graph_weights} weights, fp32 compute"})
 
     # golden.json comes from the exported files themselves, read through a manifest of them
     manifest_mod.write_manifest(manifest_mod.build_manifest(files=FILES, **common), out)
@@ -139,7 +159,8 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
         raise
     manifest_mod.write_manifest(manifest, out)
     return {"out": str(out), "model_version": model_version, "gpt": gpt_meta["path"], "gpt_step": gpt_meta["step"],
-            "vq": vq_meta["path"], "vq_step": vq_meta["step"], "total_bytes": total, "parity_max_abs": parity,
+            "vq": vq_meta["path"], "vq_step": vq_meta["step"], "graph_weights": graph_weights,
+            "max_abs_vs_fp32_torch": deviation, "total_bytes": total, "parity_max_abs": parity,
             "files": {k: e["bytes"] for k, e in manifest["files"].items()}}
 
 
@@ -157,6 +178,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--min-codes", type=int, default=1,
                     help="sampling default: end is blocked before this many codes (1: never an empty motion)")
     ap.add_argument("--max-bytes", type=int, default=MAX_BYTES, help="fail when the files total more (default 40 MB)")
+    ap.add_argument("--graph-weights", choices=("fp32", "fp16"), default="fp32",
+                    help="storage of the generator/decoder weights (fp16: half the bytes, fp32 compute on "
+                         "fp16-rounded weights, so no longer token-exact with the fp32 checkpoint)")
     a = ap.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import torch
@@ -169,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     transformers.logging.set_verbosity_error()
     report = export(a.vq, a.gpt, a.out, evaluation=a.eval, training_data=a.training_data,
                     model_version=a.model_version, temperature=a.temperature, top_k=a.top_k,
-                    min_codes=a.min_codes, max_bytes=a.max_bytes)
+                    min_codes=a.min_codes, max_bytes=a.max_bytes, graph_weights=a.graph_weights)
     print(json.dumps(report, indent=1))
     return 0
 

@@ -38,7 +38,7 @@ def skeleton_entry(skel) -> dict:
 
 def build_manifest(*, out: Path, files: dict[str, str], skel, mean: np.ndarray, std: np.ndarray,
                    text: dict, generator: dict, sampling: dict, model_version: str,
-                   training_data: str, evaluation: dict | None) -> dict:
+                   training_data: str, evaluation: dict | None, precision: dict) -> dict:
     """`files`: manifest key -> file name in `out` (each is hashed here)."""
     return {
         "format": FORMAT, "version": VERSION, "model_version": model_version,
@@ -52,6 +52,7 @@ def build_manifest(*, out: Path, files: dict[str, str], skel, mean: np.ndarray, 
         "files": {key: file_entry(out, name) for key, name in files.items()},
         "training_data": training_data,
         "evaluation": evaluation,
+        "precision": precision,
     }
 
 

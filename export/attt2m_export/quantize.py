@@ -82,3 +82,35 @@ def quantize_weights_int8(model: onnx.ModelProto, block: int = BLOCK,
     graph.node.extend(nodes)
     onnx.checker.check_model(model)
     return model
+
+
+def store_fp16(model: onnx.ModelProto) -> onnx.ModelProto:
+    """Every fp32 initializer of rank >= 2 (the weights; biases, norms, Mean/Std stay fp32) stored
+    as fp16 and Cast back to fp32 in the graph (folded by onnxruntime at load: fp32 arithmetic on
+    fp16-rounded weights). `round_weights_fp16` gives the PyTorch model the same weights."""
+    model = onnx.ModelProto.FromString(model.SerializeToString())
+    graph = model.graph
+    casts = []
+    for t in list(graph.initializer):
+        if t.data_type != onnx.TensorProto.FLOAT or len(t.dims) < 2:
+            continue
+        w = numpy_helper.to_array(t)
+        graph.initializer.remove(t)
+        graph.initializer.append(numpy_helper.from_array(w.astype(np.float16), f"{t.name}_fp16"))
+        casts.append(helper.make_node("Cast", [f"{t.name}_fp16"], [t.name], to=onnx.TensorProto.FLOAT))
+    nodes = casts + list(graph.node)
+    del graph.node[:]
+    graph.node.extend(nodes)
+    onnx.checker.check_model(model)
+    return model
+
+
+def round_weights_fp16(module) -> None:
+    """In place: every float parameter / buffer of rank >= 2 rounded to fp16 and back (what
+    `store_fp16` does to the exported graph)."""
+    import torch
+
+    with torch.no_grad():
+        for t in list(module.parameters()) + list(module.buffers()):
+            if t.is_floating_point() and t.dim() >= 2:
+                t.copy_(t.half().float())

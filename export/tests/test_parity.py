@@ -113,3 +113,39 @@ def test_attention_rows(backend):
     assert np.all(g.attention[0] == 0)                                # position 0: the sentence token
     np.testing.assert_allclose(g.attention[1:].sum(-1), 1, atol=1e-5)
     assert g.pieces == ["a", "person", "waves", "with", "the", "left", "hand"]
+
+
+@pytest.fixture(scope="module")
+def exported_fp16(exported, tmp_path_factory):
+    from attt2m_export.__main__ import export
+
+    out = tmp_path_factory.mktemp("fp16") / "models"
+    report = export(exported.vq, exported.gpt, out, graph_weights="fp16", min_codes=2)
+    return out, report
+
+
+def test_fp16_graph_weights(exported, exported_fp16, torch_models):
+    """--graph-weights fp16: about half the bytes; token-exact with the torch model whose weights are
+    rounded to fp16 the same way; the measured distance to the fp32 weights is reported."""
+    import copy
+    import json
+
+    from attt2m.onnx_backend import OnnxBackend
+    from attt2m_export.quantize import round_weights_fp16
+
+    out, report = exported_fp16
+    m16 = json.loads((out / "manifest.json").read_text())
+    m32 = json.loads((exported.out / "manifest.json").read_text())
+    for key in ("generator_step", "vq_decoder"):
+        assert m16["files"][key]["bytes"] < 0.6 * m32["files"][key]["bytes"], key
+        assert m16["precision"][key] == "fp16 weights, fp32 compute"
+    assert m32["precision"]["generator_step"] == "fp32 weights, fp32 compute"
+    assert report["max_abs_vs_fp32_torch"]["logits"] > 0  # not the fp32 graph
+    gpt = copy.deepcopy(torch_models[0])
+    round_weights_fp16(gpt)
+    b = OnnxBackend(out)
+    for prompt, seed in PROMPTS20:
+        text = b.text(prompt)
+        codes, _ = b.sample(text, seed)
+        ref, _ = torch_codes(gpt, text, seed, min_codes=2)
+        assert codes == ref, (prompt, seed)
