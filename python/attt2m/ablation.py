@@ -140,7 +140,7 @@ def run(a) -> int:
         sh(cmd, evaluator.parent / "stage.log")
 
     cmd = py + ["evaluate", "run", "--data", str(data), "--evaluator", str(evaluator), "--out", str(out / "eval"),
-                "--splits", *a.splits, "--reps", str(a.reps), "--mm-texts", str(a.mm_texts),
+                *(["--splits", *a.splits] if a.splits else []), "--reps", str(a.reps), "--mm-texts", str(a.mm_texts),
                 "--mm-samples", str(a.mm_samples)]
     for row in ROWS:
         cmd += ["--gpt", f"{row}={out / f'gpt_{row}'}"]
@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--budget-note", default="", help="say why the budget is reduced (printed on the results page)")
     r.add_argument("--evaluator", default=None, help="a trained evaluator.pt to reuse (default: OUT/evaluator)")
     r.add_argument("--evaluator-steps", type=int, default=None)
-    r.add_argument("--splits", nargs="+", default=["test", "test_unseen"])
+    r.add_argument("--splits", nargs="+", default=None, help="default: test (+ test_unseen when present)")
     r.add_argument("--table4-split", default="test")
     r.add_argument("--reps", type=int, default=20)
     r.add_argument("--mm-texts", type=int, default=100)

@@ -364,7 +364,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--gpt", action="append", default=[], metavar="[NAME=]CKPT",
                    help="a generator checkpoint (attt2m train gpt); repeat for several rows")
     r.add_argument("--vq", default=None, help="VQ-VAE checkpoint, when the gpt run does not name its own")
-    r.add_argument("--splits", nargs="+", default=["test", "test_unseen"])
+    r.add_argument("--splits", nargs="+", default=None,
+                   help="default: test, and test_unseen when DATA has it (the corpus)")
     r.add_argument("--out", default="runs/eval")
     r.add_argument("--reps", type=int, default=20, help="repetitions (field: 20)")
     r.add_argument("--mm-texts", type=int, default=100, help="MultiModality captions (field: 100; 0 = skip)")
@@ -395,7 +396,8 @@ def main(argv: list[str] | None = None) -> int:
     if s.mm_texts > 0 and s.mm_samples < s.mm_pairs:
         ap.error(f"--mm-samples {s.mm_samples} < {s.mm_pairs} pairs per text")
     gpts = {name: (path, a.vq) for name, path in map(_parse_gpt, a.gpt)}
-    results = run(a.data, a.evaluator, gpts, a.splits, s, a.out, progress=not a.quiet)
+    splits = a.splits or ["test"] + (["test_unseen"] if (Path(a.data) / "test_unseen.txt").exists() else [])
+    results = run(a.data, a.evaluator, gpts, splits, s, a.out, progress=not a.quiet)
     for split, res in results["splits"].items():
         if res["deviations"]:
             print(f"{split}: reduced settings: " + "; ".join(res["deviations"]))
