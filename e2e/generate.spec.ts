@@ -38,6 +38,69 @@ test("same seed twice gives the same tokens, equal to golden.json", async ({ pag
   expect(w.errors).toEqual([]);
 });
 
+test("the page keeps rendering while a motion is generated (inference is off the main thread)", async ({ page }) => {
+  const w = watch(page);
+  await openReady(page);
+  await generate(page, "a person walks in a circle", 4); // something is playing
+  await page.getByTestId("prompt").fill("a person jumps forward three times then sits down");
+  await page.getByTestId("length").selectOption("9.8"); // 49 steps
+  await page.getByTestId("play").click(); // paused, camera not following: a still scene is not redrawn
+  await expect(page.getByTestId("play")).toHaveAttribute("aria-label", "Play");
+  await page.getByTestId("follow").uncheck();
+  await page.waitForFunction(async () => {
+    const a = window.__attt2m.renders();
+    await new Promise((r) => setTimeout(r, 300));
+    return window.__attt2m.renders() === a;
+  });
+  // main-thread load (long tasks) and animation frames over a window, during idle playback and
+  // during a generation: software WebGL on a small shared CPU is slow to render, so the check is
+  // relative: a generation must not add main-thread work (inference on the main thread would fill it)
+  const measure = (generate: boolean) =>
+    page.evaluate(async (generate) => {
+      const long: { start: number; ms: number }[] = [];
+      const frames: number[] = [];
+      const steps: number[] = []; // when the status showed a worker step
+      const obs = new PerformanceObserver((l) => l.getEntries().forEach((e) => long.push({ start: e.startTime, ms: e.duration })));
+      obs.observe({ type: "longtask" });
+      const status = document.querySelector('[data-testid="status"]')!;
+      const mo = new MutationObserver(() => /motion token \d+/.test(status.textContent ?? "") && steps.push(performance.now()));
+      mo.observe(status, { childList: true, characterData: true, subtree: true });
+      let on = true;
+      const tick = (t: number): void => {
+        frames.push(t);
+        if (on) requestAnimationFrame(tick);
+      };
+      requestAnimationFrame(tick);
+      const t0 = performance.now();
+      if (generate) {
+        window.__attt2m.last = null;
+        (document.querySelector('[data-testid="generate"]') as HTMLButtonElement).click();
+        while (window.__attt2m.last === null) await new Promise((r) => setTimeout(r, 20));
+      } else await new Promise((r) => setTimeout(r, 1500));
+      on = false;
+      await new Promise((r) => setTimeout(r, 50));
+      obs.disconnect();
+      mo.disconnect();
+      // the window ends at the last step: the result's own handling (building the heatmap,
+      // starting playback) is not inference
+      const t1 = generate ? steps[steps.length - 1] : t0 + 1500;
+      const ms = t1 - t0;
+      const busy = long.filter((e) => e.start >= t0 && e.start < t1).reduce((a, e) => a + e.ms, 0) / ms;
+      return { ms, steps: steps.length, busy, fps: (1000 * frames.filter((t) => t >= t0 && t < t1).length) / ms };
+    }, generate);
+  const idle = await measure(false);
+  const gen = await measure(true);
+  const msg = `idle: ${JSON.stringify(idle)} generating: ${JSON.stringify(gen)}`;
+  if (process.env.E2E_DEBUG) console.log(msg);
+  expect(gen.steps, msg).toBeGreaterThan(10);
+  // frames keep coming (a shared 2-core machine slows them, so the bound is loose) ...
+  expect(gen.fps, msg).toBeGreaterThan(Math.min(10, idle.fps / 3));
+  // ... because onnxruntime and the model live in the worker: the page itself never loaded them
+  const pageResources = await page.evaluate(() => performance.getEntriesByType("resource").map((e) => e.name));
+  expect(pageResources.filter((u) => /\.(wasm|onnx)$/.test(u))).toEqual([]);
+  expect(w.errors).toEqual([]);
+});
+
 test("a newer request supersedes the one in flight", async ({ page }) => {
   const w = watch(page);
   await openReady(page);

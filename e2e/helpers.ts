@@ -49,6 +49,6 @@ export async function golden(page: Page): Promise<{ cases: { text: string; seed:
 
 declare global {
   interface Window {
-    __attt2m: { ready: boolean; error: string | null; last: Last | null; results: Last[]; fromCache: boolean | null; manifest: unknown };
+    __attt2m: { ready: boolean; error: string | null; last: Last | null; results: Last[]; fromCache: boolean | null; manifest: unknown; renders: () => number };
   }
 }

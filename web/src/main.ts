@@ -78,10 +78,10 @@ interface LastResult {
 }
 declare global {
   interface Window {
-    __attt2m: { ready: boolean; error: string | null; last: LastResult | null; results: LastResult[]; manifest: Manifest | null; fromCache: boolean | null };
+    __attt2m: { ready: boolean; error: string | null; last: LastResult | null; results: LastResult[]; manifest: Manifest | null; fromCache: boolean | null; renders: () => number };
   }
 }
-window.__attt2m = { ready: false, error: null, last: null, results: [], manifest: null, fromCache: null };
+window.__attt2m = { ready: false, error: null, last: null, results: [], manifest: null, fromCache: null, renders: () => Player.renders };
 
 type StatusKind = "info" | "busy" | "error" | "ok";
 function setStatus(text: string, kind: StatusKind = "info", hint = ""): void {

@@ -17,6 +17,7 @@ export interface PlayerMotion {
 const CHAIN_COLOURS = [0xe07a3f, 0x3f8fe0, 0xb8bcc6, 0xf0a35e, 0x6cb0f0]; // right leg, left leg, spine, right arm, left arm
 
 export class Player {
+  static renders = 0; // frames drawn by all players (a still scene is not redrawn)
   readonly canvas: HTMLCanvasElement;
   follow = true;
   private readonly renderer: THREE.WebGLRenderer;
@@ -189,6 +190,7 @@ export class Player {
     this.controls.update();
     if (!this.dirty) return;
     this.dirty = false;
+    Player.renders++;
     this.renderer.render(this.scene, this.camera);
   }
 
