@@ -50,6 +50,10 @@ class TextEncoder:
         os.environ.setdefault("HF_HUB_OFFLINE", "1")
         import torch
         from transformers import BertModel
+        from transformers.utils import logging as hf_logging
+
+        hf_logging.set_verbosity_error()          # the checkpoint's unused pooler weights are expected
+        hf_logging.disable_progress_bar()
 
         self.max_tokens = max_tokens
         self.tokenizer = load_tokenizer(max_tokens)
