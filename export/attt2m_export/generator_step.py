@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import onnx
 import torch
 from torch import nn
 
@@ -45,4 +46,10 @@ def export_generator_step(model: nn.Module, path: Path) -> Path:
                 "cross_attention": {1: "B", 3: "N"},
             },
         )
+    names = [i.name for i in onnx.load(str(path), load_external_data=False).graph.input]
+    if names != INPUTS:  # the exporter drops inputs the model never reads
+        cfg = model.cfg
+        raise ValueError(f"{path}: inputs {names}, the contract needs {INPUTS}; this generator "
+                         f"(local_attention={cfg.local_attention}, global_attention={cfg.global_attention}) "
+                         f"does not read {sorted(set(INPUTS) - set(names))}: export a full model")
     return path

@@ -149,3 +149,16 @@ def test_fp16_graph_weights(exported, exported_fp16, torch_models):
         codes, _ = b.sample(text, seed)
         ref, _ = torch_codes(gpt, text, seed, min_codes=2)
         assert codes == ref, (prompt, seed)
+
+
+def test_generator_without_word_attention_is_refused(tmp_path):
+    """A w/o-LA ablation never reads word_mask; the exporter would drop that input and the web's
+    feeds would not fit the graph: refused with the reason."""
+    from attt2m.config import preset
+    from attt2m.gla import GLATransformer
+    from attt2m_export.generator_step import export_generator_step
+
+    cfg = preset("gpt", "tiny").model
+    cfg.local_attention = False
+    with pytest.raises(ValueError, match=r"local_attention=False.*does not read \['word_mask'\]"):
+        export_generator_step(GLATransformer(cfg), tmp_path / "g.onnx")
