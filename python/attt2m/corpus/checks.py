@@ -26,8 +26,8 @@ SPEED_REF = {
     "kick_sideways": 3.4, "knee_raise": 1.2, "squat": 0.6, "bow": 0.5, "bend_over": 1.6,
     "sit_down": 0.45,
 }
-# locomotion speed (m/s of the pelvis over the ground) at slow / normal / quick pace
-LOCO_SPEED = {"walk": (0.7, 1.15, 1.6), "jog": (1.7, 2.1, 2.5), "run": (2.7, 3.2, 3.8)}
+# locomotion speed (m/s of the pelvis over the ground) at slow / normal / quick pace, forward
+LOCO_SPEED = {"walk": (0.7, 1.15, 1.55), "jog": (1.8, 2.2, 2.55), "run": (3.0, 3.5, 4.0)}
 DIRECTION_FACTOR = {"forward": 1.0, "backward": 0.6, "left": 0.5, "right": 0.5}
 
 

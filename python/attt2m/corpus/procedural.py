@@ -26,11 +26,11 @@ SPEED_SCALE = {"slow": 1.6, "normal": 1.0, "fast": 0.6}   # duration factor of a
 # gait: speed (m/s) per speed word, cycle period (s), duty factor, foot lift, bob, arm swing,
 # elbow flexion, torso lean (rad)
 GAITS = {
-    "walk": dict(speed={"slow": 0.7, "normal": 1.15, "fast": 1.6}, period={"slow": 1.35, "normal": 1.1, "fast": 0.95},
+    "walk": dict(speed={"slow": 0.7, "normal": 1.15, "fast": 1.55}, period={"slow": 1.35, "normal": 1.1, "fast": 0.95},
                  duty=0.62, lift=0.08, bob=0.022, swing=0.35, elbow=0.35, lean=0.03),
-    "jog": dict(speed={"slow": 1.7, "normal": 2.1, "fast": 2.5}, period={"slow": 0.82, "normal": 0.76, "fast": 0.7},
+    "jog": dict(speed={"slow": 1.8, "normal": 2.2, "fast": 2.55}, period={"slow": 0.82, "normal": 0.76, "fast": 0.7},
                 duty=0.35, lift=0.14, bob=0.04, swing=0.5, elbow=1.35, lean=0.1),
-    "run": dict(speed={"slow": 2.7, "normal": 3.2, "fast": 3.8}, period={"slow": 0.74, "normal": 0.68, "fast": 0.62},
+    "run": dict(speed={"slow": 3.0, "normal": 3.5, "fast": 4.0}, period={"slow": 0.74, "normal": 0.68, "fast": 0.62},
                 duty=0.3, lift=0.2, bob=0.05, swing=0.7, elbow=1.5, lean=0.18),
 }
 BACKWARD_SPEED = 0.6    # backward and sideways locomotion goes at this fraction of the speed
@@ -124,6 +124,14 @@ class Timeline:
     arms: list = field(default_factory=list)   # (side, upper (T,3), fore (T,3), w (T,))
     bob: list = field(default_factory=list)    # (t0, t1, gait) for pelvis bobbing
 
+    def jit(self, x: float, rel: float) -> float:
+        """x scaled by a random factor in [1 - rel, 1 + rel]: per-motion style variety."""
+        return x * float(self.rng.uniform(1 - rel, 1 + rel))
+
+    def jit_dir(self, v: np.ndarray, angle: float = 0.08) -> np.ndarray:
+        """A unit direction tilted by about `angle` rad in a random direction."""
+        return unit(v + self.rng.normal(0.0, angle / np.sqrt(3), 3))
+
     def __post_init__(self):
         z = lambda *s: np.zeros((self.n,) + s)
         self.v, self.omega, self.shift = z(2), z(), z(2)
@@ -144,18 +152,19 @@ class Timeline:
         """Move between t0 and t1 (eased in and out) with footsteps; direction forward, backward,
         left, right (sideways); turn_rate (rad/s) bends the path (a circle)."""
         g = GAITS[gait]
-        v = g["speed"][speed]
+        v = self.jit(g["speed"][speed], 0.04)
         d = {"forward": (0.0, 1.0), "backward": (0.0, -BACKWARD_SPEED),
              "left": (SIDEWAYS_SPEED, 0.0), "right": (-SIDEWAYS_SPEED, 0.0)}[direction]
-        period = g["period"][speed] * (1.15 if direction in ("left", "right") else 1.0)
+        period = self.jit(g["period"][speed], 0.05) * (1.15 if direction in ("left", "right") else 1.0)
         ramp = min(0.6, (t1 - t0) / 4) * (1.0 if gait == "walk" else 1.4)
         w = envelope(self.t, t0, t1, ramp)
         self.v += w[:, None] * v * np.array(d)
         self.omega += w * turn_rate
         self.pitch += w * g["lean"] * (1 if direction == "forward" else -0.3 if direction == "backward" else 0)
-        self.swing += w * g["swing"] * (1.0 if direction in ("forward", "backward") else 0.3)
+        self.swing += w * self.jit(g["swing"], 0.2) * (1.0 if direction in ("forward", "backward") else 0.3)
         self.elbow += w * (g["elbow"] - 0.25)
-        self._stepping(t0, t1, period, g["duty"], g["lift"], 1.0 if gait == "walk" else 0.5)
+        lift = self.jit(g["lift"], 0.15) if gait == "walk" else g["lift"] * float(self.rng.uniform(1.0, 1.15))
+        self._stepping(t0, t1, period, g["duty"], lift, 1.0 if gait == "walk" else 0.5)
         self.bob.append((t0, t1, gait, period))
 
     def turn(self, t0: float, t1: float, angle: float) -> None:
@@ -211,20 +220,20 @@ class Timeline:
         w = envelope(t, t0, t1, ramp)
         if action in ("raise_forward", "raise_sideways", "raise_overhead", "reach", "point", "stretch", "cross"):
             U, F = _pose(s, action)
-            U, F = np.tile(U, (self.n, 1)), np.tile(F, (self.n, 1))
+            U, F = np.tile(self.jit_dir(U), (self.n, 1)), np.tile(self.jit_dir(F), (self.n, 1))
             if action == "reach":
                 self.pitch += 0.5 * w
                 self.dz -= 0.06 * w
             if action == "stretch":
                 self.pitch -= 0.12 * w
         elif action == "wave":
-            freq = 1.6 / SPEED_SCALE[speed]
-            a = 0.55 * np.sin(2 * np.pi * freq * (t - t0)) * smoothstep((t - t0) / 0.5)
-            U = np.tile(_pose(s, "wave")[0], (self.n, 1))
+            freq = self.jit(1.6, 0.08) / SPEED_SCALE[speed]
+            a = self.jit(0.55, 0.15) * np.sin(2 * np.pi * freq * (t - t0)) * smoothstep((t - t0) / 0.5)
+            U = np.tile(self.jit_dir(_pose(s, "wave")[0]), (self.n, 1))
             F = unit(np.stack([s * np.sin(a) + 0.1 * s, np.cos(a), np.full(self.n, 0.25)], -1))
         elif action in ("punch", "clap"):
             a_key, b_key = ("guard", "punch") if action == "punch" else ("clap_open", "clap_closed")
-            A, B = _pose(s, a_key), _pose(s, b_key)
+            A, B = [tuple(self.jit_dir(v, 0.05) for v in _pose(s, k)) for k in (a_key, b_key)]
             p = self._pulses(t0 + ramp, t1 - ramp, reps, sharp=(action == "punch"))
             U, F = slerp(np.tile(A[0], (self.n, 1)), np.tile(B[0], (self.n, 1)), p), \
                 slerp(np.tile(A[1], (self.n, 1)), np.tile(B[1], (self.n, 1)), p)
@@ -263,7 +272,7 @@ class Timeline:
         else:
             target = {"kick_forward": np.array([0.0, 0.5, 0.68]),
                       "kick_sideways": np.array([0.62 * s, 0.42, 0.05]),
-                      "knee_raise": np.array([0.0, 0.42, 0.18])}[action]
+                      "knee_raise": np.array([0.0, 0.42, 0.18])}[action] * self.jit(1.0, 0.07)
             p = self._pulses(t0 + 0.25, t1 - 0.25, reps, sharp=action.startswith("kick"))
             if action == "kick_forward":
                 self.pitch -= 0.12 * p
@@ -276,7 +285,7 @@ class Timeline:
     # ---------------------------------------------------------------- whole body
     def squat(self, t0: float, t1: float, reps: int) -> None:
         p = self._pulses(t0, t1, reps, sharp=False)
-        self.dh -= 0.36 * p
+        self.dh -= self.jit(0.36, 0.1) * p
         self.dz -= 0.13 * p
         self.pitch += 0.5 * p
         for s, sg in (("left", 1.0), ("right", -1.0)):
@@ -285,12 +294,12 @@ class Timeline:
 
     def bow(self, t0: float, t1: float, reps: int) -> None:
         p = self._pulses(t0, t1, reps, sharp=False)
-        self.pitch += 0.65 * p
+        self.pitch += self.jit(0.65, 0.15) * p
         self.dz -= 0.06 * p
 
     def bend_over(self, t0: float, t1: float, speed: str) -> None:
         w = envelope(self.t, t0, t1, 0.6 * SPEED_SCALE[speed])
-        self.pitch += 1.35 * w
+        self.pitch += self.jit(1.3, 0.06) * w
         self.dz -= 0.16 * w
         self.dh -= 0.03 * w
 
@@ -312,8 +321,10 @@ class Timeline:
         root -= root[0]
         root += apply(Ry, np.stack([self.shift[:, 0], np.zeros(n), self.shift[:, 1]], -1))
 
+        width = self.jit(0.09, 0.12)
+
         def stand_spot(side, i):
-            return root[i] + Ry[i] @ np.array([SIDE[side]["sign"] * 0.085, 0.0, 0.0])
+            return root[i] + Ry[i] @ np.array([SIDE[side]["sign"] * width, 0.0, 0.0])
 
         ankles, yaw_f, lifted = {}, {}, {}
         for side in ("left", "right"):
