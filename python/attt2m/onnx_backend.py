@@ -145,6 +145,8 @@ class OnnxBackend:
 
     def text(self, prompt: str) -> Text:
         enc = self.tokenizer.encode(prompt)
+        if len(enc.ids) < 3:  # [CLS] [SEP] only: no word for the cross-attention (contract: N >= 1)
+            raise ValueError(f"prompt {prompt!r} has no word pieces: type a description of the motion")
         ids = np.array([enc.ids], np.int64)                                     # (1, L)
         words, sentence = self.sessions["text_encoder"].run(
             None, {"input_ids": ids, "attention_mask": np.ones_like(ids)})

@@ -135,6 +135,16 @@ def test_decode_rejects_codes_outside_the_codebook(exported):
         b.decode([0, 32])
 
 
+def test_empty_prompt_is_refused(exported):
+    from attt2m.onnx_backend import OnnxBackend
+
+    b = OnnxBackend(exported[0])
+    for prompt in ("", "   \n"):
+        with pytest.raises(ValueError, match="has no word pieces"):
+            b.text(prompt)
+    assert b.text("🙂").pieces == ["[UNK]"]
+
+
 def test_default_models_dir_is_public_models():
     from attt2m.onnx_backend import DEFAULT_MODELS
 
