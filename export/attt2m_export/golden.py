@@ -19,6 +19,11 @@ PROMPTS = [
     ("run", 4294967295),
     ("with both arms outstretched at the side, bent at the elbow, the person raises arms straight "
      "overhead, before returning to the original position", 123456789),
+    # > 62 word pieces: checks the web's truncation to max_tokens against the tokenizer's
+    ("a person walks forward slowly, stops, looks to the left and to the right, raises both hands "
+     "above the head, claps three times, turns around in a full circle, crouches down low to the "
+     "ground, jumps up high, lands softly on both feet, and finally walks back to where they started, "
+     "sits down on a wooden chair and rests there quietly for a while", 5),
 ]
 RECOVERY_FRAMES = 24
 

@@ -76,6 +76,7 @@ def test_golden_reproduces_from_the_exported_files(exported, backend, manifest):
     golden = json.loads((exported.out / "golden.json").read_text())
     assert golden["model_version"] == manifest["model_version"]
     assert len(golden["cases"]) >= 8
+    assert max(len(c["ids"]) for c in golden["cases"]) == 64  # one prompt is truncated
     for case in golden["cases"]:
         g = backend.generate(case["text"], case["seed"])
         assert g.codes == case["tokens"] and g.text.ids == case["ids"], case["text"]
