@@ -53,3 +53,15 @@ describe("wordsAsTyped", () => {
     expect(w.map((x) => x.pieces)).toEqual([[0, 1, 2, 3], [4]]);
   });
 });
+
+const models = new URL("../../public/models/", import.meta.url);
+const hasGolden = existsSync(new URL("golden.json", models)) && existsSync(new URL("manifest.json", models));
+describe.skipIf(!hasGolden)("golden.json ids (the shipped tokenizer files)", () => {
+  it("the web tokenizer gives the ids Python fed the model for every golden prompt", () => {
+    const manifest = JSON.parse(readFileSync(new URL("manifest.json", models), "utf8"));
+    const read = (k: string) => JSON.parse(readFileSync(new URL(manifest.files[k].path, models), "utf8"));
+    const tok = new PromptTokenizer(read("tokenizer"), read("tokenizer_config"), manifest.text);
+    const golden = JSON.parse(readFileSync(new URL("golden.json", models), "utf8"));
+    for (const c of golden.cases) expect(tok.encode(c.text).ids, c.text).toEqual(c.ids);
+  });
+});

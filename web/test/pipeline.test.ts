@@ -1,0 +1,58 @@
+// The whole browser pipeline (tokenizer, the three graphs in onnxruntime-web's WASM build,
+// sampler, recovery) run in Node on the shipped model, against golden.json written by Python.
+import { describe, expect, it } from "vitest";
+import { existsSync, readFileSync } from "node:fs";
+import * as ort from "onnxruntime-web";
+import { parseManifest } from "../src/manifest";
+import { PromptTokenizer } from "../src/text";
+import { MotionGenerator } from "../src/pipeline";
+
+const models = new URL("../../public/models/", import.meta.url);
+const present = existsSync(new URL("manifest.json", models)) && existsSync(new URL("golden.json", models));
+
+describe.skipIf(!present)("MotionGenerator on public/models (skipped: no exported model)", () => {
+  const setup = async () => {
+    const manifest = parseManifest(JSON.parse(readFileSync(new URL("manifest.json", models), "utf8")));
+    const file = (k: keyof typeof manifest.files) => readFileSync(new URL(manifest.files[k].path, models));
+    const tok = new PromptTokenizer(JSON.parse(file("tokenizer").toString()), JSON.parse(file("tokenizer_config").toString()), manifest.text);
+    ort.env.wasm.numThreads = 1;
+    const open = (k: "text_encoder" | "generator_step" | "vq_decoder") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
+    const sessions = { textEncoder: await open("text_encoder"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder") };
+    return { manifest, gen: new MotionGenerator(ort, manifest, tok, sessions) };
+  };
+
+  it("reproduces golden.json's tokens and joints for every case, bit for bit in tokens", async () => {
+    const { manifest, gen } = await setup();
+    const golden = JSON.parse(readFileSync(new URL("golden.json", models), "utf8"));
+    const J = manifest.skeleton.n_joints;
+    for (const c of golden.cases) {
+      const m = (await gen.generate(c.text, c.seed, null))!;
+      expect(m.tokens, `${c.text} (seed ${c.seed})`).toEqual(c.tokens);
+      expect(m.frames).toBe(c.frames);
+      c.joints_sample.frames.forEach((f: number, k: number) => {
+        const want: number[] = c.joints_sample.values[k].flat();
+        const got = Array.from(m.joints.subarray(f * J * 3, (f + 1) * J * 3));
+        const d = Math.max(...got.map((v, i) => Math.abs(v - want[i])));
+        expect(d, `${c.text}: joints of frame ${f}`).toBeLessThan(1e-3);
+      });
+      // attention: one row per token, each a distribution over the word pieces
+      const { n_layer_local: nL, n_head: H } = manifest.generator;
+      const N = m.pieces.length;
+      expect(m.attention.length).toBe(nL * H * m.tokens.length * N);
+      for (let r = 0; r < nL * H * m.tokens.length; r++) {
+        const s = m.attention.subarray(r * N, (r + 1) * N).reduce((a, b) => a + b, 0);
+        expect(s).toBeCloseTo(1, 4);
+      }
+    }
+  }, 120_000);
+
+  it("a fixed length gives exactly that many codes; a superseded run returns null", async () => {
+    const { gen } = await setup();
+    const m = (await gen.generate("a person jumps", 5, 7))!;
+    expect(m.tokens.length).toBe(7);
+    expect(m.frames).toBe(28);
+    let steps = 0;
+    const r = await gen.generate("a person jumps", 5, null, { onStep: () => steps++, shouldStop: () => steps >= 2 });
+    expect(r).toBeNull();
+  }, 60_000);
+});
