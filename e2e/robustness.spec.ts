@@ -102,6 +102,10 @@ test("no WebAssembly: the page says so", async ({ page }) => {
 test("second visit loads the model from the browser cache", async ({ page }) => {
   await openReady(page);
   expect(await page.evaluate(() => window.__attt2m.fromCache)).toBe(false);
+  await page.evaluate(async () => {
+    const c = await caches.open("attt2m-models-v1");
+    await c.put(new URL("models/old.onnx?sha256=" + "0".repeat(64), location.href).href, new Response("stale"));
+  });
   const onnx: string[] = [];
   page.on("request", (r) => r.url().endsWith(".onnx") && onnx.push(r.url()));
   await page.reload();
@@ -109,6 +113,9 @@ test("second visit loads the model from the browser cache", async ({ page }) => 
   expect(await page.evaluate(() => window.__attt2m.fromCache)).toBe(true);
   expect(onnx, "model files were downloaded again").toEqual([]);
   await expect(page.getByTestId("status")).toContainText("from the browser cache");
+  // files of an older export are dropped from the cache
+  await expect.poll(() => page.evaluate(async () => (await (await caches.open("attt2m-models-v1")).keys()).map((r) => r.url).filter((u) => u.includes("old.onnx")))).toEqual([]);
+  expect(await page.evaluate(async () => (await (await caches.open("attt2m-models-v1")).keys()).length)).toBe(5);
 });
 
 test("Content-Security-Policy: no inline script, no eval; the app works under it", async ({ page }) => {

@@ -104,3 +104,11 @@ export async function loadFile(base: URL, f: FileEntry, signal: AbortSignal, onP
   }
   return { data, fromCache: false };
 }
+
+/** Drops cached files that the current manifest no longer names (an older export). */
+export async function pruneCache(base: URL, keep: FileEntry[]): Promise<void> {
+  const cache = await openCache();
+  if (!cache) return;
+  const wanted = new Set(keep.map((f) => cacheKey(base, f)));
+  for (const req of await cache.keys()) if (!wanted.has(req.url)) await cache.delete(req);
+}

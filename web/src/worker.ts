@@ -5,7 +5,7 @@ import * as ort from "onnxruntime-web/wasm";
 import ortWasmUrl from "onnxruntime-web/ort-wasm-simd-threaded.wasm?url";
 import ortMjsUrl from "onnxruntime-web/ort-wasm-simd-threaded.mjs?url";
 import { FILE_KEYS, parseManifest, ManifestError, type FileKey, type Manifest } from "./manifest";
-import { loadFile, LoadError } from "./loader";
+import { loadFile, LoadError, pruneCache } from "./loader";
 import { PromptTokenizer } from "./text";
 import { MotionGenerator } from "./pipeline";
 import type { FromWorker, GenerateRequest, Motion, ToWorker } from "./protocol";
@@ -63,6 +63,7 @@ async function init(modelsUrl: string): Promise<void> {
     abort.abort();
     throw e;
   });
+  void pruneCache(base, keys.map((k) => manifest.files[k]));
   const dec = new TextDecoder();
   let tokenizer: PromptTokenizer;
   try {

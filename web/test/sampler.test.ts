@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { readFileSync, existsSync } from "node:fs";
+import { readFileSync } from "node:fs";
 import { Mulberry32, sampleStep, sampleTokens } from "../src/sampler";
 
 const py = JSON.parse(readFileSync(new URL("./fixtures/python.json", import.meta.url), "utf8"));
@@ -65,14 +65,5 @@ describe("sampleTokens", () => {
     const got = await sampleTokens(1, async () => (calls++, [0, 0, -100]), { endId: 2, minCodes: 0, maxCodes: 49, temperature: 1, topK: 0 }, () => calls >= 3);
     expect(got).toBeNull();
     expect(calls).toBe(3);
-  });
-});
-
-const golden = new URL("../../public/models/golden.json", import.meta.url);
-describe.skipIf(!existsSync(golden))("golden.json (the shipped model)", () => {
-  it("has cases with tokens the sampler can replay (checked end to end in e2e/golden.spec.ts)", () => {
-    const g = JSON.parse(readFileSync(golden, "utf8"));
-    expect(g.cases.length).toBeGreaterThan(0);
-    for (const c of g.cases) expect(c.frames).toBe(4 * c.tokens.length);
   });
 });
