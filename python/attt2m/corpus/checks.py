@@ -22,7 +22,7 @@ SPEED_RATIO = (0.79, 1.29)   # effector speed / reference: below = slow, above =
 # measured on the built corpus (docs/corpus.md); slow and quick versions sit at ~0.6x / ~1.7x
 SPEED_REF = {
     "wave": 5.2, "raise_forward": 3.3, "raise_sideways": 3.7, "raise_overhead": 6.7, "punch": 3.0,
-    "reach": 3.6, "point": 3.6, "clap": 3.2, "cross": 2.7, "stretch": 6.2, "kick_forward": 3.6,
+    "reach": 3.6, "point": 3.6, "clap": 3.2, "cross": 2.7, "stretch": 6.2, "kick_forward": 4.1,
     "kick_sideways": 3.4, "knee_raise": 1.2, "squat": 0.6, "bow": 0.5, "bend_over": 1.6,
     "sit_down": 0.45,
 }

@@ -294,7 +294,7 @@ class Timeline:
 
     def bow(self, t0: float, t1: float, reps: int) -> None:
         p = self._pulses(t0, t1, reps, sharp=False)
-        self.pitch += self.jit(0.65, 0.15) * p
+        self.pitch += self.jit(0.65, 0.1) * p
         self.dz -= 0.06 * p
 
     def bend_over(self, t0: float, t1: float, speed: str) -> None:
