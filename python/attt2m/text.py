@@ -66,10 +66,14 @@ class TextEncoder:
         return self.tokenizer.encode(text).ids
 
     def encode(self, texts: list[str], batch_size: int = 64):
+        """Batches of similar length (less padding); results in the order of `texts`."""
         torch = self._torch
-        words, sentences = [], []
+        all_ids = [self.ids(t) for t in texts]
+        order = sorted(range(len(texts)), key=lambda i: len(all_ids[i]))
+        words, sentences = [None] * len(texts), np.zeros((len(texts), DIM), np.float32)
         for b in range(0, len(texts), batch_size):
-            enc = [self.ids(t) for t in texts[b:b + batch_size]]
+            idx = order[b:b + batch_size]
+            enc = [all_ids[i] for i in idx]
             L = max(len(e) for e in enc)
             ids = torch.zeros(len(enc), L, dtype=torch.long)
             mask = torch.zeros(len(enc), L, dtype=torch.long)
@@ -81,10 +85,10 @@ class TextEncoder:
             m = mask.unsqueeze(-1).float()
             s = (h * m).sum(1) / m.sum(1).clamp(min=1.0)                            # (B, 384)
             s = torch.nn.functional.normalize(s, dim=-1)
-            sentences.append(s.numpy().astype(np.float32))
-            for i, e in enumerate(enc):
-                words.append(h[i, 1:len(e) - 1].numpy().astype(np.float32))      # (N_i, 384)
-        return words, np.concatenate(sentences, 0) if sentences else np.zeros((0, DIM), np.float32)
+            for k, (i, e) in enumerate(zip(idx, enc)):
+                sentences[i] = s[k].numpy()
+                words[i] = h[k, 1:len(e) - 1].numpy().astype(np.float32)         # (N_i, 384)
+        return words, sentences
 
 
 class TextCache:
