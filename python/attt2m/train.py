@@ -191,6 +191,18 @@ class GPTData:
         return target, torch.from_numpy(np.stack(sents)), W, mask
 
 
+def data_fingerprint(root: Path, split: str) -> str:
+    """Changes when the split's list or any of its motion / text files changes (size or mtime)."""
+    h = hashlib.sha1()
+    names = (root / f"{split}.txt").read_text() if (root / f"{split}.txt").exists() else ""
+    h.update(names.encode())
+    for n in names.split():
+        for f in (root / "new_joint_vecs" / f"{n}.npy", root / "texts" / f"{n}.txt"):
+            st = f.stat() if f.exists() else None
+            h.update(f"{n}:{st.st_size if st else -1}:{st.st_mtime_ns if st else -1};".encode())
+    return h.hexdigest()[:16]
+
+
 @torch.no_grad()
 def tokenise(vq, entries, mean, std, device, batch: int = 64) -> list:
     """-> items: (code arrays of the 4 frame phases, [captions]) per entry (sub-clips are entries).
@@ -287,7 +299,7 @@ class Trainer:
     def codes(self, split, vq_meta):
         """The split tokenised by the VQ-VAE, cached in OUT/codes_{split}.pt keyed by VQ checkpoint + data."""
         path = self.out / f"codes_{split}.pt"
-        key = f"{vq_meta['path']}:{vq_meta['step']}:{self.data_dir.resolve()}"
+        key = f"{vq_meta['path']}:{vq_meta['step']}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, split)}"
         if path.exists():
             c = torch.load(path, weights_only=False)
             if c.get("key") == key:

@@ -85,3 +85,12 @@ def test_bad_override_and_missing_vq(data, tmp_path):
         train.main(["vq", "--data", str(data), "--out", str(tmp_path / "x"), "--preset", "tiny", "--set", "no_such_field=1"])
     with pytest.raises(FileNotFoundError, match="VQ checkpoint"):
         train.main(["gpt", "--data", str(data), "--out", str(tmp_path / "y"), "--preset", "tiny", "--vq", str(tmp_path)])
+
+
+def test_data_fingerprint_follows_the_files(tmp_path):
+    root = write_dataset(tmp_path / "d")
+    a = train.data_fingerprint(root, "train")
+    assert train.data_fingerprint(root, "train") == a
+    f = root / "texts" / "000000.txt"
+    f.write_text(f.read_text() + "a person bows#a/DET#0.0#0.0\n")
+    assert train.data_fingerprint(root, "train") != a
