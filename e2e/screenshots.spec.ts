@@ -32,7 +32,20 @@ test("narrow window", async ({ page }) => {
   await page.screenshot({ path: out("narrow"), fullPage: true });
 });
 
-test("loading and error states", async ({ page }) => {
+test("loading state", async ({ page }) => {
+  let release: () => void = () => {};
+  const held = new Promise<void>((r) => (release = r));
+  await page.route("**/models/text_encoder.onnx", async (route) => {
+    await held; // hold the biggest file back so the progress bar is caught part-way
+    await route.continue();
+  });
+  await page.goto("/");
+  await page.waitForFunction(() => document.querySelector("#loadbar-text")?.textContent?.includes("MB"));
+  await page.screenshot({ path: out("loading") });
+  release();
+});
+
+test("error state", async ({ page }) => {
   await page.route("**/models/generator_step.onnx", (r) => r.fulfill({ status: 404, body: "not found" }));
   await page.goto("/");
   await page.waitForFunction(() => window.__attt2m.error !== null);

@@ -41,7 +41,7 @@ async function download(url: string, f: FileEntry, signal: AbortSignal, onProgre
   if (!res.ok) {
     throw new LoadError(
       `model file ${f.path} could not be downloaded (HTTP ${res.status})`,
-      "The model files in public/models/ are missing or incomplete: re-run the ONNX export (see README), then rebuild with npm run demo.",
+      "The model files in public/models/ are missing or incomplete: re-run the ONNX export (`attt2m export --vq RUN --gpt RUN`, see docs/export.md), then rebuild with npm run demo.",
     );
   }
   if (!res.body) {

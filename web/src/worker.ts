@@ -35,7 +35,7 @@ async function init(modelsUrl: string): Promise<void> {
     throw new LoadError(`could not fetch models/manifest.json: ${(e as Error).message}`, "Check that the server is running (npm run demo) and reload.");
   }
   if (!res.ok) {
-    throw new LoadError(`models/manifest.json could not be loaded (HTTP ${res.status})`, "No model is exported yet: run the ONNX export (see README) so public/models/ holds manifest.json and the model files, then rebuild.");
+    throw new LoadError(`models/manifest.json could not be loaded (HTTP ${res.status})`, "No model is exported yet: run `attt2m export --vq RUN --gpt RUN` (docs/export.md) so public/models/ holds manifest.json and the model files, then rebuild with npm run demo.");
   }
   let manifest: Manifest;
   try {
