@@ -28,7 +28,7 @@ export default defineConfig({
     command: `${vite} build --config web/vite.config.ts --logLevel warn && ${vite} preview --config web/vite.config.ts --port ${port} --strictPort`,
     cwd: "..",
     url: `http://localhost:${port}`,
-    reuseExistingServer: !process.env.CI,
+    reuseExistingServer: false, // always a fresh build; a busy port fails loudly (set E2E_PORT)
     timeout: 240_000,
     stdout: "ignore",
     stderr: "pipe",

@@ -184,6 +184,7 @@ function onReady(mf: Manifest, fromCache: boolean, ms: number): void {
     setView(s.view ?? (variants.length ? "compare" : "single"));
     generate();
   } else {
+    if (!ui.prompt.value) ui.prompt.value = EXAMPLES[0]; // something to press Generate on
     if (s.view) setView(s.view);
     refreshSwaps();
   }
