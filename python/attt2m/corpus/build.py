@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
-import os
 import time
 from pathlib import Path
 
@@ -139,8 +138,6 @@ def _apply(tl: Timeline, a: dict, t0: float, t1: float, rng) -> None:
 
 def _loco_duration(a: dict, rng) -> float:
     if a["path"] == "circle":
-        from .procedural import GAITS
-        v = GAITS[a["gait"]]["speed"][a["speed"]]
         dur = float(rng.uniform(6.5, 8.8))
         # cover ~0.9-1.1 turns in the moving time (ramps excluded)
         a["circle_rate"] = float(rng.uniform(0.85, 1.05)) * 2 * np.pi / (dur - 0.8)

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rig import (FPS, HEAD, L_ANKLE, L_FOOT, L_KNEE, L_HIP, L_SHOULDER, L_WRIST, NECK, PELVIS,
-                  R_ANKLE, R_FOOT, R_KNEE, R_HIP, R_SHOULDER, R_WRIST, SIDE, heading, rot_y)
+from .rig import (FPS, HEAD, L_ANKLE, L_FOOT, L_WRIST, NECK, PELVIS, R_ANKLE, R_FOOT, R_WRIST, SIDE,
+                  heading, rot_y)
 
 FLOOR_EPS = 0.06        # a foot joint below this height (m above the clip's lowest point) touches
 SPEED_RATIO = (0.79, 1.29)   # effector speed / reference: below = slow, above = fast
@@ -225,7 +225,6 @@ def _body(m: Motion, a: dict, w: slice) -> dict:
 def _locomotion(m: Motion, a: dict, w: slice) -> dict:
     J = m.j[w]
     out = {}
-    disp = J[-1, PELVIS] - J[0, PELVIS]
     th = m.theta[w]
     dth = np.degrees(th[-1] - th[0])
     n = len(J)

@@ -84,7 +84,6 @@ def read_clip(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 def deepmimic_fk(frames: np.ndarray) -> tuple[dict, dict]:
     """frames (T,43) -> global positions and rotations per DeepMimic joint (in DeepMimic axes)."""
-    T = len(frames)
     pos = {"root": frames[:, 0:3]}
     rot = {"root": quat_to_mat(frames[:, 3:7])}
     local, k = {}, 7
@@ -109,7 +108,7 @@ def retarget(pos: dict, rot: dict) -> tuple[np.ndarray, np.ndarray]:
     for s, g, hip, knee, ankle, foot in (("left", 1, L_HIP, L_KNEE, L_ANKLE, L_FOOT),
                                           ("right", -1, R_HIP, R_KNEE, R_ANKLE, R_FOOT)):
         d[:, hip] = app(R["root"], (0.6 * g, -0.78, -0.1))
-        d[:, knee] = unit(P[f"{s}_ankle"] - P[f"{s}_knee"]) * 0 + unit(P[f"{s}_knee"] - P[f"{s}_hip"])
+        d[:, knee] = unit(P[f"{s}_knee"] - P[f"{s}_hip"])
         d[:, ankle] = unit(P[f"{s}_ankle"] - P[f"{s}_knee"])
         d[:, foot] = app(R[f"{s}_ankle"], (0.0, -np.sin(FOOT_PITCH), np.cos(FOOT_PITCH)))
     d[:, SPINE1] = app(R["root"], (0, 0.95, -0.3))
@@ -194,7 +193,7 @@ def lock_feet(joints: np.ndarray, h: float = 0.02, v_max: float = 0.6) -> np.nda
     """Remove foot sliding of a retargeted clip: where an ankle is near its lowest level and slow,
     pin it at the middle of that contact span (eased in and out over 3 frames) and re-solve the
     leg by two-bone IK, the knee bending the way it did; the toe keeps its direction."""
-    from .rig import PARENTS, two_bone_ik
+    from .rig import two_bone_ik
     j = joints.copy()
     T = len(j)
     for hip, knee, ankle, foot in ((L_HIP, L_KNEE, L_ANKLE, L_FOOT), (R_HIP, R_KNEE, R_ANKLE, R_FOOT)):

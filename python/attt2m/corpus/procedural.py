@@ -18,7 +18,6 @@ from .rig import (ANKLE_H, BONE, FOOT_PITCH, FPS, L_ANKLE, L_COLLAR, L_ELBOW, L_
 
 H_STAND = 0.935                     # pelvis height standing (knees very slightly bent)
 LEG = {"left": BONE[L_KNEE] + BONE[L_ANKLE], "right": BONE[R_KNEE] + BONE[R_ANKLE]}
-HIP_W = {"left": BONE[L_HIP], "right": BONE[R_HIP]}
 # pelvis -> hip in the heading frame: out, down and slightly back (as in the t2m rest skeleton)
 HIP_OFF = {s: BONE[j] * unit(np.array([0.6 * g, -0.78, -0.1])) for s, j, g in (("left", L_HIP, 1.0), ("right", R_HIP, -1.0))}
 SPEED_SCALE = {"slow": 1.6, "normal": 1.0, "fast": 0.6}   # duration factor of an action
@@ -351,15 +350,13 @@ class Timeline:
             ankles[side], yaw_f[side], lifted[side] = A, Y, L + off[:, 1]
 
         # pelvis: over the feet, offset by the actions, bobbing with the gait, limited by reach
-        feet_mid = (ankles["left"] + ankles["right"]) / 2
-        base = root * 0.0 + root
         h = H_STAND + self.dh
         for t0, t1, gait, period in self.bob:
             w = envelope(t, t0, t1, 0.5)
             g = GAITS[gait]
             phase = 4 * np.pi * (t - t0) / period
             h += w * g["bob"] * (np.cos(phase) if gait == "walk" else -np.cos(phase)) - w * 0.02 * (gait != "walk")
-        pelvis = base + apply(Ry, np.stack([self.dx, np.zeros(n), self.dz], -1))
+        pelvis = root + apply(Ry, np.stack([self.dx, np.zeros(n), self.dz], -1))
         hips = {s: pelvis + apply(Ry, HIP_OFF[s]) for s in ankles}
 
         def limit(h, k):   # the pelvis no higher than the legs reach

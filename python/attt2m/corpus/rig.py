@@ -5,15 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-try:  # the project's skeleton facts (attt2m.skeleton); the table below is the same data
-    from attt2m.skeleton import T2M as _T2M
-    PARENTS = np.asarray(_T2M.parents)
-    BONE = np.asarray(_T2M.bone_lengths, dtype=np.float64)
-except ImportError:  # pragma: no cover - only while attt2m.skeleton is not written yet
-    PARENTS = np.array([-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19])
-    BONE = np.array([0.0, 0.1031, 0.1099, 0.1316, 0.3936, 0.3902, 0.1432, 0.4324, 0.4256, 0.0574,
-                     0.1434, 0.1494, 0.2194, 0.1375, 0.1434, 0.1030, 0.1316, 0.1230, 0.2568,
-                     0.2631, 0.2660, 0.2699])
+from attt2m.skeleton import T2M
+
+PARENTS = np.asarray(T2M.parents)                          # (22,)
+BONE = np.asarray(T2M.bone_lengths, dtype=np.float64)      # (22,) parent -> joint length, m
 
 J = 22
 PELVIS, L_HIP, R_HIP, SPINE1, L_KNEE, R_KNEE, SPINE2, L_ANKLE, R_ANKLE, SPINE3 = range(10)
