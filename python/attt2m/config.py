@@ -87,6 +87,7 @@ class TrainGPTConfig:
     lr_decay: float = 0.05
     weight_decay: float = 1e-6
     betas: tuple = (0.5, 0.9)
+    phases: int = 2               # frame offsets at which motions are tokenised (1-4; 4 = every 4-frame phase)
     seed: int = 0
     log_every: int = 10
     eval_every: int = 250
@@ -100,7 +101,7 @@ PRESETS = {
                    depth=3, codebook_size=512, code_dim=512, dropout=0.2),
         "vq_train": dict(steps=300_000, batch_size=256, warmup=1000, lr_decay_at=2 / 3),
         "gpt": dict(codebook_size=512, d_model=1024, n_head=16, n_layer_local=2, n_layer_global=18),
-        "gpt_train": dict(steps=300_000, batch_size=128, lr=1e-4, warmup=1000, lr_decay_at=0.5),
+        "gpt_train": dict(steps=300_000, batch_size=128, lr=1e-4, warmup=1000, lr_decay_at=0.5, phases=4),
     },
     # tiny: for tests only (seconds per step on one thread)
     "tiny": {
@@ -108,7 +109,7 @@ PRESETS = {
                    width=32, depth=1, codebook_size=32, code_dim=16),
         "vq_train": dict(steps=6, batch_size=4, window=16, warmup=2, log_every=1, eval_every=3, ckpt_every=2),
         "gpt": dict(codebook_size=32, d_model=32, n_head=2, n_layer_local=1, n_layer_global=2, max_codes=12),
-        "gpt_train": dict(steps=6, batch_size=4, warmup=2, log_every=1, eval_every=3, ckpt_every=2),
+        "gpt_train": dict(steps=6, batch_size=4, warmup=2, log_every=1, eval_every=3, ckpt_every=2, phases=4),
     },
 }
 

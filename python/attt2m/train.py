@@ -12,8 +12,9 @@ bit for bit; optimizer, scheduler and RNG states are saved too, and metrics past
 dropped from metrics.jsonl on resume.
 
 The GPT stage tokenises the training motions (attt2m.data entries, <= 196 frames; timed captions are
-sub-clip entries) with the frozen VQ-VAE once (RUN/codes_SPLIT.pt) at the four 4-frame phases
-(T2M-GPT's augmentation); a training sample is one caption of an entry and one phase. Text features come from DATA/cache/text_minilm.npz
+sub-clip entries) with the frozen VQ-VAE once (RUN/codes_SPLIT.pt) at `phases` of the four 4-frame phases
+(augmentation; 2 in the CPU preset, tokenising costs one VQ pass over the data per phase);
+a training sample is one caption of an entry and one phase. Text features come from DATA/cache/text_minilm.npz
 (built on first use, see attt2m.text).
 """
 from __future__ import annotations
@@ -204,15 +205,18 @@ def data_fingerprint(root: Path, split: str) -> str:
 
 
 @torch.no_grad()
-def tokenise(vq, entries, mean, std, device, batch: int = 64) -> list:
-    """-> items: (code arrays of the 4 frame phases, [captions]) per entry (sub-clips are entries).
-    Windows of equal length are encoded together (no padding, so codes do not depend on batching)."""
+def tokenise(vq, entries, mean, std, device, phases: int = 4, batch: int = 64) -> list:
+    """-> items: (code arrays at `phases` frame offsets in 0..3, [captions]) per entry (sub-clips are
+    entries). Windows of equal length are encoded together (no padding: codes do not depend on batching)."""
     vq.eval()
     fpc = vq.frames_per_code
+    if not 1 <= phases <= fpc:
+        raise ValueError(f"phases must be 1..{fpc}, got {phases}")
+    offsets = [k * fpc // phases for k in range(phases)]
     jobs = []                                                        # (entry index, phase, frames)
     for i, e in enumerate(entries):
         x = ((e.features - mean) / std).astype(np.float32)
-        for ph in range(min(fpc, len(x) - fpc + 1)):
+        for ph in [o for o in offsets if len(x) - o >= fpc]:
             part = x[ph:]
             jobs.append((i, ph, part[:len(part) // fpc * fpc]))
     codes: dict = {}
@@ -299,14 +303,19 @@ class Trainer:
     def codes(self, split, vq_meta):
         """The split tokenised by the VQ-VAE, cached in OUT/codes_{split}.pt keyed by VQ checkpoint + data."""
         path = self.out / f"codes_{split}.pt"
-        key = f"{vq_meta['path']}:{vq_meta['step']}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, split)}"
+        key = f"{vq_meta['path']}:{vq_meta['step']}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, split)}:{self.cfg.phases}"
         if path.exists():
             c = torch.load(path, weights_only=False)
             if c.get("key") == key:
                 return c["items"]
         entries = load_split(self.data_dir, split, self.skel)
-        items = tokenise(self.vq, entries, self.mean, self.std, self.device)
         if self.rank == 0:
+            print(f"[train] tokenising {len(entries)} {split} entries x {self.cfg.phases} phases with the VQ-VAE ...",
+                  file=sys.stderr, flush=True)
+        t0 = time.time()
+        items = tokenise(self.vq, entries, self.mean, self.std, self.device, self.cfg.phases)
+        if self.rank == 0:
+            print(f"[train] tokenised {split} in {time.time() - t0:.0f} s", file=sys.stderr, flush=True)
             self.out.mkdir(parents=True, exist_ok=True)
             atomic_save({"key": key, "items": items}, path)
         return items
