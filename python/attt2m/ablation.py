@@ -134,14 +134,15 @@ def run(a) -> int:
     if evaluator.exists():
         log(f"evaluator {evaluator}: reused")
     else:
-        cmd = py + ["evaluate", "train-evaluator", "--data", str(data), "--out", str(evaluator.parent)]
+        cmd = py + ["evaluate", "train-evaluator", "--data", str(data), "--out", str(evaluator.parent),
+                    *(["--threads", str(a.threads)] if a.threads else [])]
         if a.evaluator_steps:
             cmd += ["--steps", str(a.evaluator_steps)]
         sh(cmd, evaluator.parent / "stage.log")
 
     cmd = py + ["evaluate", "run", "--data", str(data), "--evaluator", str(evaluator), "--out", str(out / "eval"),
                 *(["--splits", *a.splits] if a.splits else []), "--reps", str(a.reps), "--mm-texts", str(a.mm_texts),
-                "--mm-samples", str(a.mm_samples)]
+                "--mm-samples", str(a.mm_samples), *(["--threads", str(a.threads)] if a.threads else [])]
     for row in ROWS:
         cmd += ["--gpt", f"{row}={out / f'gpt_{row}'}"]
     sh(cmd, out / "eval" / "stage.log")

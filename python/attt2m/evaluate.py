@@ -376,7 +376,13 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--top-k", type=int, default=0)
     r.add_argument("--min-codes", type=int, default=1)
     r.add_argument("--quiet", action="store_true", help="no progress bars")
+    for p in (t, r):
+        p.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch default)")
     a = ap.parse_args(argv)
+    if a.threads:
+        import torch
+
+        torch.set_num_threads(a.threads)
 
     if a.cmd == "train-evaluator":
         from attt2m import evaluator as ev
