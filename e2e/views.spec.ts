@@ -18,7 +18,8 @@ test("word swap: one click compares two prompts with the same seed, differing wo
   expect(b.text).toBe("a person waves with the right hand");
   expect(a.seed).toBe(5);
   expect(b.seed).toBe(5);
-  expect(JSON.stringify(a.joints) === JSON.stringify(b.joints), "the two prompts gave the same motion").toBe(false);
+  // soft: the rest of the view is still checked when an untrained model cannot tell the words apart
+  expect.soft(JSON.stringify(a.joints) === JSON.stringify(b.joints), "the two prompts gave the same motion (an untrained model?)").toBe(false);
   const compare = page.getByTestId("compare");
   await expect(compare).toBeVisible();
   await expect(compare.locator("canvas")).toHaveCount(2);

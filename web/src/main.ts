@@ -6,7 +6,9 @@ import { Player } from "./player";
 import { Timeline } from "./timeline";
 import { Heatmap } from "./heatmap";
 import { piecesToWords, wordsAsTyped } from "./text";
-import { applySwap, diffWords, findSwaps } from "./swaps";
+import { applySwap, findSwaps } from "./swaps";
+import { renderCompare } from "./compare";
+import { installShortcuts } from "./shortcuts";
 import { readShare, writeShare, MAX_PROMPT_CHARS, type View } from "./share";
 import { download, fileStem, motionBvh, motionJson } from "./export";
 
@@ -342,38 +344,7 @@ function showMotions(): void {
   ui.viewCompare.replaceChildren();
   if (view === "compare") {
     const shown = motions.length > 1 ? motions : [];
-    ui.viewCompare.dataset.count = String(Math.max(2, shown.length));
-    if (!shown.length) {
-      const p = document.createElement("p");
-      p.className = "empty";
-      p.textContent = "Press Generate to play all prompts side by side with the same seed.";
-      ui.viewCompare.append(p);
-    }
-    shown.forEach((m, k) => {
-      const cell = document.createElement("figure");
-      cell.className = "compare-cell";
-      const cap = document.createElement("figcaption");
-      cap.dataset.testid = `compare-caption-${k}`;
-      // words that differ: prompt k against the first; the first against any other
-      const others = k === 0 ? shown.slice(1) : [shown[0]];
-      const diffs = others.map((o) => diffWords(o.text, m.text));
-      diffs[0].forEach((part, i) => {
-        const s = document.createElement(diffs.some((d) => d[i].changed) ? "mark" : "span");
-        s.textContent = part.text;
-        cap.append(s);
-      });
-      const wrap = document.createElement("div");
-      wrap.className = "canvas-wrap";
-      const canvas = document.createElement("canvas");
-      canvas.dataset.testid = `compare-player-${k}`;
-      wrap.append(canvas);
-      cell.append(cap, wrap);
-      ui.viewCompare.append(cell);
-      const p = new Player(canvas, skel);
-      p.follow = ui.follow.checked;
-      p.setMotion(m);
-      comparePlayers.push(p);
-    });
+    comparePlayers = renderCompare(ui.viewCompare, shown, skel, ui.follow.checked);
     ui.hmPrompt.replaceChildren(...shown.map((m, k) => new Option(`${k + 1}: ${m.text.slice(0, 40)}`, String(k))));
   }
   mainPlayer?.setMotion(motions[0] ?? null);
@@ -483,45 +454,24 @@ ui.json.addEventListener("click", () => {
   const sampling = { temperature: manifest.sampling.temperature, top_k: manifest.sampling.top_k, min_codes: codes ?? manifest.sampling.min_codes, max_codes: codes ?? manifest.generator.max_codes };
   download(`${fileStem(m.text, m.seed)}.json`, motionJson(m, { fps: manifest.skeleton.fps, J: manifest.skeleton.n_joints, skeleton: manifest.skeleton.name, sampling }), "application/json");
 });
-document.addEventListener("keydown", (e) => {
-  const t = e.target as HTMLElement;
-  if (t.closest("input, textarea, select") || e.ctrlKey || e.metaKey || e.altKey) return;
-  const speeds = [...ui.speed.options].map((o) => Number(o.value));
-  const si = speeds.indexOf(timeline.speed);
-  switch (e.key) {
-    case " ":
-      e.preventDefault();
-      timeline.toggle();
-      break;
-    case "ArrowLeft":
-    case "ArrowRight":
-      e.preventDefault();
-      timeline.playing = false;
-      timeline.seek(timeline.shown + (e.key === "ArrowLeft" ? -1 : 1) * (e.shiftKey ? 10 : 1));
-      break;
-    case "Home":
-      timeline.seek(0);
-      break;
-    case "l":
-    case "L":
-      timeline.loop = !timeline.loop;
-      syncTransport();
-      break;
-    case "[":
-      timeline.setSpeed(speeds[Math.max(0, si - 1)] ?? 1);
-      break;
-    case "]":
-      timeline.setSpeed(speeds[Math.min(speeds.length - 1, si + 1)] ?? 1);
-      break;
-    case "f":
-    case "F":
-      ui.follow.click();
-      break;
-    case "n":
-    case "N":
-      if (!ui.newSample.disabled) ui.newSample.click();
-      break;
-  }
+const speeds = [...ui.speed.options].map((o) => Number(o.value));
+installShortcuts(document, {
+  toggle: () => timeline.toggle(),
+  step: (d) => {
+    timeline.playing = false;
+    timeline.seek(timeline.shown + d);
+  },
+  start: () => timeline.seek(0),
+  loop: () => {
+    timeline.loop = !timeline.loop;
+    syncTransport();
+  },
+  speed: (d) => {
+    const i = speeds.indexOf(timeline.speed);
+    timeline.setSpeed(speeds[Math.max(0, Math.min(speeds.length - 1, (i < 0 ? speeds.indexOf(1) : i) + d))]);
+  },
+  follow: () => ui.follow.click(),
+  newSample: () => !ui.newSample.disabled && ui.newSample.click(),
 });
 
 for (const ex of EXAMPLES) {
