@@ -76,6 +76,9 @@ test("heatmap: one row per typed word; hover moves the time marker; playhead col
   await rows.nth(2).locator(".hm-cell").nth(k).hover();
   await expect(page.getByTestId("scrub")).toHaveValue(String(4 * k));
   await expect(rows.nth(0).locator(".hm-cell").nth(k)).toHaveClass(/now/);
+  await expect(rows.last().locator(".hm-cell").nth(k)).toHaveClass(/col/); // the hovered column is marked
+  await page.mouse.move(2, 2); // leaving the heatmap ends the preview
+  await expect(rows.last().locator(".hm-cell.col")).toHaveCount(0);
   expect(w.errors).toEqual([]);
 });
 

@@ -34,11 +34,15 @@ export class Heatmap {
   private data: HeatmapData | null = null;
   private cols: HTMLElement[][] = []; // per token: its cells
   private playhead = -1;
+  private hovered = -1;
   onHover: (token: number | null) => void = () => {};
   onPick: (token: number) => void = () => {};
 
   constructor(private readonly root: HTMLElement) {
-    root.addEventListener("pointerleave", () => this.onHover(null));
+    root.addEventListener("pointerleave", () => {
+      this.mark(-1);
+      this.onHover(null);
+    });
   }
 
   set(data: HeatmapData | null, layer: number, head: number): void {
@@ -46,6 +50,7 @@ export class Heatmap {
     this.root.replaceChildren();
     this.cols = [];
     this.playhead = -1;
+    this.hovered = -1;
     if (!data) {
       const p = document.createElement("p");
       p.className = "empty";
@@ -100,13 +105,22 @@ export class Heatmap {
     grid.append(axis);
     grid.addEventListener("pointerover", (ev) => {
       const k = (ev.target as HTMLElement).dataset.token;
-      if (k !== undefined) this.onHover(Number(k));
+      if (k === undefined) return;
+      this.mark(Number(k));
+      this.onHover(Number(k));
     });
     grid.addEventListener("click", (ev) => {
       const k = (ev.target as HTMLElement).dataset.token;
       if (k !== undefined) this.onPick(Number(k));
     });
     this.root.append(grid);
+  }
+
+  /** Marks the hovered column. */
+  private mark(token: number): void {
+    this.cols[this.hovered]?.forEach((c) => c.classList.remove("col"));
+    this.hovered = token;
+    this.cols[token]?.forEach((c) => c.classList.add("col"));
   }
 
   /** Highlights the column of the token being played. */

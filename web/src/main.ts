@@ -96,6 +96,7 @@ let view: View = "single";
 let variants: string[] = []; // compare prompts after the main one
 let motions: Motion[] = [];
 let requestId = 0;
+let requestPrompts = 1; // prompts in the newest request
 let requestCodes: number | null = null; // the fixed length of the newest request (null = model decides)
 let motionCodes: number | null = null; // ... of the motions shown
 let timeline = new Timeline(20);
@@ -131,32 +132,45 @@ const send = (m: ToWorker): void => worker?.postMessage(m);
 
 const mb = (n: number): string => (n / 1048576).toFixed(1);
 
+/** The bar under the header: model bytes while loading, motion tokens while generating. */
+function progress(fraction: number | null, text = ""): void {
+  ui.loadbar.hidden = fraction === null;
+  ui.loadFill.style.width = `${((fraction ?? 0) * 100).toFixed(1)}%`;
+  ui.loadText.textContent = text;
+}
+
 function onWorker(m: FromWorker): void {
   if (failed) return;
   switch (m.type) {
     case "progress":
-      ui.loadbar.hidden = false;
-      ui.loadFill.style.width = `${((m.loaded / m.total) * 100).toFixed(1)}%`;
-      ui.loadText.textContent = `Model ${mb(m.loaded)} / ${mb(m.total)} MB`;
+      progress(m.loaded / m.total, `Model ${mb(m.loaded)} / ${mb(m.total)} MB`);
       setStatus(`Downloading the model: ${mb(m.loaded)} of ${mb(m.total)} MB`, "busy");
       break;
     case "ready":
       onReady(m.manifest, m.fromCache, m.loadMs);
       break;
     case "step":
-      if (m.id === requestId) {
-        const n = view === "compare" ? ` (prompt ${m.prompt + 1} of ${1 + variants.length})` : "";
+      if (m.id === requestId && manifest) {
+        const n = requestPrompts > 1 ? ` (prompt ${m.prompt + 1} of ${requestPrompts})` : "";
         setStatus(`Generating${n}: motion token ${m.step + 1}…`, "busy");
+        const max = requestCodes ?? manifest.generator.max_codes;
+        progress((m.prompt + Math.min(1, m.step / max)) / requestPrompts, `token ${m.step + 1} / ≤ ${max}`);
       }
       break;
     case "result":
-      if (m.id === requestId) onResult(m.motions, m.ms);
+      if (m.id === requestId) {
+        progress(null);
+        onResult(m.motions, m.ms);
+      }
       break;
     case "superseded":
       break;
     case "error":
       if (m.id === null) fatal(m.message, m.hint);
-      else if (m.id === requestId) setStatus(`Could not generate: ${m.message}`, "error", m.hint);
+      else if (m.id === requestId) {
+        progress(null);
+        setStatus(`Could not generate: ${m.message}`, "error", m.hint);
+      }
       break;
   }
 }
@@ -167,7 +181,7 @@ function onReady(mf: Manifest, fromCache: boolean, ms: number): void {
   window.__attt2m.fromCache = fromCache;
   timeline = new Timeline(mf.skeleton.fps);
   timeline.onChange(syncTransport);
-  ui.loadbar.hidden = true;
+  progress(null);
   ui.modelInfo.textContent = `model ${mf.model_version} · ${mf.skeleton.name} ${mf.skeleton.n_joints} joints @ ${mf.skeleton.fps} fps`;
   ui.modelInfo.title = `trained on: ${mf.training_data}`;
   mainPlayer = new Player(ui.canvas, mf.skeleton);
@@ -233,6 +247,7 @@ function generate(): void {
   }
   requestId += 1;
   requestCodes = lengthCodes();
+  requestPrompts = ps.length;
   send({ type: "generate", id: requestId, prompts: ps.map((p) => p.slice(0, MAX_PROMPT_CHARS)), seed, codes: requestCodes });
   setStatus("Generating…", "busy");
   history.replaceState(null, "", writeShare({ prompts: ps, seed, length: ui.length.value, view }));
