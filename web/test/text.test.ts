@@ -21,7 +21,7 @@ function minilmDir(): string | null {
 const dir = minilmDir();
 const spec = { max_tokens: 64, cls_id: 101, sep_id: 102, unk_id: 100 };
 
-describe.skipIf(!dir)("PromptTokenizer (skipped: no MiniLM tokenizer.json in .venv or public/models)", () => {
+describe.skipIf(!dir)("PromptTokenizer (MiniLM tokenizer.json; skipped when neither .venv nor public/models has one)", () => {
   const tok = dir ? new PromptTokenizer(JSON.parse(readFileSync(join(dir, "tokenizer.json"), "utf8")), JSON.parse(readFileSync(join(dir, "tokenizer_config.json"), "utf8")), spec) : null;
   it("gives Python's ids and pieces, truncated to max_tokens like Python", () => {
     for (const c of py.tokens) {
