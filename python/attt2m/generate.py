@@ -46,7 +46,6 @@ class TorchBackend:
         from attt2m.text import TextEncoder
         from attt2m.train import load_gpt, load_vq
 
-        torch.set_grad_enabled(False)
         self.gpt, gmeta = load_gpt(gpt, device)
         vq = vq or gmeta.get("vq")
         if vq is None:
@@ -83,7 +82,8 @@ class TorchBackend:
         """codes (M,) -> de-normalised features (4M, D)."""
         if not codes:
             return np.zeros((0, len(self.mean)), np.float32)
-        x = self.vq.decode(self._torch.tensor([codes], dtype=self._torch.long))[0].numpy()
+        with self._torch.no_grad():
+            x = self.vq.decode(self._torch.tensor([codes], dtype=self._torch.long))[0].numpy()
         return (x * self.std + self.mean).astype(np.float32)
 
 

@@ -66,3 +66,8 @@ def test_no_torch_at_module_level():
            {n.module for n in top if isinstance(n, ast.ImportFrom)}
     assert not any(m and m.split(".")[0] == "torch" for m in mods)
     assert not ({"attt2m.train", "attt2m.gla", "attt2m.vqvae"} & mods)
+
+
+def test_backend_leaves_grad_mode_alone(run):
+    generate.TorchBackend(run / "gpt")
+    assert torch.is_grad_enabled()
