@@ -120,6 +120,7 @@ test("a newer request supersedes the one in flight", async ({ page }) => {
 test("new sample changes the seed; playback controls and keyboard work", async ({ page }) => {
   const w = watch(page);
   await openReady(page);
+  await page.getByTestId("length").selectOption("2"); // 40 frames whatever seed "new sample" draws
   const first = await generate(page, "a person jumps up and down", 1);
   await page.evaluate(() => (window.__attt2m.last = null));
   await page.getByTestId("new-sample").click();

@@ -198,5 +198,6 @@ export class Player {
     this.resize.disconnect();
     this.controls.dispose();
     this.renderer.dispose();
+    this.renderer.forceContextLoss(); // browsers cap live WebGL contexts (~16): give this one back now
   }
 }
