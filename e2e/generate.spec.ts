@@ -4,8 +4,9 @@ import { generate, golden, openReady, watch } from "./helpers";
 test("type -> generate -> the skeleton plays (canvas changes between frames)", async ({ page }) => {
   const w = watch(page);
   await openReady(page);
+  await page.getByTestId("length").selectOption("4"); // long enough to see it move, whatever the model
   const last = await generate(page, "a person walks forward and then turns around", 3);
-  expect(last.tokens.length).toBeGreaterThan(0);
+  expect(last.tokens.length).toBe(20);
   expect(last.joints.length).toBe(4 * last.tokens.length);
   expect(last.joints[0].length).toBe(22);
   const canvas = page.getByTestId("player");
