@@ -1,0 +1,81 @@
+import { describe, expect, it } from "vitest";
+import { readFileSync, existsSync } from "node:fs";
+import { applySwap, diffWords, findSwaps } from "../src/swaps";
+import { readShare, writeShare } from "../src/share";
+import { parseManifest, ManifestError } from "../src/manifest";
+import { Timeline } from "../src/timeline";
+
+describe("swap suggestions", () => {
+  it("finds every swappable word, keeps case, and swaps both ways", () => {
+    const p = "A person Walks forward, turns LEFT and runs clockwise slowly";
+    expect(findSwaps(p).map((s) => `${s.from}->${s.to}`)).toEqual(["Walks->Runs", "forward->backward", "LEFT->RIGHT", "runs->walks", "clockwise->counterclockwise", "slowly->quickly"]);
+    expect(applySwap(p, findSwaps(p)[2])).toBe("A person Walks forward, turns RIGHT and runs clockwise slowly");
+    expect(findSwaps("counterclockwise")[0].to).toBe("clockwise");
+    expect(findSwaps("leftover walkway")).toEqual([]); // whole words only
+  });
+  it("marks only the words that differ", () => {
+    const d = diffWords("a person waves with the left hand", "a person waves with the right hand");
+    expect(d.filter((x) => x.changed).map((x) => x.text)).toEqual(["right"]);
+    expect(d.map((x) => x.text).join("")).toBe("a person waves with the right hand");
+    expect(diffWords("walk forward", "walk forward").some((x) => x.changed)).toBe(false);
+    expect(diffWords("a person walks", "a person quickly walks").filter((x) => x.changed).map((x) => x.text)).toEqual(["quickly"]);
+  });
+});
+
+describe("share URL", () => {
+  it("round-trips prompts, seed, length and view", () => {
+    const s = { prompts: ["a person waves with the left hand", "a person waves with the right hand & 😀"], seed: -42, length: "4", view: "compare" as const };
+    expect(readShare(writeShare(s))).toEqual(s);
+    expect(readShare(writeShare({ ...s, view: "single" })).prompts).toEqual([s.prompts[0]]);
+  });
+  it("ignores malformed values", () => {
+    expect(readShare("?seed=1e9&len=abc&view=evil")).toEqual({});
+    expect(readShare("?p=a&p=b&p=c&p=d&p=e").prompts).toHaveLength(4);
+  });
+});
+
+describe("manifest validation", () => {
+  const path = new URL("../../public/models/manifest.json", import.meta.url);
+  it.skipIf(!existsSync(path))("accepts the shipped manifest and names the first bad field", () => {
+    const good = JSON.parse(readFileSync(path, "utf8"));
+    expect(parseManifest(structuredClone(good)).skeleton.n_joints).toBe(good.skeleton.n_joints);
+    const bad = (edit: (m: any) => void) => {
+      const m = structuredClone(good);
+      edit(m);
+      return () => parseManifest(m);
+    };
+    expect(bad((m) => (m.format = "x"))).toThrow(/"format"/);
+    expect(bad((m) => delete m.generator.end_id)).toThrow(ManifestError);
+    expect(bad((m) => delete m.generator.end_id)).toThrow(/missing field "generator.end_id"/);
+    expect(bad((m) => (m.generator.end_id = 3))).toThrow(/end_id/);
+    expect(bad((m) => m.normalisation.mean.pop())).toThrow(/"normalisation.mean" has/);
+    expect(bad((m) => (m.files.vq_decoder.sha256 = "abc"))).toThrow(/files.vq_decoder.sha256/);
+    expect(bad((m) => (m.skeleton.parents[3] = 7))).toThrow(/parents\[3\]/);
+    expect(bad((m) => (m.sampling.rng = "xorshift"))).toThrow(/sampling.rng/);
+  });
+});
+
+describe("Timeline", () => {
+  it("advances with speed, loops or stops at the end", () => {
+    const t = new Timeline(20);
+    t.reset(10);
+    t.toggle();
+    t.tick(1000);
+    t.tick(1100); // 0.1 s at 20 fps = 2 frames
+    t.tick(1200);
+    expect(t.shown).toBe(4);
+    t.tick(2200); // a long gap (tab in the background) counts as at most 0.1 s
+    expect(t.shown).toBe(6);
+    t.setSpeed(2);
+    t.tick(2250); // 0.05 s x 2 = 2 frames
+    expect(t.shown).toBe(8);
+    t.tick(2300); // 2 more: wraps to the start
+    expect(t.shown).toBe(0);
+    t.loop = false;
+    for (const now of [2400, 2500, 2600]) t.tick(now); // 12 frames: past the end -> stops on the last
+    expect(t.shown).toBe(9);
+    expect(t.playing).toBe(false);
+    t.preview = 3;
+    expect(t.shown).toBe(3);
+  });
+});
