@@ -94,3 +94,14 @@ def test_data_fingerprint_follows_the_files(tmp_path):
     f = root / "texts" / "000000.txt"
     f.write_text(f.read_text() + "a person bows#a/DET#0.0#0.0\n")
     assert train.data_fingerprint(root, "train") != a
+
+
+def test_kit_layout_trains_through_the_same_code(tmp_path):
+    data = write_dataset(tmp_path / "kit", D=251)
+    out = tmp_path / "vq"
+    assert train.main(["vq", "--data", str(data), "--out", str(out), "--preset", "tiny", "--set", "skeleton=kit",
+                       "--set", "steps=2"]) == 0
+    vq, meta = train.load_vq(out)
+    assert vq.feature_dim == 251 and vq.spatial.n_tokens == 22 and meta["mean"].shape == (251,)
+    with pytest.raises(ValueError, match="Mean.npy has shape"):
+        train.main(["vq", "--data", str(data), "--out", str(tmp_path / "vq2"), "--preset", "tiny"])
