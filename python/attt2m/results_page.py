@@ -115,25 +115,28 @@ def plot_training_curves(runs: dict[str, Path], png: Path) -> list[str]:
 
 
 def plot_ablation(ours_by_split: dict[str, dict], png: Path) -> None:
-    """R-precision top-3 and FID of AS1-AS5 with 95% intervals, ours per split beside the paper's."""
+    """R-precision top-3 and FID of AS1-AS5 with 95% intervals: ours per split (top row), the
+    paper's (bottom row; its own scale: the evaluators differ, only the orderings compare)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, ax = plt.subplots(2, 2, figsize=(10, 6))
     x = np.arange(len(ROWS))
-    series = [("paper (HumanML3D)", {r: {k: PAPER_TABLE3[r][k] for k in ("top3", "fid")} for r in ROWS})]
-    series += [(f"ours ({s})", rows) for s, rows in ours_by_split.items()]
-    w = 0.8 / len(series)
-    for i, (label, rows) in enumerate(series):
-        for j, key in enumerate(("top3", "fid")):
-            m = [rows[r][key][0] if r in rows else np.nan for r in ROWS]
-            c = [rows[r][key][1] if r in rows else 0 for r in ROWS]
-            ax[j].bar(x + (i - (len(series) - 1) / 2) * w, m, w, yerr=c, label=label, capsize=2)
-    for j, title in enumerate(("R-precision top-3 ↑", "FID ↓")):
-        ax[j].set_xticks(x, ROWS)
-        ax[j].set_title(title)
-        ax[j].legend(fontsize=7)
+    panels = [("ours", list(ours_by_split.items())),
+              ("paper", [("HumanML3D", {r: {k: PAPER_TABLE3[r][k] for k in ("top3", "fid")} for r in ROWS})])]
+    for i, (who, series) in enumerate(panels):
+        w = 0.8 / max(len(series), 1)
+        for k, (label, rows) in enumerate(series):
+            for j, key in enumerate(("top3", "fid")):
+                m = [rows[r][key][0] if r in rows else np.nan for r in ROWS]
+                c = [rows[r][key][1] if r in rows else 0 for r in ROWS]
+                ax[i, j].bar(x + (k - (len(series) - 1) / 2) * w, m, w, yerr=c, label=label, capsize=2,
+                             color=f"C{k if who == 'ours' else 3}")
+        for j, title in enumerate(("R-precision top-3 ↑", "FID ↓")):
+            ax[i, j].set_xticks(x, ROWS)
+            ax[i, j].set_title(f"{who}: {title}")
+            ax[i, j].legend(fontsize=7)
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png, dpi=90)
@@ -162,6 +165,10 @@ def render(abl: Path, out_md: Path, img_dir: Path) -> str:
              "(MiniLM word features instead of GloVe): **absolute values are not comparable across the "
              "two columns, only the ordering of the rows is.**")
     L.append("")
+    if plan.get("budget_note"):
+        L.append(f"> **Reduced budget: {plan['budget_note']}.** The rows below are only as good as that budget; "
+                 "do not read them as a reproduction of the paper.")
+        L.append("")
     L.append("## What was run")
     L.append("")
     L.append(f"- data: `{plan['data']}`; model size: the shipped CPU preset (`{plan.get('preset', 'cpu')}`).")
