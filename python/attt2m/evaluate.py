@@ -305,7 +305,15 @@ def run(data: str | Path, evaluator_ckpt: str | Path, gpts: dict[str, tuple[str,
     from attt2m.text import ensure_cache
 
     data, out = Path(data), Path(out)
+    from attt2m.data import read_mean_std
+
     model, ck = ev.load(evaluator_ckpt)
+    mean, std = read_mean_std(data)
+    if mean.shape != model.mean.shape or not (np.allclose(mean, model.mean.numpy(), atol=1e-6)
+                                             and np.allclose(std, model.std.numpy(), atol=1e-6)):
+        raise ValueError(f"{data}/Mean.npy, Std.npy differ from the statistics the evaluator {evaluator_ckpt} "
+                         f"was trained with (on {ck.get('data')}): it measures another dataset; train one on "
+                         f"this folder with `attt2m evaluate train-evaluator --data {data}`")
     cache = ensure_cache(data)
     rows: dict = {"Real": None}
     for name, (g, v) in gpts.items():

@@ -317,3 +317,15 @@ def test_results_page_states_agreement(tmp_path):
     assert "commitment: the paper has BPST lower; ours is **not lower (disagrees)**" in md
     assert "reduced budget**: proof run" in md and "reps = 2 (field: 20)" in md
     assert (tmp_path / "docs" / "results" / "ablation.png").stat().st_size > 1000
+
+
+def test_evaluator_of_another_dataset_is_refused(dataset, trained_evaluator, tmp_path):
+    import shutil
+
+    from attt2m import evaluate as E
+
+    root = tmp_path / "other"
+    shutil.copytree(dataset, root)
+    np.save(root / "Mean.npy", np.load(root / "Mean.npy") + 0.5)
+    with pytest.raises(ValueError, match="differ from the statistics the evaluator"):
+        E.run(root, trained_evaluator, {}, ["test"], E.Settings(reps=1, mm_texts=0), tmp_path / "eval", progress=False)
