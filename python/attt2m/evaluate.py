@@ -353,6 +353,14 @@ def _parse_gpt(spec: str) -> tuple[str, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except (FileNotFoundError, ValueError) as e:   # bad input: one clear line, no traceback
+        print(f"attt2m evaluate: {e}", file=sys.stderr)
+        return 2
+
+
+def _main(argv: list[str] | None) -> int:
     ap = argparse.ArgumentParser(prog="attt2m evaluate", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
 

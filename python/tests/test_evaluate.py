@@ -329,3 +329,11 @@ def test_evaluator_of_another_dataset_is_refused(dataset, trained_evaluator, tmp
     np.save(root / "Mean.npy", np.load(root / "Mean.npy") + 0.5)
     with pytest.raises(ValueError, match="differ from the statistics the evaluator"):
         E.run(root, trained_evaluator, {}, ["test"], E.Settings(reps=1, mm_texts=0), tmp_path / "eval", progress=False)
+
+
+def test_cli_bad_input_is_one_clear_line(tmp_path, capsys):
+    from attt2m import evaluate as E
+
+    assert E.main(["run", "--data", str(tmp_path), "--evaluator", str(tmp_path / "none.pt"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("attt2m evaluate: evaluator checkpoint") and "train-evaluator" in err
