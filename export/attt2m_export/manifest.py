@@ -8,15 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
+from attt2m.onnx_backend import sha256   # the same digest the backend verifies with
+
 FORMAT, VERSION = "attt2m-manifest", 1
-
-
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def file_entry(out: Path, name: str) -> dict:

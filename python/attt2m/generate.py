@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from attt2m.sample import sample_tokens
+from attt2m.sample import sample_with_defaults
 
 DEFAULT_SAMPLING = {"temperature": 1.0, "top_k": 0, "min_codes": 1}   # torch backend defaults
 
@@ -72,10 +72,8 @@ class TorchBackend:
 
         s = self.sampling
         step = TorchStepper(self.gpt, text.words, text.sentence, kv_cache=True)
-        codes = sample_tokens(step, seed=seed, end_id=self.gpt.cfg.end_id, max_codes=self.gpt.cfg.max_codes,
-                              min_codes=int(s["min_codes"] if min_codes is None else min_codes),
-                              temperature=float(s["temperature"] if temperature is None else temperature),
-                              top_k=int(s["top_k"] if top_k is None else top_k))
+        codes = sample_with_defaults(step, seed=seed, end_id=self.gpt.cfg.end_id, max_codes=self.gpt.cfg.max_codes,
+                                     defaults=s, temperature=temperature, top_k=top_k, min_codes=min_codes)
         return codes, np.stack(step.attention)
 
     def decode(self, codes: list[int]) -> np.ndarray:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from attt2m.sample import sample_tokens
+from attt2m.sample import sample_with_defaults
 
 DEFAULT_MODELS = Path(__file__).resolve().parents[2] / "public" / "models"
 FORMAT, VERSION = "attt2m-manifest", 1
@@ -161,11 +161,9 @@ class OnnxBackend:
         """Manifest sampling settings unless given. -> codes, attention (steps, L_local, H, N)."""
         s = self.sampling
         step = self.stepper(text)
-        codes = sample_tokens(
-            step, seed=seed, end_id=int(self.gen["end_id"]), max_codes=int(self.gen["max_codes"]),
-            min_codes=int(s["min_codes"] if min_codes is None else min_codes),
-            temperature=float(s["temperature"] if temperature is None else temperature),
-            top_k=int(s["top_k"] if top_k is None else top_k))
+        codes = sample_with_defaults(step, seed=seed, end_id=int(self.gen["end_id"]),
+                                     max_codes=int(self.gen["max_codes"]), defaults=s,
+                                     temperature=temperature, top_k=top_k, min_codes=min_codes)
         return codes, np.stack(step.attention)
 
     def decode(self, codes: list[int]) -> np.ndarray:

@@ -92,3 +92,15 @@ def sample_tokens(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id
         codes.append(j)
         prev = j
     return codes
+
+
+def sample_with_defaults(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id: int, max_codes: int,
+                         defaults: dict, temperature: float | None = None, top_k: int | None = None,
+                         min_codes: int | None = None) -> list[int]:
+    """`sample_tokens` with each setting taken from `defaults` (a manifest's `sampling` block:
+    temperature, top_k, min_codes) unless given; what both generate backends call."""
+    return sample_tokens(
+        step, seed=seed, end_id=end_id, max_codes=max_codes,
+        min_codes=int(defaults["min_codes"] if min_codes is None else min_codes),
+        temperature=float(defaults["temperature"] if temperature is None else temperature),
+        top_k=int(defaults["top_k"] if top_k is None else top_k))
