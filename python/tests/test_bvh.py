@@ -1,6 +1,7 @@
 import json
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -95,3 +96,51 @@ def test_blender_imports_it(humanml3d_dir, tmp_path):
         for name, h in res["heads"][str(f)].items():
             x, y, z = j[f, T2M.joint_names.index(name)]
             np.testing.assert_allclose(h, [x, -z, y], atol=1e-4, err_msg=f"{name} frame {f}")
+
+
+REPO = Path(__file__).resolve().parents[2]
+BVH_LOADER = REPO / "node_modules" / "three" / "examples" / "jsm" / "loaders" / "BVHLoader.js"
+THREE_SCRIPT = r"""
+import { readFileSync } from "node:fs";
+import * as THREE from "three";
+import { BVHLoader } from "three/examples/jsm/loaders/BVHLoader.js";
+const res = new BVHLoader().parse(readFileSync(process.argv[2], "utf8"));
+const bones = res.skeleton.bones;
+const mixer = new THREE.AnimationMixer(bones[0]);
+const frames = JSON.parse(process.argv[3]), heads = {};
+const root = new THREE.Object3D(); root.add(bones[0]);
+const action = mixer.clipAction(res.clip);
+action.setLoop(THREE.LoopOnce, 1); action.clampWhenFinished = true; action.play();   // the last frame, not a wrap to 0
+const frameTime = res.clip.tracks[0].times[1] - res.clip.tracks[0].times[0];
+for (const f of frames) {
+  mixer.setTime(f * frameTime);
+  root.updateMatrixWorld(true);
+  heads[f] = Object.fromEntries(bones.map(b => [b.name, b.getWorldPosition(new THREE.Vector3()).toArray()]));
+}
+console.log("RESULT" + JSON.stringify({ names: bones.map(b => b.name), frames: res.clip.tracks[0].times.length,
+  frameTime, duration: res.clip.duration, heads }));
+"""
+
+
+@pytest.mark.skipif(shutil.which("node") is None or not BVH_LOADER.is_file(),
+                    reason="node or node_modules/three missing (run npm ci at the repo root)")
+def test_three_bvhloader_reads_it(humanml3d_dir, tmp_path):
+    j = np.load(humanml3d_dir / "new_joints" / "000000.npy")                 # (116, 22, 3)
+    p = write_bvh(tmp_path / "a.bvh", j, T2M)
+    script = REPO / "node_modules" / ".attt2m-bvh-check.mjs"                # resolves "three" from the repo
+    script.write_text(THREE_SCRIPT)
+    frames = [0, 57, 115]
+    r = subprocess.run(["node", str(script), str(p), json.dumps(frames)], capture_output=True, text=True,
+                       timeout=60)
+    line = [l for l in r.stdout.splitlines() if l.startswith("RESULT")]
+    assert line, r.stdout[-2000:] + r.stderr[-2000:]
+    res = json.loads(line[0][len("RESULT"):])
+    # three's loader adds an "ENDSITE" bone per End Site; the 22 real joints are the rest
+    real = [n for n in res["names"] if not n.startswith("ENDSITE")]
+    assert sorted(real) == sorted(T2M.joint_names)
+    assert res["frames"] == 116
+    assert res["frameTime"] == pytest.approx(0.05, abs=1e-6)
+    for f in frames:
+        for name in T2M.joint_names:
+            np.testing.assert_allclose(res["heads"][str(f)][name], j[f, T2M.joint_names.index(name)],
+                                       atol=1e-4, err_msg=f"{name} frame {f}")
