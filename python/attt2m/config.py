@@ -61,7 +61,7 @@ class GLAConfig:
 @dataclass
 class TrainVQConfig:
     model: VQConfig = field(default_factory=VQConfig)
-    steps: int = 2500
+    steps: int = 1400            # the shipped model (README); the paper: 300k
     batch_size: int = 32
     window: int = 64              # frames per training window
     lr: float = 2e-4
@@ -79,7 +79,7 @@ class TrainVQConfig:
 @dataclass
 class TrainGPTConfig:
     model: GLAConfig = field(default_factory=GLAConfig)
-    steps: int = 3000
+    steps: int = 2400            # the shipped model (README); the paper: 300k
     batch_size: int = 64
     lr: float = 3e-4
     warmup: int = 100
