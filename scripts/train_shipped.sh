@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Rebuilds the shipped default model (public/models/) from nothing, on this 2-core CPU:
+# corpus (~4 min), text cache (~1 min), VQ-VAE (1,400 steps), GLA generator (2,400 steps),
+# evaluator, evaluation, export. The README records the wall times of the run that made the
+# committed files. Every stage resumes where it stopped when run again (checkpoints).
+# Run it in the background:  nohup bash scripts/train_shipped.sh > runs/shipped.log 2>&1 &
+set -euo pipefail
+source "$(dirname "$0")/setup.sh"
+cd "$ROOT"
+ensure_venv
+export HF_HUB_OFFLINE=1
+A=.venv/bin/attt2m
+DATA=${DATA:-data/corpus}
+RUN=${RUN:-runs/shipped}
+T=${THREADS:-1}            # 1 torch thread per process: faster than 2 on a shared 2-core machine
+[ -f "$DATA/corpus.json" ] || $A corpus build --out "$DATA" --seed 0
+[ -f "$DATA/cache/text_minilm.npz" ] || $A text-cache "$DATA"
+$A train vq  --data "$DATA" --out "$RUN/vq" --threads "$T"
+$A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt" --threads "$T"
+[ -f "$RUN/evaluator/evaluator.pt" ] || $A evaluate train-evaluator --data "$DATA" --out "$RUN/evaluator" --threads "$T"
+# reduced protocol (5 repetitions, 20 MultiModality texts x 10): the full one is ~70 min per row here
+$A evaluate run --data "$DATA" --evaluator "$RUN/evaluator/evaluator.pt" --gpt "shipped=$RUN/gpt" \
+   --out "$RUN/eval" --reps 5 --mm-texts 20 --mm-samples 10 --threads "$T"
+# generator + decoder weights stored as fp16 (compute fp32) to stay under the 40 MB budget
+$A export --vq "$RUN/vq" --gpt "$RUN/gpt" --out public/models --graph-weights fp16 \
+   --eval "$RUN/eval/results.json" \
+   --training-data "$(python3 -c 'import json, sys
+c = json.load(open(sys.argv[1]))
+print("built-in corpus (attt2m corpus build --seed %d): %d motions (%d train), procedural body-part actions"
+      " and locomotion plus DeepMimic motion capture from the pybullet wheel retargeted to the t2m skeleton;"
+      " 3-4 grammar captions per motion" % (c["seed"], c["motions"], c["splits"]["train"]))' "$DATA/corpus.json")"
