@@ -17,32 +17,11 @@ import numpy as np
 import onnx
 from onnx import helper, numpy_helper
 
-BLOCK = 64
-
-
-def quantize_blocks(w: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
-    """W (K, N) -> q int8 (K/block, block, N), scale f32 (K/block, 1, N)."""
-    K, N = w.shape
-    if K % block:
-        raise ValueError(f"MatMul weight of shape {w.shape}: K={K} is not a multiple of block={block}")
-    wb = w.reshape(K // block, block, N)
-    return _symmetric(wb, axis=1)
-
-
-def quantize_rows(e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """E (V, D) -> q int8 (V, D), scale f32 (V, 1)."""
-    return _symmetric(e, axis=1)
-
-
-def _symmetric(w: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
-    amax = np.abs(w).max(axis=axis, keepdims=True).astype(np.float32)
-    scale = np.where(amax > 0, amax / 127.0, 1.0).astype(np.float32)
-    q = np.clip(np.rint(w / scale), -127, 127).astype(np.int8)
-    return q, scale
+from attt2m.quant import BLOCK, MIN_ELEMENTS, quantize_blocks, quantize_rows   # the one definition of the numbers
 
 
 def quantize_weights_int8(model: onnx.ModelProto, block: int = BLOCK,
-                          min_elements: int = 16384) -> onnx.ModelProto:
+                          min_elements: int = MIN_ELEMENTS) -> onnx.ModelProto:
     """Replace every 2-D fp32 initializer with >= min_elements entries that feeds a MatMul (as B)
     or a Gather (as data) by its int8 form + a dequantising Cast/Mul(/Reshape). Returns a new model."""
     model = onnx.ModelProto.FromString(model.SerializeToString())

@@ -57,7 +57,7 @@ class TorchBackend:
                              f"{vmeta['config']['model']['codebook_size']}")
         self.mean, self.std = vmeta["mean"], vmeta["std"]
         self.skel = get_skeleton(vmeta["config"]["model"]["skeleton"])
-        self.encoder = TextEncoder()
+        self.encoder = TextEncoder(int8=True)      # the shipped text encoder's weights: same features, same tokens
         self.sampling = dict(DEFAULT_SAMPLING)
         self.name = "torch"
         self._torch = torch

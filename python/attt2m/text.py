@@ -44,9 +44,11 @@ def load_tokenizer(max_tokens: int = MAX_TOKENS):
 
 
 class TextEncoder:
-    """Frozen MiniLM. `encode(texts) -> (list[(N_i, 384) f32], (B, 384) f32)`."""
+    """Frozen MiniLM. `encode(texts) -> (list[(N_i, 384) f32], (B, 384) f32)`.
+    `int8=True`: the weights rounded as in the shipped int8 `text_encoder.onnx` (`attt2m.quant`), so
+    generation from a torch checkpoint sees the same text features as the shipped model."""
 
-    def __init__(self, max_tokens: int = MAX_TOKENS):
+    def __init__(self, max_tokens: int = MAX_TOKENS, int8: bool = False):
         os.environ.setdefault("HF_HUB_OFFLINE", "1")
         import torch
         from transformers import BertModel
@@ -60,6 +62,10 @@ class TextEncoder:
         self.model = BertModel.from_pretrained(str(model_dir()), add_pooling_layer=False).eval()
         for p in self.model.parameters():
             p.requires_grad_(False)
+        if int8:
+            from attt2m.quant import int8_weights_minilm
+
+            int8_weights_minilm(self.model)
         self._torch = torch
 
     def ids(self, text: str) -> list[int]:
@@ -98,7 +104,10 @@ class TextCache:
         self.path = Path(path)
         if not self.path.exists():
             raise FileNotFoundError(f"text cache {self.path} not found: run `attt2m text-cache DATASET_DIR`")
-        z = np.load(self.path, allow_pickle=False)
+        try:
+            z = np.load(self.path, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as e:
+            raise ValueError(f"text cache {self.path}: unreadable or corrupt ({e}); rebuild it with `attt2m text-cache --force`") from None
         for k in ("captions", "offsets", "words", "sentence"):
             if k not in z:
                 raise ValueError(f"text cache {self.path}: field {k!r} missing")

@@ -12,12 +12,14 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
+if str(REPO / "export") not in sys.path:              # the exporter package (export/attt2m_export)
+    sys.path.insert(0, str(REPO / "export"))
+PROMPTS = ["a person walks forward", "a person waves with the left hand", "jump",
+           "the man sits down on a chair and stands up again", "dance, spin, bow!"]
 
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    if str(REPO / "export") not in sys.path:
-        sys.path.insert(0, str(REPO / "export"))
     from attt2m_export.__main__ import export
     from attt2m_export.random_init import write_random_checkpoints
 
@@ -175,23 +177,45 @@ def test_generate_cli_default_backend_is_onnx_without_torch(exported, tmp_path):
 
 
 def test_same_tokens_as_attt2m_generate_torch_backend(exported):
-    """generate's own torch backend (TorchBackend.sample) and this one agree token for token when
-    they sample from the same text features. (End to end each has its own text encoder, fp32 MiniLM
-    vs the int8 graph, cosine >= 0.999; on this fixture that flips one sample of "jump" at code 8,
-    so end-to-end equality is not a property of the two paths and is not asserted.)"""
+    """generate's own torch backend (TorchBackend) and this one agree token for token, end to end:
+    the torch path encodes text with MiniLM's weights rounded as in the int8 graph (attt2m.quant),
+    so both see the same text features (within ~1e-6), and the generators agree given those."""
     from attt2m.generate import TorchBackend
     from attt2m.onnx_backend import OnnxBackend
 
     out, vq_dir, gpt_dir = exported
     t, o = TorchBackend(gpt_dir, vq_dir), OnnxBackend(out)
-    for i, prompt in enumerate(["a person walks forward", "a person waves with the left hand", "jump",
-                                "the man sits down on a chair and stands up again", "dance, spin, bow!"]):
+    for i, prompt in enumerate(PROMPTS):
         tt, ot = t.text(prompt), o.text(prompt)
         assert tt.ids == ot.ids and tt.pieces == ot.pieces
+        np.testing.assert_allclose(tt.words, ot.words, atol=1e-4, rtol=0)
+        np.testing.assert_allclose(tt.sentence, ot.sentence, atol=1e-5, rtol=0)
         codes, att = o.sample(ot, i)
-        ref, ref_att = t.sample(ot, i)
+        ref, ref_att = t.sample(tt, i)                     # each path with its own text features
         assert codes == ref, prompt
         np.testing.assert_allclose(att, ref_att, atol=1e-4, rtol=0)
+        np.testing.assert_allclose(o.decode(codes), t.decode(ref), atol=1e-4, rtol=0)
+
+
+def test_fp16_export_of_rounded_checkpoints_gives_the_checkpoints_tokens(tmp_path):
+    """The shipped recipe: round the checkpoints to fp16 (attt2m_export.round_fp16), export with
+    --graph-weights fp16: then `attt2m generate --checkpoint` and the shipped files are one model."""
+    from attt2m_export.__main__ import export
+    from attt2m_export.random_init import write_random_checkpoints
+    from attt2m_export.round_fp16 import round_checkpoint
+
+    from attt2m.generate import TorchBackend
+    from attt2m.onnx_backend import OnnxBackend
+
+    vq, gpt = write_random_checkpoints(tmp_path / "runs", "tiny", seed=3)
+    assert round_checkpoint(vq) > 0 and round_checkpoint(gpt) > 0
+    assert round_checkpoint(gpt) == 0                      # idempotent: already fp16 values
+    export(vq, gpt, tmp_path / "models", training_data="random init (test)", graph_weights="fp16")
+    t, o = TorchBackend(gpt, vq), OnnxBackend(tmp_path / "models")
+    for i, prompt in enumerate(PROMPTS):
+        codes, _ = o.sample(o.text(prompt), 100 + i)
+        ref, _ = t.sample(t.text(prompt), 100 + i)
+        assert codes == ref, prompt
         np.testing.assert_allclose(o.decode(codes), t.decode(ref), atol=1e-4, rtol=0)
 
 
