@@ -1,7 +1,7 @@
 // The page: wires the prompt controls, the inference worker, the players, the heatmap and the
 // share/export buttons. Nothing here blocks on inference: the worker answers with messages.
 import type { Manifest } from "./manifest";
-import type { FromWorker, Motion, ToWorker } from "./protocol";
+import type { FromWorker, Motion, PhaseTimings, ToWorker } from "./protocol";
 import { Player } from "./player";
 import { Timeline } from "./timeline";
 import { Heatmap } from "./heatmap";
@@ -77,13 +77,14 @@ interface LastResult {
   seed: number;
   tokens: number[];
   joints: number[][][];
+  timings: PhaseTimings;
 }
 declare global {
   interface Window {
-    __attt2m: { ready: boolean; error: string | null; last: LastResult | null; results: LastResult[]; manifest: Manifest | null; fromCache: boolean | null; renders: () => number };
+    __attt2m: { ready: boolean; error: string | null; last: LastResult | null; results: LastResult[]; manifest: Manifest | null; fromCache: boolean | null; renders: () => number; loadMs: number | null; wasmBytes: number | null };
   }
 }
-window.__attt2m = { ready: false, error: null, last: null, results: [], manifest: null, fromCache: null, renders: () => Player.renders };
+window.__attt2m = { ready: false, error: null, last: null, results: [], manifest: null, fromCache: null, renders: () => Player.renders, loadMs: null, wasmBytes: null };
 
 type StatusKind = "info" | "busy" | "error" | "ok";
 function setStatus(text: string, kind: StatusKind = "info", hint = ""): void {
@@ -125,7 +126,8 @@ function startWorker(): void {
   worker = new Worker(new URL("./worker.ts", import.meta.url), { type: "module" });
   worker.onerror = (e) => fatal(`the inference worker failed to start (${e.message || "script error"})`, "Reload the page; if it persists, rebuild with npm run demo.");
   worker.onmessage = (ev: MessageEvent<FromWorker>) => onWorker(ev.data);
-  send({ type: "init", modelsUrl: new URL("models/", document.baseURI).href });
+  const threads = Number(new URLSearchParams(location.search).get("threads") ?? 1); // ORT wasm threads (benchmarks: ?threads=2)
+  send({ type: "init", modelsUrl: new URL("models/", document.baseURI).href, threads: Number.isInteger(threads) && threads >= 1 && threads <= 16 ? threads : 1 });
   setStatus("Loading the model…", "busy");
 }
 const send = (m: ToWorker): void => worker?.postMessage(m);
@@ -160,6 +162,7 @@ function onWorker(m: FromWorker): void {
     case "result":
       if (m.id === requestId) {
         progress(null);
+        window.__attt2m.wasmBytes = m.wasmBytes;
         onResult(m.motions, m.ms);
       }
       break;
@@ -179,6 +182,7 @@ function onReady(mf: Manifest, fromCache: boolean, ms: number): void {
   manifest = mf;
   window.__attt2m.manifest = mf;
   window.__attt2m.fromCache = fromCache;
+  window.__attt2m.loadMs = ms;
   timeline = new Timeline(mf.skeleton.fps);
   timeline.onChange(syncTransport);
   progress(null);
@@ -262,7 +266,7 @@ function onResult(ms: Motion[], elapsed: number): void {
   motions = ms;
   motionCodes = requestCodes;
   const J = manifest.skeleton.n_joints;
-  const results = ms.map((m) => ({ text: m.text, seed: m.seed, tokens: m.tokens, joints: toNested(m, J) }));
+  const results = ms.map((m) => ({ text: m.text, seed: m.seed, tokens: m.tokens, joints: toNested(m, J), timings: m.timings }));
   window.__attt2m.results = results;
   window.__attt2m.last = results[0];
   const notes: string[] = [];

@@ -37,6 +37,7 @@ export class MotionGenerator {
   async generate(text: string, seed: number, codes: number | null, hooks: RunHooks = {}): Promise<Motion | null> {
     const { ort, manifest: mf } = this;
     const stop = hooks.shouldStop ?? (() => false);
+    const t0 = performance.now();
     const enc = this.tokenizer.encode(text);
     const N = enc.pieces.length;
     if (N === 0) throw new Error("the prompt has no words the tokenizer can read");
@@ -49,6 +50,7 @@ export class MotionGenerator {
     const sentence = new ort.Tensor("float32", f32(te.sentence_feature).slice(0, E), [1, E]); // (1, 384)
     const words = new ort.Tensor("float32", f32(te.word_features).slice(E, E * (L - 1)), [1, N, E]); // (1, N, 384): CLS/SEP dropped
     const wordMask = new ort.Tensor("float32", new Float32Array(N).fill(1), [1, N]);
+    const t1 = performance.now();
 
     const g = mf.generator;
     const [nG, nL, H, Dh] = [g.n_layer_global, g.n_layer_local, g.n_head, g.head_dim];
@@ -84,6 +86,7 @@ export class MotionGenerator {
     if (M === 0) throw new Error(`the model ended at once for this prompt (seed ${seed}): try another seed or set a length`);
     if (rows.length < M) await step(M, tokens); // stopped by the length limit: the last code's attention (pos_emb has max_codes + 1 rows)
     if (stop()) return null;
+    const t2 = performance.now();
     const dec = await this.s.vqDecoder.run({ codes: new ort.Tensor("int64", BigInt64Array.from(tokens, BigInt), [1, M]) });
     const feats = f32(dec.features); // (1, 4M, D), de-normalised in the graph
     const D = mf.skeleton.feature_dim;
@@ -93,6 +96,7 @@ export class MotionGenerator {
     for (let k = 0; k < M; k++) for (let l = 0; l < nL; l++) for (let h = 0; h < H; h++) {
       attention.set(rows[k].subarray((l * H + h) * N, (l * H + h + 1) * N), ((l * H + h) * M + k) * N);
     }
-    return { text, seed, tokens, frames: T, joints, pieces: enc.pieces, truncated: enc.truncated, attention };
+    const timings = { encode_ms: t1 - t0, generate_ms: t2 - t1, decode_ms: performance.now() - t2 };
+    return { text, seed, tokens, frames: T, joints, pieces: enc.pieces, truncated: enc.truncated, attention, timings };
   }
 }

@@ -9,7 +9,7 @@ export interface GenerateRequest {
   codes: number | null; // fixed number of codes (min = max), null = the model decides
 }
 
-export type ToWorker = { type: "init"; modelsUrl: string } | GenerateRequest;
+export type ToWorker = { type: "init"; modelsUrl: string; threads: number } | GenerateRequest; // threads: ORT wasm numThreads
 
 export interface Motion {
   text: string;
@@ -20,12 +20,20 @@ export interface Motion {
   pieces: string[]; // word pieces (CLS/SEP dropped)
   truncated: boolean; // the prompt was cut to max_tokens
   attention: Float32Array; // (n_layer_local, n_head, tokens.length, N): token k over the pieces
+  timings: PhaseTimings;
+}
+
+/** Milliseconds per phase of one generation (performance.now in the worker). */
+export interface PhaseTimings {
+  encode_ms: number; // tokeniser + text_encoder.onnx
+  generate_ms: number; // the step loop (sampler + generator_step.onnx)
+  decode_ms: number; // vq_decoder.onnx + joint recovery
 }
 
 export type FromWorker =
   | { type: "progress"; loaded: number; total: number }
   | { type: "ready"; manifest: Manifest; fromCache: boolean; loadMs: number }
   | { type: "step"; id: number; prompt: number; step: number }
-  | { type: "result"; id: number; motions: Motion[]; ms: number }
+  | { type: "result"; id: number; motions: Motion[]; ms: number; wasmBytes: number } // wasmBytes: ORT's WebAssembly memory after the run
   | { type: "superseded"; id: number }
   | { type: "error"; id: number | null; message: string; hint: string };

@@ -22,7 +22,19 @@ let latest = -1; // id of the newest request
 let pending: GenerateRequest | null = null;
 let running = false;
 
-async function init(modelsUrl: string): Promise<void> {
+// ORT creates its WebAssembly.Memory in JS and passes it as an import; remember it so that each
+// result can report the WASM heap size (it only grows; docs/bench.md).
+const wasmMemories: WebAssembly.Memory[] = [];
+for (const name of ["instantiate", "instantiateStreaming"] as const) {
+  const original = (WebAssembly[name] as (m: unknown, imports?: WebAssembly.Imports) => Promise<unknown>).bind(WebAssembly);
+  (WebAssembly as Record<string, unknown>)[name] = (m: unknown, imports?: WebAssembly.Imports) => {
+    for (const mod of Object.values(imports ?? {})) for (const v of Object.values(mod)) if (v instanceof WebAssembly.Memory) wasmMemories.push(v);
+    return original(m, imports);
+  };
+}
+const wasmBytes = (): number => wasmMemories.reduce((s, m) => s + m.buffer.byteLength, 0);
+
+async function init(modelsUrl: string, threads: number): Promise<void> {
   const t0 = performance.now();
   if (typeof WebAssembly !== "object") {
     throw new LoadError("this browser has no WebAssembly", "Use a current Chrome, Edge, Firefox or Safari with WebAssembly enabled.");
@@ -72,7 +84,8 @@ async function init(modelsUrl: string): Promise<void> {
     throw new LoadError(`the tokenizer files could not be read: ${(e as Error).message}`, "Re-run the ONNX export.");
   }
   ort.env.wasm.wasmPaths = { mjs: ortMjsUrl, wasm: ortWasmUrl };
-  ort.env.wasm.numThreads = 1; // measured: threads do not help step-by-step decoding on small CPUs
+  // default 1 (the page's ?threads=N overrides): measured, threads do not help step-by-step decoding on small CPUs (docs/bench.md)
+  ort.env.wasm.numThreads = threads;
   const open = async (k: FileKey): Promise<ort.InferenceSession> => {
     try {
       return await ort.InferenceSession.create(new Uint8Array(data[k]), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
@@ -108,7 +121,7 @@ async function pump(): Promise<void> {
         motions.push(mo);
       }
       if (motions.length < req.prompts.length || latest !== req.id) post({ type: "superseded", id: req.id });
-      else post({ type: "result", id: req.id, motions, ms: performance.now() - t0 }, motions.flatMap((mo) => [mo.joints.buffer, mo.attention.buffer]));
+      else post({ type: "result", id: req.id, motions, ms: performance.now() - t0, wasmBytes: wasmBytes() }, motions.flatMap((mo) => [mo.joints.buffer, mo.attention.buffer]));
     } catch (e) {
       post({ type: "error", id: req.id, message: (e as Error).message ?? String(e), hint: "" });
     }
@@ -119,7 +132,7 @@ async function pump(): Promise<void> {
 self.onmessage = (ev: MessageEvent<ToWorker>): void => {
   const msg = ev.data;
   if (msg.type === "init") {
-    init(msg.modelsUrl).catch((e: unknown) => {
+    init(msg.modelsUrl, msg.threads).catch((e: unknown) => {
       const err = e instanceof LoadError ? e : new LoadError(String((e as Error).message ?? e), "Reload the page; if it persists, re-run the ONNX export.");
       post({ type: "error", id: null, message: err.message, hint: err.hint });
     });

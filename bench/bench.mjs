@@ -1,0 +1,237 @@
+// `npm run bench`: times the production build in headless Chromium against Python onnxruntime
+// (same graphs) and the PyTorch sampler, for a fixed-length 196-frame motion (49 codes).
+// Writes bench/results.json and the table between the markers in docs/bench.md (docs/bench.md).
+//
+// env: BENCH_PUBLIC_DIR  folder holding models/ (default public/), served through ATTT2M_PUBLIC_DIR
+//      BENCH_CKPT        folder with the torch runs gpt/ and vq/ (default runs/shipped)
+//      BENCH_PROMPTS     prompts timed per thread count (default 20), BENCH_MEMORY_RUNS (default 200)
+//      BENCH_PORT        preview port (default 4175), CHROMIUM_PATH (default /usr/bin/chromium)
+import { chromium } from "@playwright/test";
+import { spawn, execFileSync } from "node:child_process";
+import { readFileSync, writeFileSync, existsSync } from "node:fs";
+import os from "node:os";
+import path from "node:path";
+import { fileURLToPath } from "node:url";
+
+const root = path.resolve(path.dirname(fileURLToPath(import.meta.url)), "..");
+const env = process.env;
+const publicDir = path.resolve(root, env.BENCH_PUBLIC_DIR ?? "public");
+const ckpt = path.resolve(root, env.BENCH_CKPT ?? "runs/shipped");
+const nPrompts = Number(env.BENCH_PROMPTS ?? 20);
+const memoryRuns = Number(env.BENCH_MEMORY_RUNS ?? 200);
+const port = Number(env.BENCH_PORT ?? 4175);
+const CODES = 49; // 196 frames; the length select's "9.8 s (max)" at 20 fps
+const WARMUP = 2;
+const SEED = 0;
+const BASE_PROMPTS = [
+  "a person walks forward and waves with the left hand",
+  "a person runs in a circle clockwise",
+  "a person jumps up and down",
+  "a person walks backward slowly",
+  "a man kicks with the right leg",
+  "someone sits down on a chair and stands up again",
+  "a person throws a ball with the right hand",
+  "a person turns around and walks away",
+  "a person crouches and then jumps forward",
+  "the person raises both arms above the head",
+  "a man walks up the stairs",
+  "a person dances happily",
+  "a person stumbles and almost falls",
+  "someone waves with both hands",
+  "a person walks in a zigzag",
+  "a person does jumping jacks",
+  "a person picks something up from the floor",
+  "a person punches forward with the left fist",
+  "a person walks slowly while looking around",
+  "a person runs forward then stops suddenly",
+];
+const prompts = Array.from({ length: nPrompts }, (_, k) => BASE_PROMPTS[k % BASE_PROMPTS.length]);
+
+const die = (msg) => {
+  console.error(`bench: ${msg}`);
+  process.exit(2);
+};
+if (!existsSync(path.join(publicDir, "models", "manifest.json"))) die(`${publicDir}/models/manifest.json not found (set BENCH_PUBLIC_DIR or run the export)`);
+const manifest = JSON.parse(readFileSync(path.join(publicDir, "models", "manifest.json"), "utf8"));
+if (manifest.generator.max_codes < CODES) die(`the model's max_codes is ${manifest.generator.max_codes}, the bench needs ${CODES}`);
+
+const pct = (xs) => {
+  const s = [...xs].sort((a, b) => a - b);
+  const at = (q) => {
+    const i = (s.length - 1) * q; // numpy's default (linear) percentile
+    const lo = Math.floor(i);
+    return s[lo] + (s[Math.min(lo + 1, s.length - 1)] - s[lo]) * (i - lo);
+  };
+  return { p50: at(0.5), p95: at(0.95) };
+};
+const r1 = (x) => Math.round(x * 10) / 10;
+
+// ---------- Python: onnxruntime on the same graphs, and the PyTorch sampler ----------
+console.log(`bench: Python onnxruntime + PyTorch (${nPrompts} prompts, ${CODES} codes, 1 thread)…`);
+const py = path.join(root, ".venv/bin/python");
+let python;
+try {
+  const out = execFileSync(py, [path.join(root, "bench/py_bench.py"), "--models", path.join(publicDir, "models"), "--ckpt", ckpt, "--codes", String(CODES), "--prompts-json", JSON.stringify(prompts), "--seed", String(SEED), "--warmup", String(WARMUP)], {
+    cwd: root,
+    env: { ...env, HF_HUB_OFFLINE: "1", OMP_NUM_THREADS: "1" },
+    stdio: ["ignore", "pipe", "inherit"],
+  });
+  python = JSON.parse(out.toString().trim().split("\n").pop());
+} catch (e) {
+  die(`bench/py_bench.py failed (${e.status ?? e.message})`);
+}
+
+// ---------- the production build, served by vite preview ----------
+const vite = path.join(root, "node_modules/vite/bin/vite.js");
+const viteEnv = { ...env, ATTT2M_PUBLIC_DIR: publicDir };
+console.log(`bench: vite build (models from ${publicDir}/models)…`);
+execFileSync("node", [vite, "build", "--config", "web/vite.config.ts", "--logLevel", "warn"], { cwd: root, env: viteEnv, stdio: "inherit" });
+const server = spawn("node", [vite, "preview", "--config", "web/vite.config.ts", "--port", String(port), "--strictPort"], { cwd: root, env: viteEnv, stdio: ["ignore", "pipe", "inherit"] });
+const stopServer = () => server.kill("SIGTERM");
+process.on("exit", stopServer);
+const base = `http://localhost:${port}`;
+for (let t = 0; ; t++) {
+  try {
+    if ((await fetch(base)).ok) break;
+  } catch {
+    /* not up yet */
+  }
+  if (t > 300) die(`vite preview did not answer on ${base}`);
+  await new Promise((r) => setTimeout(r, 100));
+}
+
+const browser = await chromium.launch({
+  executablePath: env.CHROMIUM_PATH ?? "/usr/bin/chromium",
+  headless: true,
+  // the e2e flags (e2e/playwright.config.ts), plus gc() for the memory readings
+  args: ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run", "--js-flags=--expose-gc"],
+});
+const chromiumVersion = browser.version();
+
+/** Opens the app in a fresh context (empty cache); ms until it is interactive (model ready). */
+async function open(context, threads) {
+  const page = await context.newPage();
+  const errors = [];
+  page.on("pageerror", (e) => errors.push(e.message));
+  const t0 = Date.now();
+  await page.goto(`${base}/?threads=${threads}`);
+  await page.waitForFunction(() => window.__attt2m?.ready === true || window.__attt2m?.error !== null, null, { timeout: 120_000, polling: 10 });
+  const interactiveMs = Date.now() - t0;
+  const err = await page.evaluate(() => window.__attt2m.error);
+  if (err) die(`the app failed to load: ${err}`);
+  await page.selectOption('[data-testid="length"]', "9.8");
+  return { page, errors, interactiveMs, loadMs: await page.evaluate(() => window.__attt2m.loadMs), isolated: await page.evaluate(() => crossOriginIsolated) };
+}
+
+/** One generation with the page otherwise idle: the previous motion's playback is paused first
+ * (headless Chromium renders with SwiftShader on the same 2 cores; docs/bench.md). */
+async function generate(page, prompt, seed) {
+  await page.evaluate(() => {
+    window.__attt2m.last = null;
+    const play = document.querySelector('[data-testid="play"]');
+    if (play?.getAttribute("aria-label") === "Pause") play.click();
+  });
+  await page.fill('[data-testid="prompt"]', prompt);
+  await page.fill('[data-testid="seed"]', String(seed));
+  await page.click('[data-testid="generate"]');
+  await page.waitForFunction(() => window.__attt2m.last !== null || document.querySelector('[data-testid="status"]')?.getAttribute("data-kind") === "error", null, { timeout: 120_000, polling: 10 });
+  const last = await page.evaluate(() => {
+    const l = window.__attt2m.last;
+    return l && { tokens: l.tokens.length, frames: l.joints.length, timings: l.timings };
+  });
+  if (!last) die(`generation failed for ${JSON.stringify(prompt)}: ${await page.textContent('[data-testid="status"]')}`);
+  if (last.tokens !== CODES || last.frames !== 4 * CODES) die(`${JSON.stringify(prompt)} gave ${last.tokens} codes / ${last.frames} frames, expected ${CODES} / ${4 * CODES}`);
+  return last.timings;
+}
+
+async function memory(page, cdp) {
+  const worker = page.workers()[0];
+  await page.evaluate(() => globalThis.gc?.());
+  await worker?.evaluate(() => globalThis.gc?.());
+  await cdp.send("HeapProfiler.collectGarbage");
+  const { usedSize } = await cdp.send("Runtime.getHeapUsage");
+  const workerHeap = worker ? await worker.evaluate(() => performance.memory?.usedJSHeapSize ?? null) : null;
+  return { page_js_heap_bytes: usedSize, worker_js_heap_bytes: workerHeap, wasm_bytes: await page.evaluate(() => window.__attt2m.wasmBytes) };
+}
+
+const browserResults = {};
+let memoryResult = null;
+let cachedInteractiveMs = null;
+for (const threads of [1, 2]) {
+  const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
+  const { page, errors, interactiveMs, loadMs, isolated } = await open(context, threads);
+  console.log(`bench: browser, ${threads} thread(s): interactive after ${interactiveMs} ms (worker load ${r1(loadMs)} ms), crossOriginIsolated=${isolated}`);
+  if (threads > 1 && !isolated) die("the page is not crossOriginIsolated, so ORT cannot use threads (check COOP/COEP on the preview server)");
+  const t = { encode: [], generate: [], decode: [], total: [] };
+  for (let k = 0; k < WARMUP + prompts.length; k++) {
+    const p = k < WARMUP ? prompts[k] : prompts[k - WARMUP];
+    const m = await generate(page, p, SEED);
+    if (k < WARMUP) continue;
+    t.encode.push(m.encode_ms);
+    t.generate.push(m.generate_ms);
+    t.decode.push(m.decode_ms);
+    t.total.push(m.encode_ms + m.generate_ms + m.decode_ms);
+  }
+  browserResults[`threads${threads}`] = { load_ms: loadMs, interactive_ms: interactiveMs, encode_ms: pct(t.encode), generate_ms: pct(t.generate), decode_ms: pct(t.decode), total_ms: pct(t.total) };
+  if (threads === 1) {
+    // a second visit in the same context reads the model from the Cache API
+    const again = await open(context, 1);
+    cachedInteractiveMs = again.interactiveMs;
+    browserResults.threads1.interactive_cached_ms = cachedInteractiveMs;
+    await again.page.close();
+    // memory: memoryRuns generations in one page
+    console.log(`bench: memory, ${memoryRuns} generations in one page…`);
+    const cdp = await context.newCDPSession(page);
+    const start = await memory(page, cdp);
+    const wasmTrace = [];
+    for (let k = 0; k < memoryRuns; k++) {
+      await generate(page, `${prompts[k % prompts.length]} ${k}`, k);
+      if (k % 20 === 19) wasmTrace.push(await page.evaluate(() => window.__attt2m.wasmBytes));
+    }
+    const end = await memory(page, cdp);
+    memoryResult = { generations: memoryRuns, start, end, wasm_bytes_every_20: wasmTrace };
+  }
+  if (errors.length) die(`page errors: ${errors.join(" | ")}`);
+  await context.close();
+}
+await browser.close();
+stopServer();
+
+const b1 = browserResults.threads1.total_ms.p50;
+const results = {
+  machine: { cpus: os.cpus().length, cpu_model: os.cpus()[0]?.model ?? "unknown", platform: `${os.platform()} ${os.release()}`, node: process.version, chromium: chromiumVersion, date: new Date().toISOString(), model_version: manifest.model_version, codes: CODES, frames: 4 * CODES, prompts: nPrompts, warmup: WARMUP, seed: SEED, loadavg_1m_at_end: os.loadavg()[0] },
+  browser: browserResults,
+  onnxruntime: python.onnxruntime,
+  torch: python.torch,
+  ratios: { browser_over_onnxruntime: b1 / python.onnxruntime.total_ms.p50, browser_over_torch: b1 / python.torch.total_ms.p50 },
+  memory: memoryResult,
+};
+writeFileSync(path.join(root, "bench/results.json"), JSON.stringify(results, null, 2) + "\n");
+
+// ---------- the table ----------
+const row = (name, r) => `| ${name} | ${r.load_ms === undefined ? "" : r1(r.load_ms)} | ${["encode_ms", "generate_ms", "decode_ms", "total_ms"].map((k) => (r[k] ? `${r1(r[k].p50)} / ${r1(r[k].p95)}` : "")).join(" | ")} |`;
+const mib = (n) => (n === null || n === undefined ? "n/a" : (n / 1048576).toFixed(1));
+const table = [
+  `Model \`${manifest.model_version}\`, ${4 * CODES}-frame motion (${CODES} codes), ${nPrompts} prompts, p50 / p95 in ms; ${os.cpus().length} × ${os.cpus()[0]?.model ?? "CPU"}, Chromium ${chromiumVersion}, ${results.machine.date.slice(0, 16)} UTC.`,
+  "",
+  "| backend | load (ms) | text encoding | code generation | decoding | total |",
+  "|---|---|---|---|---|---|",
+  row("browser, ORT wasm, 1 thread", browserResults.threads1),
+  row("browser, ORT wasm, 2 threads", browserResults.threads2),
+  row("Python onnxruntime, 1 thread", python.onnxruntime),
+  row("PyTorch (KV cache), 1 thread", python.torch),
+  "",
+  `Ratios (total p50, browser 1 thread): browser / onnxruntime = **${results.ratios.browser_over_onnxruntime.toFixed(2)}**, browser / PyTorch = **${results.ratios.browser_over_torch.toFixed(2)}**.`,
+  `Interactive (model ready) after opening: ${browserResults.threads1.interactive_ms} ms on a first visit, ${cachedInteractiveMs} ms from the browser cache.`,
+  `Memory over ${memoryRuns} generations in one page (after GC): page JS heap ${mib(memoryResult.start.page_js_heap_bytes)} → ${mib(memoryResult.end.page_js_heap_bytes)} MiB, worker JS heap ${mib(memoryResult.start.worker_js_heap_bytes)} → ${mib(memoryResult.end.worker_js_heap_bytes)} MiB, WASM memory ${mib(memoryResult.start.wasm_bytes)} → ${mib(memoryResult.end.wasm_bytes)} MiB.`,
+].join("\n");
+console.log("\n" + table + "\n");
+const docs = path.join(root, "docs/bench.md");
+if (existsSync(docs)) {
+  const s = readFileSync(docs, "utf8");
+  const a = s.indexOf("<!-- bench:start -->");
+  const z = s.indexOf("<!-- bench:end -->");
+  if (a >= 0 && z > a) writeFileSync(docs, `${s.slice(0, a)}<!-- bench:start -->\n${table}\n${s.slice(z)}`);
+}
+console.log("bench: wrote bench/results.json" + (existsSync(docs) ? " and the table in docs/bench.md" : ""));
+process.exit(0);
