@@ -38,6 +38,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("attt2m: interrupted", file=sys.stderr)
         return 130
+    except (OSError, ValueError) as e:  # bad input (missing file, corrupt data, bad field): one line, no traceback
+        print(f"attt2m {name}: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
     return int(rc or 0)
 
 

@@ -215,7 +215,9 @@ def load(path: str | Path) -> tuple[Evaluator, dict]:
     if not path.exists():
         raise FileNotFoundError(f"evaluator checkpoint {path} not found: train one with "
                                 f"`attt2m evaluate train-evaluator --data DIR --out {path.parent}`")
-    ck = torch.load(path, map_location="cpu", weights_only=False)
+    from attt2m.train import read_checkpoint
+
+    ck = read_checkpoint(path)
     for k in ("config", "model", "mean", "std"):
         if k not in ck:
             raise ValueError(f"evaluator checkpoint {path}: field {k!r} missing")

@@ -25,6 +25,7 @@ import hashlib
 import json
 import math
 import os
+import pickle
 import signal
 import sys
 import time
@@ -136,6 +137,17 @@ def plot_curves(metrics: list[dict], path: Path):
 
 
 # ---------------------------------------------------------------- data
+def read_checkpoint(path, device="cpu") -> dict:
+    """torch.load of a checkpoint we wrote; a corrupt or foreign file -> ValueError naming it."""
+    try:
+        ck = torch.load(path, weights_only=False, map_location=device)
+    except (RuntimeError, EOFError, OSError, ValueError, ImportError, AttributeError, pickle.UnpicklingError) as e:
+        raise ValueError(f"{path}: not a readable checkpoint ({type(e).__name__}: {' '.join(str(e).split())[:160]})") from None
+    if not isinstance(ck, dict):
+        raise ValueError(f"{path}: not an attt2m checkpoint (holds a {type(ck).__name__})")
+    return ck
+
+
 def load_split(root, split, skel):
     from attt2m.data import load_dataset
 
@@ -305,7 +317,7 @@ class Trainer:
         path = self.out / f"codes_{split}.pt"
         key = f"{vq_meta['path']}:{vq_meta['step']}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, split)}:{self.cfg.phases}"
         if path.exists():
-            c = torch.load(path, weights_only=False)
+            c = read_checkpoint(path)
             if c.get("key") == key:
                 return c["items"]
         entries = load_split(self.data_dir, split, self.skel)
@@ -395,7 +407,7 @@ class Trainer:
             (out / "config.json").write_text(json.dumps({"stage": self.stage, **to_dict(cfg)}, indent=1))
         ck_path = out / CKPT
         if ck_path.exists():
-            self.resume(torch.load(ck_path, weights_only=False, map_location=self.device))
+            self.resume(read_checkpoint(ck_path, self.device))
             if self.rank == 0:
                 kept = [m for m in read_jsonl(metrics_path) if m["step"] <= self.step]
                 tmp = metrics_path.with_suffix(".tmp")
@@ -472,7 +484,7 @@ def load_vq(path, device="cpu"):
     p = p / CKPT if p.is_dir() else p
     if not p.exists():
         raise FileNotFoundError(f"VQ checkpoint {p} not found (train it with `attt2m train vq`)")
-    ck = torch.load(p, weights_only=False, map_location=device)
+    ck = read_checkpoint(p, device)
     if ck.get("stage") != "vq":
         raise ValueError(f"{p}: not a VQ checkpoint (stage {ck.get('stage')!r})")
     cfg = from_dict(TrainVQConfig, ck["config"])
@@ -492,7 +504,7 @@ def load_gpt(path, device="cpu"):
     p = p / CKPT if p.is_dir() else p
     if not p.exists():
         raise FileNotFoundError(f"GPT checkpoint {p} not found (train it with `attt2m train gpt`)")
-    ck = torch.load(p, weights_only=False, map_location=device)
+    ck = read_checkpoint(p, device)
     if ck.get("stage") != "gpt":
         raise ValueError(f"{p}: not a GPT checkpoint (stage {ck.get('stage')!r})")
     cfg = from_dict(TrainGPTConfig, ck["config"])
@@ -530,7 +542,7 @@ def main(argv: list[str] | None = None) -> int:
         ck_path = Path(a.out) / CKPT
         cls = TrainVQConfig if a.stage == "vq" else TrainGPTConfig
         if ck_path.exists():                               # resume: the run's own config (+ --set steps=...)
-            cfg = from_dict(cls, torch.load(ck_path, weights_only=False, map_location="cpu")["config"])
+            cfg = from_dict(cls, read_checkpoint(ck_path)["config"])
         else:
             cfg = preset(a.stage, a.preset)
         apply_overrides(cfg, a.set)
