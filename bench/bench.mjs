@@ -103,8 +103,8 @@ for (let t = 0; ; t++) {
 const browser = await chromium.launch({
   executablePath: env.CHROMIUM_PATH ?? "/usr/bin/chromium",
   headless: true,
-  // the e2e flags (e2e/playwright.config.ts), plus gc() for the memory readings
-  args: ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run", "--js-flags=--expose-gc"],
+  // the e2e flags (e2e/playwright.config.ts), plus gc() and an immediate measureUserAgentSpecificMemory for the memory readings
+  args: ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run", "--js-flags=--expose-gc", "--enable-blink-features=ForceEagerMeasureMemory"],
 });
 const chromiumVersion = browser.version();
 
@@ -120,7 +120,8 @@ async function open(context, threads) {
   const err = await page.evaluate(() => window.__attt2m.error);
   if (err) die(`the app failed to load: ${err}`);
   await page.selectOption('[data-testid="length"]', "9.8");
-  return { page, errors, interactiveMs, loadMs: await page.evaluate(() => window.__attt2m.loadMs), isolated: await page.evaluate(() => crossOriginIsolated) };
+  const info = await page.evaluate(() => ({ loadMs: window.__attt2m.loadMs, filesMs: window.__attt2m.filesMs, isolated: crossOriginIsolated, domMs: performance.getEntriesByType("navigation")[0].domContentLoadedEventEnd }));
+  return { page, errors, interactiveMs, ...info };
 }
 
 /** One generation with the page otherwise idle: the previous motion's playback is paused first
@@ -144,14 +145,20 @@ async function generate(page, prompt, seed) {
   return last.timings;
 }
 
+/** After GC: the page's JS heap (CDP), the worker's JS + WASM memory (measureUserAgentSpecificMemory,
+ * needs crossOriginIsolated) and ORT's WASM memory as the worker reports it. */
 async function memory(page, cdp) {
   const worker = page.workers()[0];
   await page.evaluate(() => globalThis.gc?.());
   await worker?.evaluate(() => globalThis.gc?.());
   await cdp.send("HeapProfiler.collectGarbage");
   const { usedSize } = await cdp.send("Runtime.getHeapUsage");
-  const workerHeap = worker ? await worker.evaluate(() => performance.memory?.usedJSHeapSize ?? null) : null;
-  return { page_js_heap_bytes: usedSize, worker_js_heap_bytes: workerHeap, wasm_bytes: await page.evaluate(() => window.__attt2m.wasmBytes) };
+  const workerTotal = await page.evaluate(async () => {
+    const r = await performance.measureUserAgentSpecificMemory();
+    return r.breakdown.filter((b) => b.attribution.some((a) => a.scope === "DedicatedWorkerGlobalScope")).reduce((s, b) => s + b.bytes, 0);
+  });
+  const wasm = await page.evaluate(() => window.__attt2m.wasmBytes);
+  return { page_js_heap_bytes: usedSize, worker_total_bytes: workerTotal, worker_js_heap_bytes: workerTotal - wasm, wasm_bytes: wasm };
 }
 
 const browserResults = {};
@@ -159,8 +166,8 @@ let memoryResult = null;
 let cachedInteractiveMs = null;
 for (const threads of [1, 2]) {
   const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
-  const { page, errors, interactiveMs, loadMs, isolated } = await open(context, threads);
-  console.log(`bench: browser, ${threads} thread(s): interactive after ${interactiveMs} ms (worker load ${r1(loadMs)} ms), crossOriginIsolated=${isolated}`);
+  const { page, errors, interactiveMs, loadMs, filesMs, domMs, isolated } = await open(context, threads);
+  console.log(`bench: browser, ${threads} thread(s): page usable after ${r1(domMs)} ms, model ready after ${interactiveMs} ms (worker: files ${r1(filesMs)} ms + sessions ${r1(loadMs - filesMs)} ms), crossOriginIsolated=${isolated}`);
   if (threads > 1 && !isolated) die("the page is not crossOriginIsolated, so ORT cannot use threads (check COOP/COEP on the preview server)");
   const t = { encode: [], generate: [], decode: [], total: [] };
   for (let k = 0; k < WARMUP + prompts.length; k++) {
@@ -172,12 +179,12 @@ for (const threads of [1, 2]) {
     t.decode.push(m.decode_ms);
     t.total.push(m.encode_ms + m.generate_ms + m.decode_ms);
   }
-  browserResults[`threads${threads}`] = { load_ms: loadMs, interactive_ms: interactiveMs, encode_ms: pct(t.encode), generate_ms: pct(t.generate), decode_ms: pct(t.decode), total_ms: pct(t.total) };
+  browserResults[`threads${threads}`] = { load_ms: loadMs, load_files_ms: filesMs, load_sessions_ms: loadMs - filesMs, dom_content_loaded_ms: domMs, interactive_ms: interactiveMs, encode_ms: pct(t.encode), generate_ms: pct(t.generate), decode_ms: pct(t.decode), total_ms: pct(t.total) };
   if (threads === 1) {
     // a second visit in the same context reads the model from the Cache API
     const again = await open(context, 1);
     cachedInteractiveMs = again.interactiveMs;
-    browserResults.threads1.interactive_cached_ms = cachedInteractiveMs;
+    Object.assign(browserResults.threads1, { interactive_cached_ms: cachedInteractiveMs, load_cached_ms: again.loadMs, load_cached_files_ms: again.filesMs });
     await again.page.close();
     // memory: memoryRuns generations in one page
     console.log(`bench: memory, ${memoryRuns} generations in one page…`);
@@ -222,7 +229,7 @@ const table = [
   row("PyTorch (KV cache), 1 thread", python.torch),
   "",
   `Ratios (total p50, browser 1 thread): browser / onnxruntime = **${results.ratios.browser_over_onnxruntime.toFixed(2)}**, browser / PyTorch = **${results.ratios.browser_over_torch.toFixed(2)}**.`,
-  `Interactive (model ready) after opening: ${browserResults.threads1.interactive_ms} ms on a first visit, ${cachedInteractiveMs} ms from the browser cache.`,
+  `Opening the app (1 thread): the page is usable (DOMContentLoaded) after ${r1(browserResults.threads1.dom_content_loaded_ms)} ms; the model is ready (Generate enabled) after ${browserResults.threads1.interactive_ms} ms on a first visit (files ${r1(browserResults.threads1.load_files_ms)} ms, sessions ${r1(browserResults.threads1.load_sessions_ms)} ms) and ${cachedInteractiveMs} ms from the browser cache (files ${r1(browserResults.threads1.load_cached_files_ms)} ms).`,
   `Memory over ${memoryRuns} generations in one page (after GC): page JS heap ${mib(memoryResult.start.page_js_heap_bytes)} → ${mib(memoryResult.end.page_js_heap_bytes)} MiB, worker JS heap ${mib(memoryResult.start.worker_js_heap_bytes)} → ${mib(memoryResult.end.worker_js_heap_bytes)} MiB, WASM memory ${mib(memoryResult.start.wasm_bytes)} → ${mib(memoryResult.end.wasm_bytes)} MiB.`,
 ].join("\n");
 console.log("\n" + table + "\n");

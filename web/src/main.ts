@@ -81,10 +81,10 @@ interface LastResult {
 }
 declare global {
   interface Window {
-    __attt2m: { ready: boolean; error: string | null; last: LastResult | null; results: LastResult[]; manifest: Manifest | null; fromCache: boolean | null; renders: () => number; loadMs: number | null; wasmBytes: number | null };
+    __attt2m: { ready: boolean; error: string | null; last: LastResult | null; results: LastResult[]; manifest: Manifest | null; fromCache: boolean | null; renders: () => number; loadMs: number | null; filesMs: number | null; wasmBytes: number | null };
   }
 }
-window.__attt2m = { ready: false, error: null, last: null, results: [], manifest: null, fromCache: null, renders: () => Player.renders, loadMs: null, wasmBytes: null };
+window.__attt2m = { ready: false, error: null, last: null, results: [], manifest: null, fromCache: null, renders: () => Player.renders, loadMs: null, filesMs: null, wasmBytes: null };
 
 type StatusKind = "info" | "busy" | "error" | "ok";
 function setStatus(text: string, kind: StatusKind = "info", hint = ""): void {
@@ -149,6 +149,7 @@ function onWorker(m: FromWorker): void {
       setStatus(`Downloading the model: ${mb(m.loaded)} of ${mb(m.total)} MB`, "busy");
       break;
     case "ready":
+      window.__attt2m.filesMs = m.filesMs;
       onReady(m.manifest, m.fromCache, m.loadMs);
       break;
     case "step":

@@ -32,7 +32,7 @@ export interface PhaseTimings {
 
 export type FromWorker =
   | { type: "progress"; loaded: number; total: number }
-  | { type: "ready"; manifest: Manifest; fromCache: boolean; loadMs: number }
+  | { type: "ready"; manifest: Manifest; fromCache: boolean; loadMs: number; filesMs: number } // filesMs: manifest + downloads + sha256 (the rest of loadMs opens the sessions)
   | { type: "step"; id: number; prompt: number; step: number }
   | { type: "result"; id: number; motions: Motion[]; ms: number; wasmBytes: number } // wasmBytes: ORT's WebAssembly memory after the run
   | { type: "superseded"; id: number }

@@ -76,6 +76,7 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
     throw e;
   });
   void pruneCache(base, keys.map((k) => manifest.files[k]));
+  const filesMs = performance.now() - t0;
   const dec = new TextDecoder();
   let tokenizer: PromptTokenizer;
   try {
@@ -95,7 +96,7 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   };
   const sessions = { textEncoder: await open("text_encoder"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder") };
   model = { manifest, generator: new MotionGenerator(ort, manifest, tokenizer, sessions) };
-  post({ type: "ready", manifest, fromCache: allCached, loadMs: performance.now() - t0 });
+  post({ type: "ready", manifest, fromCache: allCached, loadMs: performance.now() - t0, filesMs });
 }
 
 async function generateOne(m: Model, req: GenerateRequest, index: number): Promise<Motion | null> {

@@ -1,0 +1,37 @@
+// Where the time of one 49-code step loop goes in onnxruntime-web (WASM, Node, 1 thread):
+// session.run versus the JS around it. node bench/step_profile.mjs [models dir]
+import * as ort from "onnxruntime-web";
+import { readFileSync } from "node:fs";
+import path from "node:path";
+
+const dir = process.argv[2] ?? "public/models";
+const mf = JSON.parse(readFileSync(path.join(dir, "manifest.json"), "utf8"));
+const g = mf.generator;
+ort.env.wasm.numThreads = 1;
+const s = await ort.InferenceSession.create(new Uint8Array(readFileSync(path.join(dir, mf.files.generator_step.path))), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
+const N = 8, E = 384, [nG, H, Dh] = [g.n_layer_global, g.n_head, g.head_dim];
+const sentence = new ort.Tensor("float32", new Float32Array(E).fill(0.05), [1, E]);
+const words = new ort.Tensor("float32", new Float32Array(N * E).fill(0.02), [1, N, E]);
+const wordMask = new ort.Tensor("float32", new Float32Array(N).fill(1), [1, N]);
+async function loop() {
+  let pk = new ort.Tensor("float32", new Float32Array(0), [nG, 1, H, 0, Dh]);
+  let pv = new ort.Tensor("float32", new Float32Array(0), [nG, 1, H, 0, Dh]);
+  let inRun = 0;
+  const t0 = performance.now();
+  for (let i = 0; i <= 49; i++) {
+    const feeds = { code: new ort.Tensor("int64", BigInt64Array.of(BigInt(i % 7)), [1, 1]), position: new ort.Tensor("int64", BigInt64Array.of(BigInt(i)), [1]), sentence, words, word_mask: wordMask, past_key: pk, past_value: pv };
+    const a = performance.now();
+    const out = await s.run(feeds);
+    inRun += performance.now() - a;
+    pk.dispose(); pv.dispose();
+    pk = out.present_key; pv = out.present_value;
+    out.cross_attention.data.slice();
+  }
+  return [performance.now() - t0, inRun];
+}
+for (let k = 0; k < 2; k++) await loop();
+const r = [];
+for (let k = 0; k < 10; k++) r.push(await loop());
+r.sort((a, b) => a[0] - b[0]);
+const [tot, run] = r[5];
+console.log(JSON.stringify({ steps: 50, loop_ms_median: +tot.toFixed(1), in_session_run_ms: +run.toFixed(1), outside_ms: +(tot - run).toFixed(1) }));
