@@ -1,5 +1,5 @@
 // Where the time of one 49-code step loop goes in onnxruntime-web (WASM, Node, 1 thread):
-// session.run versus the JS around it. node bench/step_profile.mjs [models dir]
+// session.run versus the JS around it, for prompts of N word pieces. node bench/step_profile.mjs [models dir] [N ...]
 import * as ort from "onnxruntime-web";
 import { readFileSync } from "node:fs";
 import path from "node:path";
@@ -9,10 +9,9 @@ const mf = JSON.parse(readFileSync(path.join(dir, "manifest.json"), "utf8"));
 const g = mf.generator;
 ort.env.wasm.numThreads = 1;
 const s = await ort.InferenceSession.create(new Uint8Array(readFileSync(path.join(dir, mf.files.generator_step.path))), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
-const N = 8, E = 384, [nG, H, Dh] = [g.n_layer_global, g.n_head, g.head_dim];
+const E = 384, [nG, H, Dh] = [g.n_layer_global, g.n_head, g.head_dim];
 const sentence = new ort.Tensor("float32", new Float32Array(E).fill(0.05), [1, E]);
-const words = new ort.Tensor("float32", new Float32Array(N * E).fill(0.02), [1, N, E]);
-const wordMask = new ort.Tensor("float32", new Float32Array(N).fill(1), [1, N]);
+let words, wordMask;
 async function loop() {
   let pk = new ort.Tensor("float32", new Float32Array(0), [nG, 1, H, 0, Dh]);
   let pv = new ort.Tensor("float32", new Float32Array(0), [nG, 1, H, 0, Dh]);
@@ -29,9 +28,14 @@ async function loop() {
   }
   return [performance.now() - t0, inRun];
 }
-for (let k = 0; k < 2; k++) await loop();
-const r = [];
-for (let k = 0; k < 10; k++) r.push(await loop());
-r.sort((a, b) => a[0] - b[0]);
-const [tot, run] = r[5];
-console.log(JSON.stringify({ steps: 50, loop_ms_median: +tot.toFixed(1), in_session_run_ms: +run.toFixed(1), outside_ms: +(tot - run).toFixed(1) }));
+for (const N of (process.argv.length > 3 ? process.argv.slice(3) : ["8"]).map(Number)) {
+  words = new ort.Tensor("float32", new Float32Array(N * E).fill(0.02), [1, N, E]);
+  wordMask = new ort.Tensor("float32", new Float32Array(N).fill(1), [1, N]);
+  for (let k = 0; k < 2; k++) await loop();
+  const r = [];
+  for (let k = 0; k < 10; k++) r.push(await loop());
+  r.sort((a, b) => a[0] - b[0]);
+  const [tot, run] = r[5];
+  // min: the least disturbed loop on a shared machine; median: the typical one
+  console.log(JSON.stringify({ word_pieces: N, steps: 50, loop_ms_min: +r[0][0].toFixed(1), loop_ms_median: +tot.toFixed(1), in_session_run_ms_median: +run.toFixed(1), outside_ms_median: +(tot - run).toFixed(1) }));
+}
