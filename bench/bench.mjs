@@ -45,6 +45,7 @@ const BASE_PROMPTS = [
   "a person walks slowly while looking around",
   "a person runs forward then stops suddenly",
 ];
+const loadAtStart = os.loadavg()[0];
 const prompts = Array.from({ length: nPrompts }, (_, k) => BASE_PROMPTS[k % BASE_PROMPTS.length]);
 
 const die = (msg) => {
@@ -206,7 +207,7 @@ stopServer();
 
 const b1 = browserResults.threads1.total_ms.p50;
 const results = {
-  machine: { cpus: os.cpus().length, cpu_model: os.cpus()[0]?.model ?? "unknown", platform: `${os.platform()} ${os.release()}`, node: process.version, chromium: chromiumVersion, date: new Date().toISOString(), model_version: manifest.model_version, codes: CODES, frames: 4 * CODES, prompts: nPrompts, warmup: WARMUP, seed: SEED, loadavg_1m_at_end: os.loadavg()[0] },
+  machine: { cpus: os.cpus().length, cpu_model: os.cpus()[0]?.model ?? "unknown", platform: `${os.platform()} ${os.release()}`, node: process.version, chromium: chromiumVersion, date: new Date().toISOString(), model_version: manifest.model_version, codes: CODES, frames: 4 * CODES, prompts: nPrompts, warmup: WARMUP, seed: SEED, loadavg_1m_at_start: loadAtStart, loadavg_1m_at_end: os.loadavg()[0] },
   browser: browserResults,
   onnxruntime: python.onnxruntime,
   torch: python.torch,
@@ -219,7 +220,7 @@ writeFileSync(path.join(root, "bench/results.json"), JSON.stringify(results, nul
 const row = (name, r) => `| ${name} | ${r.load_ms === undefined ? "" : r1(r.load_ms)} | ${["encode_ms", "generate_ms", "decode_ms", "total_ms"].map((k) => (r[k] ? `${r1(r[k].p50)} / ${r1(r[k].p95)}` : "")).join(" | ")} |`;
 const mib = (n) => (n === null || n === undefined ? "n/a" : (n / 1048576).toFixed(1));
 const table = [
-  `Model \`${manifest.model_version}\`, ${4 * CODES}-frame motion (${CODES} codes), ${nPrompts} prompts, p50 / p95 in ms; ${os.cpus().length} × ${os.cpus()[0]?.model ?? "CPU"}, Chromium ${chromiumVersion}, ${results.machine.date.slice(0, 16)} UTC.`,
+  `Model \`${manifest.model_version}\`, ${4 * CODES}-frame motion (${CODES} codes), ${nPrompts} prompts, p50 / p95 in ms; ${os.cpus().length} × ${os.cpus()[0]?.model ?? "CPU"}, Chromium ${chromiumVersion}, ${results.machine.date.slice(0, 16)} UTC; 1-min load average ${loadAtStart.toFixed(2)} at the start, ${results.machine.loadavg_1m_at_end.toFixed(2)} at the end (the machine is shared).`,
   "",
   "| backend | load (ms) | text encoding | code generation | decoding | total |",
   "|---|---|---|---|---|---|",
