@@ -474,19 +474,25 @@ class Trainer:
         return 0
 
 
+def open_checkpoint(path, stage: str, device="cpu"):
+    """RUN dir or its ckpt.pt -> (path, checkpoint dict) of a `stage` ("vq" | "gpt") run, else a clear error."""
+    p = Path(path)
+    p = p / CKPT if p.is_dir() else p
+    if not p.exists():
+        raise FileNotFoundError(f"{stage.upper()} checkpoint {p} not found (train it with `attt2m train {stage}`)")
+    ck = read_checkpoint(p, device)
+    if ck.get("stage") != stage:
+        raise ValueError(f"{p}: not a {stage.upper()} checkpoint (stage {ck.get('stage')!r})")
+    return p, ck
+
+
 def load_vq(path, device="cpu"):
     """A trained VQ-VAE from RUN/vq (or its ckpt.pt), frozen. -> (model, meta {config, mean, std, step, path})."""
     from attt2m.config import TrainVQConfig
     from attt2m.skeleton import get_skeleton
     from attt2m.vqvae import VQVAE
 
-    p = Path(path)
-    p = p / CKPT if p.is_dir() else p
-    if not p.exists():
-        raise FileNotFoundError(f"VQ checkpoint {p} not found (train it with `attt2m train vq`)")
-    ck = read_checkpoint(p, device)
-    if ck.get("stage") != "vq":
-        raise ValueError(f"{p}: not a VQ checkpoint (stage {ck.get('stage')!r})")
+    p, ck = open_checkpoint(path, "vq", device)
     cfg = from_dict(TrainVQConfig, ck["config"])
     m = VQVAE(cfg.model, get_skeleton(cfg.model.skeleton)).to(device)
     m.load_state_dict(ck["model"])
@@ -500,13 +506,7 @@ def load_vq(path, device="cpu"):
 def load_gpt(path, device="cpu"):
     from attt2m.gla import GLATransformer
 
-    p = Path(path)
-    p = p / CKPT if p.is_dir() else p
-    if not p.exists():
-        raise FileNotFoundError(f"GPT checkpoint {p} not found (train it with `attt2m train gpt`)")
-    ck = read_checkpoint(p, device)
-    if ck.get("stage") != "gpt":
-        raise ValueError(f"{p}: not a GPT checkpoint (stage {ck.get('stage')!r})")
+    p, ck = open_checkpoint(path, "gpt", device)
     cfg = from_dict(TrainGPTConfig, ck["config"])
     m = GLATransformer(cfg.model).to(device)
     m.load_state_dict(ck["model"])
