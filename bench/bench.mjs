@@ -86,8 +86,10 @@ try {
 const vite = path.join(root, "node_modules/vite/bin/vite.js");
 const viteEnv = { ...env, ATTT2M_PUBLIC_DIR: publicDir };
 console.log(`bench: vite build (models from ${publicDir}/models)…`);
-execFileSync("node", [vite, "build", "--config", "web/vite.config.ts", "--logLevel", "warn"], { cwd: root, env: viteEnv, stdio: "inherit" });
-const server = spawn("node", [vite, "preview", "--config", "web/vite.config.ts", "--port", String(port), "--strictPort"], { cwd: root, env: viteEnv, stdio: ["ignore", "pipe", "inherit"] });
+// a private build folder: web/dist may be served by an e2e run at the same time
+const outDir = path.join(os.tmpdir(), `attt2m-bench-dist-${process.pid}`);
+execFileSync("node", [vite, "build", "--config", "web/vite.config.ts", "--logLevel", "warn", "--outDir", outDir], { cwd: root, env: viteEnv, stdio: "inherit" });
+const server = spawn("node", [vite, "preview", "--config", "web/vite.config.ts", "--outDir", outDir, "--port", String(port), "--strictPort", "--bypass-lock"], { cwd: root, env: viteEnv, stdio: ["ignore", "pipe", "inherit"] });
 const stopServer = () => server.kill("SIGTERM");
 process.on("exit", stopServer);
 const base = `http://localhost:${port}`;
