@@ -79,12 +79,12 @@ class TorchGenerator:
     def codes(self, captions: list[str], seeds: list[int]) -> list[list[int]]:
         import torch
 
-        from attt2m.evaluator import pad_words
+        from attt2m.evaluator import pad
         from attt2m.sample import Mulberry32, choose
 
         cfg = self.gpt.cfg
         feats = [self.cache[c] for c in captions]
-        words, wl = pad_words([f[0] for f in feats])                          # (B, N, 384)
+        words, wl = pad([f[0] for f in feats])                          # (B, N, 384)
         word_mask = (torch.arange(words.shape[1])[None] < wl[:, None]).float()  # (B, N)
         sentence = torch.from_numpy(np.stack([f[1] for f in feats]))          # (B, 384)
         B = len(captions)

@@ -160,29 +160,20 @@ def crop(feats: np.ndarray, cfg: EvaluatorConfig, rng: np.random.Generator) -> n
     return feats[start:start + n]
 
 
-def pad_motions(motions: list[np.ndarray]):
-    """list of (T_i, D) -> (B, T_max, D) float tensor (zero padded), lengths (B,)."""
-    T = max(len(m) for m in motions)
-    out = np.zeros((len(motions), T, motions[0].shape[1]), np.float32)
-    for i, m in enumerate(motions):
-        out[i, :len(m)] = m
-    return torch.from_numpy(out), torch.tensor([len(m) for m in motions])
-
-
-def pad_words(words: list[np.ndarray]):
-    """list of (N_i, 384) -> (B, N_max, 384) float tensor, lengths (B,)."""
-    N = max(len(w) for w in words)
-    out = np.zeros((len(words), N, words[0].shape[1]), np.float32)
-    for i, w in enumerate(words):
-        out[i, :len(w)] = w
-    return torch.from_numpy(out), torch.tensor([len(w) for w in words])
+def pad(seqs: list[np.ndarray]):
+    """list of (L_i, D) (motions or word features) -> (B, L_max, D) float tensor (zero padded), lengths (B,)."""
+    L = max(len(x) for x in seqs)
+    out = np.zeros((len(seqs), L, seqs[0].shape[1]), np.float32)
+    for i, x in enumerate(seqs):
+        out[i, :len(x)] = x
+    return torch.from_numpy(out), torch.tensor([len(x) for x in seqs])
 
 
 @torch.no_grad()
 def embed_texts(model: Evaluator, words: list[np.ndarray], batch: int = 256) -> np.ndarray:
     """list of (N_i, 384) -> (B, E) numpy."""
     model.eval()
-    out = [model.encode_text(*pad_words(words[i:i + batch])) for i in range(0, len(words), batch)]
+    out = [model.encode_text(*pad(words[i:i + batch])) for i in range(0, len(words), batch)]
     return torch.cat(out).numpy() if out else np.zeros((0, model.cfg.embed_dim), np.float32)
 
 
@@ -195,7 +186,7 @@ def embed_motions(model: Evaluator, motions: list[np.ndarray], batch: int = 256)
             raise ValueError(f"motion {i}: shape {m.shape}, expected (T, {model.cfg.feature_dim})")
         if len(m) < model.cfg.unit_length:
             raise ValueError(f"motion {i}: {len(m)} frames, the evaluator needs at least {model.cfg.unit_length}")
-    out = [model.encode_motion(*pad_motions(motions[i:i + batch])) for i in range(0, len(motions), batch)]
+    out = [model.encode_motion(*pad(motions[i:i + batch])) for i in range(0, len(motions), batch)]
     return torch.cat(out).numpy() if out else np.zeros((0, model.cfg.embed_dim), np.float32)
 
 
@@ -294,8 +285,8 @@ def train(data: str | Path, out: str | Path, cfg: EvaluatorConfig | None = None,
         model.train()
         idx = rng.choice(len(items), B, replace=False)
         caps = [caption_texts(items[i])[rng.integers(len(items[i].captions))] for i in idx]
-        words, wl = pad_words([cache[c][0] for c in caps])
-        motion, ml = pad_motions([crop(items[i].features, cfg, rng) for i in idx])
+        words, wl = pad([cache[c][0] for c in caps])
+        motion, ml = pad([crop(items[i].features, cfg, rng) for i in idx])
         shift = int(rng.integers(1, B))
         names = [items[i].clip for i in idx]
         ok = torch.tensor([names[i] != names[(i + shift) % B] and caps[i] != caps[(i + shift) % B]
