@@ -471,6 +471,8 @@ class Trainer:
             bar.close()
         if mf:
             mf.close()
+        if self.world > 1:               # rank 0 saves last; no rank tears the group down before it is done
+            dist.barrier()
         return 0
 
 
