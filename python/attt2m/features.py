@@ -207,3 +207,26 @@ def recover_joints(features, skel: Skeleton = T2M) -> np.ndarray:
     joints = qrot(qinv(r_rot)[:, None], ric)
     joints[..., [0, 2]] += r_pos[:, None, [0, 2]]
     return np.concatenate([r_pos[:, None], joints], axis=1).astype(np.float32)
+
+
+FEAT_BIAS = 5.0  # HumanML3D: the root and foot-contact groups weigh 5x after normalisation
+
+
+def normalisation_stats(s1, s2, count: int, skel: Skeleton = T2M) -> tuple[np.ndarray, np.ndarray]:
+    """Running sums over training frames (s1 = sum x, s2 = sum x^2, (D,) float64) -> (Mean, Std)
+    float32, as HumanML3D's `cal_mean_variance` makes the released Mean.npy / Std.npy:
+    Mean per dim; Std averaged within each feature group (root rotation velocity, root linear
+    velocity, root height, ric, rot6d, local velocity, foot contacts), the root and contact
+    groups divided by FEAT_BIAS. One Std per group keeps near-constant dims (a 6D rotation
+    entry that hardly moves) from being blown up to unit variance, so the loss weighs a joint
+    by how far it really moves."""
+    J, D = skel.n_joints, skel.feature_dim
+    mean = s1 / count
+    std = np.sqrt(np.maximum(s2 / count - mean ** 2, 0.0))
+    out = np.empty(D)
+    cuts = [0, 1, 3, 4, 4 + 3 * (J - 1), 4 + 9 * (J - 1), 4 + 9 * (J - 1) + 3 * J, D]
+    for g, (a, b) in enumerate(zip(cuts[:-1], cuts[1:])):
+        out[a:b] = std[a:b].mean() / (FEAT_BIAS if g in (0, 1, 2, 6) else 1.0)
+    if not np.all(out > 0):
+        raise ValueError(f"normalisation: a feature group has zero variance over {count} frames (std {out.min()})")
+    return mean.astype(np.float32), out.astype(np.float32)

@@ -54,7 +54,10 @@ def test_layout(corpus):
     # Mean/Std are the training split's statistics
     feats = np.concatenate([np.load(corpus / "new_joint_vecs" / f"{n}.npy") for n in splits["train"]]).astype(np.float64)
     np.testing.assert_allclose(mean, feats.mean(0), rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(std, np.where(feats.std(0) < 1e-4, 1.0, feats.std(0)), rtol=1e-4, atol=1e-6)
+    # HumanML3D's Std: one value per feature group (the group's mean std), root and contacts / 5
+    cuts, bias = [0, 1, 3, 4, 67, 193, 259, 263], [5, 5, 5, 1, 1, 1, 5]
+    for (a, b), k in zip(zip(cuts[:-1], cuts[1:]), bias):
+        np.testing.assert_allclose(std[a:b], feats[:, a:b].std(0).mean() / k, rtol=1e-4, atol=1e-7)
     for n in names:
         f = np.load(corpus / "new_joint_vecs" / f"{n}.npy")
         j = np.load(corpus / "new_joints" / f"{n}.npy")
@@ -244,3 +247,13 @@ def test_cli(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["build", "--out", str(out), "--limit", "6"])      # not empty
     assert "not empty" in capsys.readouterr().err
+
+
+def test_stats_command_rewrites_mean_std_from_train(corpus):
+    from attt2m.corpus.cli import main
+
+    mean, std = np.load(corpus / "Mean.npy"), np.load(corpus / "Std.npy")
+    np.save(corpus / "Std.npy", np.ones_like(std))
+    assert main(["stats", str(corpus)]) == 0
+    np.testing.assert_array_equal(np.load(corpus / "Std.npy"), std)
+    np.testing.assert_array_equal(np.load(corpus / "Mean.npy"), mean)

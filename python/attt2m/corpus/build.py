@@ -314,6 +314,21 @@ def _worker(args):
     return rows
 
 
+
+def write_stats(out: Path, train: list[str], skel=None) -> None:
+    """OUT/Mean.npy, OUT/Std.npy from the `train` motions, the way HumanML3D makes them
+    (`features.normalisation_stats`: Std averaged per feature group)."""
+    from attt2m.features import normalisation_stats
+    from attt2m.skeleton import T2M
+
+    s1, s2, count = 0.0, 0.0, 0
+    for n in train:               # running sums in float64: the features never sit in memory at once
+        f = np.load(out / "new_joint_vecs" / f"{n}.npy").astype(np.float64)
+        s1, s2, count = s1 + f.sum(0), s2 + (f * f).sum(0), count + len(f)
+    mean, std = normalisation_stats(s1, s2, count, skel or T2M)
+    np.save(out / "Mean.npy", mean)
+    np.save(out / "Std.npy", std)
+
 def build(out: Path, seed: int = 0, limit: int | None = None, n_motions: int = 10400,
           workers: int = 2, log=print) -> dict:
     out = Path(out)
@@ -348,16 +363,7 @@ def build(out: Path, seed: int = 0, limit: int | None = None, n_motions: int = 1
                 p.unlink()
     if not names["train"]:
         raise ValueError(f"corpus {out}: no training motion (limit {limit} too small?)")
-    s1, s2, count = 0.0, 0.0, 0
-    for n in names["train"]:      # running sums in float64: the features never sit in memory at once
-        f = np.load(out / "new_joint_vecs" / f"{n}.npy").astype(np.float64)
-        s1, s2, count = s1 + f.sum(0), s2 + (f * f).sum(0), count + len(f)
-    mean64 = s1 / count
-    std64 = np.sqrt(np.maximum(s2 / count - mean64 ** 2, 0.0))
-    mean = mean64.astype(np.float32)
-    std = np.where(std64 < 1e-4, 1.0, std64).astype(np.float32)
-    np.save(out / "Mean.npy", mean)
-    np.save(out / "Std.npy", std)
+    write_stats(out, names["train"])
     stats = {"motions": len(rows), "seed": seed, "splits": {s: len(v) for s, v in names.items()},
              "checks_passed": int(sum(r[3] for r in rows)), "frames": int(sum(r[4] for r in rows)),
              "held_out": list(HELD_OUT)}

@@ -1,4 +1,5 @@
-"""attt2m corpus build --out DIR [--seed S] [--limit N] [--workers W]"""
+"""attt2m corpus build --out DIR [--seed S] [--limit N] [--workers W]
+attt2m corpus stats DIR   (rewrite Mean.npy / Std.npy from the train split, HumanML3D's way)"""
 from __future__ import annotations
 
 import argparse
@@ -13,7 +14,22 @@ def main(argv: list[str]) -> int:
     b.add_argument("--seed", type=int, default=0, help="same seed -> byte-identical files")
     b.add_argument("--limit", type=int, default=None, help="at most N motions (quick builds)")
     b.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    st = sub.add_parser("stats", help="rewrite DIR/Mean.npy and DIR/Std.npy from DIR/train.txt (HumanML3D's group Std)")
+    st.add_argument("dir", type=Path)
     args = ap.parse_args(argv)
+    if args.cmd == "stats":
+        from attt2m.skeleton import skeleton_for_dim
+
+        from .build import write_stats
+        train = (args.dir / "train.txt").read_text().split() if (args.dir / "train.txt").exists() else []
+        if not train:
+            ap.error(f"{args.dir / 'train.txt'}: missing or empty")
+        import numpy as np
+
+        dim = np.load(args.dir / "new_joint_vecs" / f"{train[0]}.npy", mmap_mode="r").shape[-1]
+        write_stats(args.dir, train, skeleton_for_dim(dim))
+        print(f"{args.dir}: Mean.npy, Std.npy from {len(train)} train motions")
+        return 0
     if args.limit is not None and args.limit < 2:
         ap.error(f"--limit must be >= 2 (a motion and its mirror), got {args.limit}")
     if args.out.exists() and any(args.out.iterdir()):
