@@ -24,7 +24,7 @@ from . import golden as golden_mod
 from . import manifest as manifest_mod
 from . import text_encoder as te
 from .generator_step import export_generator_step
-from .quantize import BLOCK, round_weights_fp16, store_fp16
+from .quantize import BLOCK, MATMUL_MODES, round_weights_fp16, store_fp16
 from .vq_decoder import DecoderGraph, export_vq_decoder
 
 MAX_BYTES = 40_000_000
@@ -76,7 +76,7 @@ def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARIT
 def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluation: str | Path | None = None,
            training_data: str | None = None, model_version: str | None = None,
            temperature: float = 1.0, top_k: int = 0, min_codes: int = 1, max_bytes: int = MAX_BYTES,
-           graph_weights: str = "fp32", prompts=golden_mod.PROMPTS) -> dict:
+           graph_weights: str = "fp32", text_matmul: str = "folded", prompts=golden_mod.PROMPTS) -> dict:
     import copy
 
     import onnx
@@ -107,7 +107,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     for stale in ("manifest.json", "golden.json"):  # a half-finished export must not look complete
         (out / stale).unlink(missing_ok=True)
     with tempfile.TemporaryDirectory() as work:
-        te.export_text_encoder(out, Path(work))
+        te.export_text_encoder(out, Path(work), matmul=text_matmul)
     te.write_tokenizer_files(out)
     export_generator_step(gpt_model, out / FILES["generator_step"])
     decoder = DecoderGraph(vq_model, mean, std)
@@ -142,7 +142,8 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
         sampling={"rng": "mulberry32", "temperature": float(temperature), "top_k": int(top_k),
                   "min_codes": int(min_codes)},
         model_version=model_version, training_data=training_data, evaluation=evaluation_dict,
-        precision={"text_encoder": f"int8 weights (blocks of {BLOCK}), fp32 compute",
+        precision={"text_encoder": f"int8 weights (blocks of {BLOCK}), fp32 compute" if text_matmul == "folded"
+                   else f"int8 weights (blocks of {BLOCK}, MatMulNBits 8-bit), fp32 compute",
                    "generator_step": f"{graph_weights} weights, fp32 compute",
                    "vq_decoder": f"{graph_weights} weights, fp32 compute"})
 
@@ -159,7 +160,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
         raise
     manifest_mod.write_manifest(manifest, out)
     return {"out": str(out), "model_version": model_version, "gpt": gpt_meta["path"], "gpt_step": gpt_meta["step"],
-            "vq": vq_meta["path"], "vq_step": vq_meta["step"], "graph_weights": graph_weights,
+            "vq": vq_meta["path"], "vq_step": vq_meta["step"], "graph_weights": graph_weights, "text_matmul": text_matmul,
             "max_abs_vs_fp32_torch": deviation, "total_bytes": total, "parity_max_abs": parity,
             "files": {k: e["bytes"] for k, e in manifest["files"].items()}}
 
@@ -181,6 +182,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--graph-weights", choices=("fp32", "fp16"), default="fp32",
                     help="storage of the generator/decoder weights (fp16: half the bytes, fp32 compute on "
                          "fp16-rounded weights, so no longer token-exact with the fp32 checkpoint)")
+    ap.add_argument("--text-matmul", choices=MATMUL_MODES, default="folded",
+                    help="text encoder MatMul weights: folded (int8 in the file, fp32 after session creation; "
+                         "default) or nbits (com.microsoft MatMulNBits, 8-bit in memory: faster session "
+                         "creation, slower runs; docs/bench.md)")
     a = ap.parse_args(argv)
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
     import torch
@@ -193,7 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     transformers.logging.set_verbosity_error()
     report = export(a.vq, a.gpt, a.out, evaluation=a.eval, training_data=a.training_data,
                     model_version=a.model_version, temperature=a.temperature, top_k=a.top_k,
-                    min_codes=a.min_codes, max_bytes=a.max_bytes, graph_weights=a.graph_weights)
+                    min_codes=a.min_codes, max_bytes=a.max_bytes, graph_weights=a.graph_weights,
+                    text_matmul=a.text_matmul)
     print(json.dumps(report, indent=1))
     return 0
 

@@ -60,10 +60,11 @@ def export_fp32(path: Path, model: MiniLMFeatures | None = None) -> Path:
     return path
 
 
-def export_text_encoder(out: Path, work: Path) -> Path:
-    """fp32 export into `work`, weight-only int8 into `out/text_encoder.onnx`."""
+def export_text_encoder(out: Path, work: Path, matmul: str = "folded") -> Path:
+    """fp32 export into `work`, weight-only int8 into `out/text_encoder.onnx` (`matmul`: how the
+    MatMul weights are stored, `quantize.quantize_weights_int8`)."""
     fp32 = export_fp32(work / "text_encoder_fp32.onnx")
-    q = quantize_weights_int8(onnx.load(str(fp32)))
+    q = quantize_weights_int8(onnx.load(str(fp32)), matmul=matmul)
     path = out / "text_encoder.onnx"
     onnx.save(q, str(path))
     return path

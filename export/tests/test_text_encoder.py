@@ -122,3 +122,35 @@ def test_matches_project_text_encoder(text_encoder_dir):
         words, sent = s8.run(None, {"input_ids": ids, "attention_mask": np.ones_like(ids)})
         assert te.cosine(sent[0], s_ref) >= 0.999
         assert te.cosine(words[0, 1:-1], w_ref).min() >= 0.999
+
+
+def test_embedding_tables_stay_int8_at_run_time(text_encoder_dir):
+    """The Gather tables are gathered as int8 and dequantised per row after the Gather, so
+    onnxruntime cannot fold them into fp32 tables (the WASM heap of the browser; docs/bench.md)."""
+    m = onnx.load(str(text_encoder_dir / "text_encoder.onnx"))
+    inits = {t.name for t in m.graph.initializer}
+    gathers = [n for n in m.graph.node if n.op_type == "Gather" and n.input[0] in inits]
+    tables = {n.input[0] for n in gathers}
+    assert "bert.embeddings.word_embeddings.weight_int8" in tables
+    assert "bert.embeddings.word_embeddings.weight" not in inits
+    produced = {o for n in m.graph.node for o in n.output}
+    assert not any(t.endswith("_int8") and t[:-5] in produced for t in tables)  # no fp32 table rebuilt
+
+
+def test_matmul_nbits_form_matches_the_folded_form(text_encoder_dir, tok):
+    """`--text-matmul nbits`: MatMulNBits 8-bit with the same q and scales gives the folded graph's
+    features within float rounding, and keeps no fp32 MatMul weight."""
+    from attt2m_export.quantize import quantize_weights_int8
+
+    path = text_encoder_dir / "text_encoder_nbits.onnx"
+    onnx.save(quantize_weights_int8(onnx.load(str(text_encoder_dir / "text_encoder_fp32.onnx")), matmul="nbits"), str(path))
+    m = onnx.load(str(path))
+    assert sum(n.op_type == "MatMulNBits" for n in m.graph.node) == 36  # 6 layers x (q, k, v, out, ffn in, ffn out)
+    assert not any(n.op_type == "Reshape" and n.output[0].endswith(".weight") for n in m.graph.node)
+    folded, nbits = session(text_encoder_dir / "text_encoder.onnx"), session(path)
+    for p in PROMPTS:
+        ids = np.array([tok.encode(p).ids])
+        a = folded.run(None, {"input_ids": ids, "attention_mask": np.ones_like(ids)})
+        b = nbits.run(None, {"input_ids": ids, "attention_mask": np.ones_like(ids)})
+        np.testing.assert_allclose(b[0], a[0], atol=2e-5)
+        np.testing.assert_allclose(b[1], a[1], atol=2e-6)
