@@ -8,7 +8,7 @@ const dir = process.argv[2] ?? "public/models";
 const mf = JSON.parse(readFileSync(path.join(dir, "manifest.json"), "utf8"));
 ort.env.wasm.numThreads = 1;
 ort.env.logLevel = "error";
-const bytes = Object.fromEntries(["text_encoder", "generator_step", "vq_decoder"].map((k) => [k, new Uint8Array(readFileSync(path.join(dir, mf.files[k].path)))]));
+const bytes = Object.fromEntries(["text_encoder", "word_kv", "generator_step", "vq_decoder"].map((k) => [k, new Uint8Array(readFileSync(path.join(dir, mf.files[k].path)))]));
 await ort.InferenceSession.create(bytes.vq_decoder); // compile the .wasm once
 for (const level of (process.argv.slice(3).length ? process.argv.slice(3) : ["all", "extended", "basic"])) {
   const row = { level };

@@ -1,5 +1,6 @@
 // Where the time of one 49-code step loop goes in onnxruntime-web (WASM, Node, 1 thread):
-// session.run versus the JS around it, for prompts of N word pieces. node bench/step_profile.mjs [models dir] [N ...]
+// session.run versus the JS around it, for prompts of N word pieces (word_kv.onnx once, then 50
+// steps of generator_step.onnx, as web/src/pipeline.ts does). node bench/step_profile.mjs [models dir] [N ...]
 import * as ort from "onnxruntime-web";
 import { readFileSync } from "node:fs";
 import path from "node:path";
@@ -8,7 +9,9 @@ const dir = process.argv[2] ?? "public/models";
 const mf = JSON.parse(readFileSync(path.join(dir, "manifest.json"), "utf8"));
 const g = mf.generator;
 ort.env.wasm.numThreads = 1;
-const s = await ort.InferenceSession.create(new Uint8Array(readFileSync(path.join(dir, mf.files.generator_step.path))), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
+const open = (k) => ort.InferenceSession.create(new Uint8Array(readFileSync(path.join(dir, mf.files[k].path))), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
+const s = await open("generator_step");
+const kv = await open("word_kv");
 const E = 384, [nG, H, Dh] = [g.n_layer_global, g.n_head, g.head_dim];
 const sentence = new ort.Tensor("float32", new Float32Array(E).fill(0.05), [1, E]);
 let words, wordMask;
@@ -17,8 +20,9 @@ async function loop() {
   let pv = new ort.Tensor("float32", new Float32Array(0), [nG, 1, H, 0, Dh]);
   let inRun = 0;
   const t0 = performance.now();
+  const { word_key, word_value } = await kv.run({ words });
   for (let i = 0; i <= 49; i++) {
-    const feeds = { code: new ort.Tensor("int64", BigInt64Array.of(BigInt(i % 7)), [1, 1]), position: new ort.Tensor("int64", BigInt64Array.of(BigInt(i)), [1]), sentence, words, word_mask: wordMask, past_key: pk, past_value: pv };
+    const feeds = { code: new ort.Tensor("int64", BigInt64Array.of(BigInt(i % 7)), [1, 1]), position: new ort.Tensor("int64", BigInt64Array.of(BigInt(i)), [1]), sentence, word_key, word_value, word_mask: wordMask, past_key: pk, past_value: pv };
     const a = performance.now();
     const out = await s.run(feeds);
     inRun += performance.now() - a;

@@ -115,7 +115,8 @@ test("second visit loads the model from the browser cache", async ({ page }) => 
   await expect(page.getByTestId("status")).toContainText("from the browser cache");
   // files of an older export are dropped from the cache
   await expect.poll(() => page.evaluate(async () => (await (await caches.open("attt2m-models-v1")).keys()).map((r) => r.url).filter((u) => u.includes("old.onnx")))).toEqual([]);
-  expect(await page.evaluate(async () => (await (await caches.open("attt2m-models-v1")).keys()).length)).toBe(5);
+  const kept = await page.evaluate(() => Object.keys(window.__attt2m.manifest!.files).filter((k) => k !== "golden").length); // every file but golden.json
+  expect(await page.evaluate(async () => (await (await caches.open("attt2m-models-v1")).keys()).length)).toBe(kept);
 });
 
 test("Content-Security-Policy: no inline script, no eval; the app works under it", async ({ page }) => {

@@ -3,7 +3,7 @@
     PYTHONPATH=export .venv/bin/python -m attt2m_export --vq runs/vq --gpt runs/gpt --out public/models \
         [--eval runs/eval/results.json] [--training-data "..."] [--model-version V]
 
-writes text_encoder.onnx (int8 weights), generator_step.onnx, vq_decoder.onnx (fp32), tokenizer.json,
+writes text_encoder.onnx (int8 weights), word_kv.onnx, generator_step.onnx, vq_decoder.onnx, tokenizer.json,
 tokenizer_config.json, golden.json and manifest.json (sizes + sha256 of every file) into --out.
 Before the manifest is written, the fp32 graphs are checked against PyTorch (logits, decoded
 features within 1e-4): a failed check writes no manifest.
@@ -23,13 +23,13 @@ import numpy as np
 from . import golden as golden_mod
 from . import manifest as manifest_mod
 from . import text_encoder as te
-from .generator_step import export_generator_step
+from .generator_step import export_generator_step, export_word_kv
 from .quantize import BLOCK, MATMUL_MODES, round_weights_fp16, store_fp16
 from .vq_decoder import DecoderGraph, export_vq_decoder
 
 MAX_BYTES = 40_000_000
 PARITY_ATOL = 1e-4
-FILES = {"text_encoder": "text_encoder.onnx", "generator_step": "generator_step.onnx",
+FILES = {"text_encoder": "text_encoder.onnx", "word_kv": "word_kv.onnx", "generator_step": "generator_step.onnx",
          "vq_decoder": "vq_decoder.onnx", "tokenizer": "tokenizer.json",
          "tokenizer_config": "tokenizer_config.json"}
 
@@ -48,6 +48,8 @@ def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARIT
     words = torch.randn(1, N, cfg.text_dim, generator=g)
     mask = torch.ones(1, N)
     past = gpt.empty_cache(1)
+    kv = ort.InferenceSession(str(out / FILES["word_kv"]), providers=["CPUExecutionProvider"])
+    word_key, word_value = kv.run(None, {"words": words.numpy()})
     step = ort.InferenceSession(str(out / FILES["generator_step"]), providers=["CPUExecutionProvider"])
     worst = {"logits": 0.0, "cross_attention": 0.0, "features": 0.0}
     code = 0
@@ -56,7 +58,7 @@ def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARIT
             logits, k, v, cross = gpt.step(torch.tensor([[code]]), torch.tensor([p]), sentence, words, mask, *past)
         o_logits, _, _, o_cross = step.run(None, {
             "code": np.array([[code]], np.int64), "position": np.array([p], np.int64),
-            "sentence": sentence.numpy(), "words": words.numpy(), "word_mask": mask.numpy(),
+            "sentence": sentence.numpy(), "word_key": word_key, "word_value": word_value, "word_mask": mask.numpy(),
             "past_key": past[0].numpy(), "past_value": past[1].numpy()})
         worst["logits"] = max(worst["logits"], float(np.abs(o_logits - logits.numpy()).max()))
         worst["cross_attention"] = max(worst["cross_attention"], float(np.abs(o_cross - cross.numpy()).max()))
@@ -109,6 +111,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     with tempfile.TemporaryDirectory() as work:
         te.export_text_encoder(out, Path(work), matmul=text_matmul)
     te.write_tokenizer_files(out)
+    export_word_kv(gpt_model, out / FILES["word_kv"])
     export_generator_step(gpt_model, out / FILES["generator_step"])
     decoder = DecoderGraph(vq_model, mean, std)
     export_vq_decoder(decoder, out / FILES["vq_decoder"])
@@ -116,7 +119,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
         parity = check_parity(gpt_model, decoder, out)
         deviation = None
     else:  # fp16 storage: exact against torch with the same rounded weights; say how far from fp32
-        for key in ("generator_step", "vq_decoder"):
+        for key in ("word_kv", "generator_step", "vq_decoder"):
             onnx.save(store_fp16(onnx.load(str(out / FILES[key]))), str(out / FILES[key]))
         ref_gpt, ref_decoder = copy.deepcopy(gpt_model), copy.deepcopy(decoder)
         round_weights_fp16(ref_gpt)
@@ -126,7 +129,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
 
     if model_version is None:  # content-addressed: the three graphs' sha256
         model_version = "attt2m-" + manifest_mod.hash_files([out / FILES[k] for k in
-                                                             ("text_encoder", "generator_step", "vq_decoder")])[:12]
+                                                             ("text_encoder", "word_kv", "generator_step", "vq_decoder")])[:12]
     if training_data is None:  # the checkpoints do not record their dataset
         training_data = "not recorded (export without --training-data)"
     common = dict(
@@ -144,6 +147,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
         model_version=model_version, training_data=training_data, evaluation=evaluation_dict,
         precision={"text_encoder": f"int8 weights (blocks of {BLOCK}), fp32 compute" if text_matmul == "folded"
                    else f"int8 weights (blocks of {BLOCK}, MatMulNBits 8-bit), fp32 compute",
+                   "word_kv": f"{graph_weights} weights, fp32 compute",
                    "generator_step": f"{graph_weights} weights, fp32 compute",
                    "vq_decoder": f"{graph_weights} weights, fp32 compute"})
 

@@ -1,15 +1,96 @@
-"""`GLATransformer.step` -> `generator_step.onnx` (docs/contract.md): one new code in, the KV cache
-of the global layers in and out, the logits of the next code and this step's cross-attention out."""
+"""`GLATransformer` -> two graphs (docs/contract.md):
+- `word_kv.onnx`: the words' cross-attention keys / values of every local layer, computed once per
+  prompt (they do not change from step to step);
+- `generator_step.onnx`: one `GLATransformer.step` that reads those keys / values, with the KV cache
+  of the global layers in and out, the logits of the next code and this step's cross-attention out.
+
+The step is `GLATransformer.step` (attt2m/gla.py) with `CrossAttention.forward` split in two: the
+word side (word_proj, each block's ln_w, W_k, W_v) moves to `word_kv`; the motion side (ln_c, W_q,
+the softmax over the words, proj, FFN) stays per step. Same modules, same op order: the outputs
+equal the single-graph step's bit for bit in onnxruntime (measured) and torch's within 1e-4 (tested)."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import onnx
 import torch
 from torch import nn
 
-INPUTS = ["code", "position", "sentence", "words", "word_mask", "past_key", "past_value"]
+INPUTS = ["code", "position", "sentence", "word_key", "word_value", "word_mask", "past_key", "past_value"]
 OUTPUTS = ["logits", "present_key", "present_value", "cross_attention"]
+WORD_KV_INPUTS, WORD_KV_OUTPUTS = ["words"], ["word_key", "word_value"]
+
+
+def _needs_words(model: nn.Module) -> None:
+    cfg = model.cfg
+    if not cfg.local_attention:  # w/o LA: no word keys / values (and the web needs word_mask)
+        raise ValueError(f"generator (local_attention={cfg.local_attention}, global_attention={cfg.global_attention}) "
+                         f"does not read ['word_key', 'word_mask', 'word_value']: export a full model")
+
+
+def word_kv(model: nn.Module, words: torch.Tensor):
+    """words (B, N, 384) -> word_key, word_value (n_layer_local, B, H, N, Dh)."""
+    e_w = model.word_proj(words)                                       # (B, N, d)
+    B, N, d = e_w.shape
+    H = model.cfg.n_head
+    keys, values = [], []
+    for blk in model.local:
+        w = blk.ln_w(e_w)
+        keys.append(blk.cross.W_k(w).view(B, N, H, d // H).transpose(1, 2))      # (B, H, N, Dh)
+        values.append(blk.cross.W_v(w).view(B, N, H, d // H).transpose(1, 2))
+    return torch.stack(keys), torch.stack(values)
+
+
+def _local(model: nn.Module, c, word_key, word_value, word_mask):
+    """Trans_local over precomputed word keys / values: `GLATransformer._local` for one token."""
+    B, T, d = c.shape
+    H = model.cfg.n_head
+    pad = (1.0 - word_mask)[:, None, None, :] * -1e9                   # (B, 1, 1, N)
+    atts = []
+    for l, blk in enumerate(model.local):
+        q = blk.cross.W_q(blk.ln_c(c)).view(B, T, H, d // H).transpose(1, 2)      # (B, H, T, Dh)
+        att = torch.softmax(q @ word_key[l].transpose(-1, -2) / math.sqrt(d // H) + pad, dim=-1)  # (B, H, T, N)
+        y = (att @ word_value[l]).transpose(1, 2).reshape(B, T, d)
+        c = c + blk.cross.proj(y)
+        c = c + blk.ffn(blk.ln2(c))
+        atts.append(att)
+    return c, atts
+
+
+def step(model: nn.Module, code, position, sentence, word_key, word_value, word_mask, past_key, past_value):
+    """`GLATransformer.step` with the words' keys / values given (same outputs)."""
+    cfg = model.cfg
+    B = sentence.shape[0]
+    pos = model.pos_emb[position].unsqueeze(0)                         # (1, 1, d)
+    first = (position == 0).to(sentence.dtype).view(1, 1, 1)
+    c = model.tok_emb(code) + pos                                      # (B, 1, d)
+    if cfg.global_attention:
+        s = model.sent_proj(sentence).unsqueeze(1) + pos
+        c, atts = _local(model, c, word_key, word_value, word_mask)
+        atts = [a * (1.0 - first) for a in atts]
+        x = first * s + (1.0 - first) * c
+    else:
+        x = first * (model.start.expand(B, 1, -1) + pos) + (1.0 - first) * c
+        x, atts = _local(model, x, word_key, word_value, word_mask)
+    keys, values = [], []
+    for l, blk in enumerate(model.blocks):
+        x, k, v = blk(x, past_key[l], past_value[l])
+        keys.append(k)
+        values.append(v)
+    logits = model.head(model.ln_f(x))[:, 0]
+    cross = torch.stack([a[:, :, 0] for a in atts])                    # (n_layer_local, B, H, N)
+    return logits, torch.stack(keys), torch.stack(values), cross
+
+
+class WordKVGraph(nn.Module):
+    def __init__(self, model: nn.Module):
+        super().__init__()
+        self.model = model
+        self.eval()
+
+    def forward(self, words):
+        return word_kv(self.model, words)
 
 
 class StepGraph(nn.Module):
@@ -18,28 +99,40 @@ class StepGraph(nn.Module):
         self.model = model
         self.eval()  # the wrapper too: torch.onnx.export restores the wrapper's mode recursively
 
-    def forward(self, code, position, sentence, words, word_mask, past_key, past_value):
-        # code (B, 1) int64, position (1,) int64, sentence (B, 384), words (B, N, 384), word_mask (B, N),
-        # past_key / past_value (n_layer_global, B, H, P, Dh)
-        return self.model.step(code, position, sentence, words, word_mask, past_key, past_value)
+    def forward(self, code, position, sentence, word_key, word_value, word_mask, past_key, past_value):
+        # code (B, 1) int64, position (1,) int64, sentence (B, 384), word_key / word_value
+        # (n_layer_local, B, H, N, Dh), word_mask (B, N), past_key / past_value (n_layer_global, B, H, P, Dh)
+        return step(self.model, code, position, sentence, word_key, word_value, word_mask, past_key, past_value)
 
 
 def example_inputs(cfg, B: int = 1, N: int = 5, P: int = 2):
     """Traced with a non-empty cache (P > 0); the graph is checked at P = 0 in the tests."""
-    L, H, Dh = cfg.n_layer_global, cfg.n_head, cfg.head_dim
+    L, H, Dh, nL = cfg.n_layer_global, cfg.n_head, cfg.head_dim, cfg.n_layer_local
     return (torch.zeros(B, 1, dtype=torch.int64), torch.tensor([P], dtype=torch.int64),
-            torch.randn(B, cfg.text_dim), torch.randn(B, N, cfg.text_dim), torch.ones(B, N),
-            torch.randn(L, B, H, P, Dh), torch.randn(L, B, H, P, Dh))
+            torch.randn(B, cfg.text_dim), torch.randn(nL, B, H, N, Dh), torch.randn(nL, B, H, N, Dh),
+            torch.ones(B, N), torch.randn(L, B, H, P, Dh), torch.randn(L, B, H, P, Dh))
+
+
+def export_word_kv(model: nn.Module, path: Path) -> Path:
+    _needs_words(model)
+    with torch.no_grad():
+        torch.onnx.export(
+            WordKVGraph(model), (torch.randn(1, 5, model.cfg.text_dim),), str(path), dynamo=False, opset_version=17,
+            input_names=WORD_KV_INPUTS, output_names=WORD_KV_OUTPUTS,
+            dynamic_axes={"words": {0: "B", 1: "N"}, "word_key": {1: "B", 3: "N"}, "word_value": {1: "B", 3: "N"}},
+        )
+    return path
 
 
 def export_generator_step(model: nn.Module, path: Path) -> Path:
+    _needs_words(model)
     graph = StepGraph(model)
     with torch.no_grad():
         torch.onnx.export(
             graph, example_inputs(model.cfg), str(path), dynamo=False, opset_version=17,
             input_names=INPUTS, output_names=OUTPUTS,
             dynamic_axes={
-                "code": {0: "B"}, "sentence": {0: "B"}, "words": {0: "B", 1: "N"},
+                "code": {0: "B"}, "sentence": {0: "B"}, "word_key": {1: "B", 3: "N"}, "word_value": {1: "B", 3: "N"},
                 "word_mask": {0: "B", 1: "N"},
                 "past_key": {1: "B", 3: "P"}, "past_value": {1: "B", 3: "P"},
                 "logits": {0: "B"}, "present_key": {1: "B", 3: "P1"}, "present_value": {1: "B", 3: "P1"},

@@ -10,7 +10,7 @@ from attt2m.features import recover_joints
 from attt2m.skeleton import T2M
 from attt2m_export import manifest as manifest_mod
 
-CONTRACT_FILES = {"text_encoder", "generator_step", "vq_decoder", "tokenizer", "tokenizer_config", "golden"}
+CONTRACT_FILES = {"text_encoder", "word_kv", "generator_step", "vq_decoder", "tokenizer", "tokenizer_config", "golden"}
 
 
 @pytest.fixture(scope="module")
@@ -65,9 +65,10 @@ def test_graph_io_is_the_contract(manifest, exported):
     assert io("text_encoder") == ([("input_ids", "tensor(int64)"), ("attention_mask", "tensor(int64)")],
                                   [("word_features", "tensor(float)"), ("sentence_feature", "tensor(float)")])
     f = "tensor(float)"
+    assert io("word_kv") == ([("words", f)], [("word_key", f), ("word_value", f)])
     assert io("generator_step") == (
-        [("code", "tensor(int64)"), ("position", "tensor(int64)"), ("sentence", f), ("words", f),
-         ("word_mask", f), ("past_key", f), ("past_value", f)],
+        [("code", "tensor(int64)"), ("position", "tensor(int64)"), ("sentence", f), ("word_key", f),
+         ("word_value", f), ("word_mask", f), ("past_key", f), ("past_value", f)],
         [("logits", f), ("present_key", f), ("present_value", f), ("cross_attention", f)])
     assert io("vq_decoder") == ([("codes", "tensor(int64)")], [("features", f)])
 

@@ -36,13 +36,14 @@ def test_step_outputs_match_torch(backend, torch_models):
         sentence = torch.from_numpy(text.sentence)[None]
         words = torch.from_numpy(text.words)[None]
         mask = torch.ones(1, words.shape[1])
+        word_key, word_value = backend.sessions["word_kv"].run(None, {"words": words.numpy()})
         past = gpt.empty_cache(1)
         code = 0
         for p in range(gpt.cfg.max_codes):
             with torch.no_grad():
                 ref = gpt.step(torch.tensor([[code]]), torch.tensor([p]), sentence, words, mask, *past)
             got = sess.run(None, {"code": np.array([[code]]), "position": np.array([p]),
-                                  "sentence": sentence.numpy(), "words": words.numpy(), "word_mask": mask.numpy(),
+                                  "sentence": sentence.numpy(), "word_key": word_key, "word_value": word_value, "word_mask": mask.numpy(),
                                   "past_key": past[0].numpy(), "past_value": past[1].numpy()})
             for name, a, b in zip(("logits", "present_key", "present_value", "cross_attention"), got, ref):
                 assert a.shape == tuple(b.shape), name
@@ -61,6 +62,7 @@ def test_step_batch_with_padded_words(backend, torch_models):
     mask = np.zeros((2, N), np.float32)
     mask[0], mask[1, :len(b.words)] = 1, 1
     sentence = np.stack([a.sentence, b.sentence])
+    word_key, word_value = backend.sessions["word_kv"].run(None, {"words": words})  # padded rows too
     past = gpt.empty_cache(2)
     for p, codes in enumerate(([0, 0], [3, 7], [5, 1])):
         code = np.array(codes, np.int64)[:, None]
@@ -68,7 +70,8 @@ def test_step_batch_with_padded_words(backend, torch_models):
             ref = gpt.step(torch.from_numpy(code), torch.tensor([p]), torch.from_numpy(sentence),
                            torch.from_numpy(words), torch.from_numpy(mask), *past)
         got = backend.sessions["generator_step"].run(None, {
-            "code": code, "position": np.array([p]), "sentence": sentence, "words": words, "word_mask": mask,
+            "code": code, "position": np.array([p]), "sentence": sentence, "word_key": word_key,
+            "word_value": word_value, "word_mask": mask,
             "past_key": past[0].numpy(), "past_value": past[1].numpy()})
         for x, y in zip(got, ref):
             np.testing.assert_allclose(x, y.numpy(), atol=ATOL, rtol=0)
@@ -152,7 +155,7 @@ def test_fp16_graph_weights(exported, exported_fp16, torch_models):
 
 
 def test_generator_without_word_attention_is_refused(tmp_path):
-    """A w/o-LA ablation never reads word_mask; the exporter would drop that input and the web's
+    """A w/o-LA ablation never reads the words (word_key/value, word_mask); the web's
     feeds would not fit the graph: refused with the reason."""
     from attt2m.config import preset
     from attt2m.gla import GLATransformer
@@ -160,5 +163,5 @@ def test_generator_without_word_attention_is_refused(tmp_path):
 
     cfg = preset("gpt", "tiny").model
     cfg.local_attention = False
-    with pytest.raises(ValueError, match=r"local_attention=False.*does not read \['word_mask'\]"):
+    with pytest.raises(ValueError, match=r"local_attention=False.*does not read \['word_key', 'word_mask', 'word_value'\]"):
         export_generator_step(GLATransformer(cfg), tmp_path / "g.onnx")

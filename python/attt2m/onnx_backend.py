@@ -1,6 +1,6 @@
 """The onnxruntime backend of `attt2m generate`: runs the shipped files of `public/models/` the way
-the web app does (manifest.json -> tokenizer.json -> text_encoder / generator_step / vq_decoder
-graphs), with the same seeded sampler (`attt2m.sample.sample_tokens`) as the PyTorch path.
+the web app does (manifest.json -> tokenizer.json -> text_encoder / word_kv / generator_step /
+vq_decoder graphs), with the same seeded sampler (`attt2m.sample.sample_tokens`) as the PyTorch path.
 
 No torch here (tested): numpy, onnxruntime, tokenizers only.
 
@@ -21,7 +21,7 @@ from attt2m.sample import sample_with_defaults
 
 DEFAULT_MODELS = Path(__file__).resolve().parents[2] / "public" / "models"
 FORMAT, VERSION = "attt2m-manifest", 1
-GRAPHS = ("text_encoder", "generator_step", "vq_decoder")
+GRAPHS = ("text_encoder", "word_kv", "generator_step", "vq_decoder")
 REQUIRED = {
     "skeleton": ("name", "fps", "n_joints", "feature_dim"),
     "text": ("max_tokens", "dim", "cls_id", "sep_id"),
@@ -102,12 +102,14 @@ class Generation:
 
 
 class OnnxStepper:
-    """`step(prev_code, position) -> logits (K+1,)` over generator_step.onnx with its KV cache."""
+    """`step(prev_code, position) -> logits (K+1,)` over generator_step.onnx with its KV cache; the
+    words' cross-attention keys / values come from word_kv.onnx once per prompt."""
 
-    def __init__(self, session, gen: dict, text: Text):
+    def __init__(self, session, gen: dict, text: Text, word_kv):
         self.session = session
+        word_key, word_value = word_kv.run(None, {"words": text.words[None].astype(np.float32)})  # (nL, 1, H, N, Dh)
         self.feeds = {"sentence": text.sentence[None].astype(np.float32),      # (1, 384)
-                      "words": text.words[None].astype(np.float32),            # (1, N, 384)
+                      "word_key": word_key, "word_value": word_value,
                       "word_mask": np.ones((1, len(text.words)), np.float32)}  # (1, N)
         shape = (gen["n_layer_global"], 1, gen["n_head"], 0, gen["head_dim"])
         self.past_key = np.zeros(shape, np.float32)                            # (L, 1, H, 0, Dh)
@@ -154,7 +156,7 @@ class OnnxBackend:
                     words=words[0, 1:-1], sentence=sentence[0])                # (N, 384), (384,)
 
     def stepper(self, text: Text) -> OnnxStepper:
-        return OnnxStepper(self.sessions["generator_step"], self.gen, text)
+        return OnnxStepper(self.sessions["generator_step"], self.gen, text, self.sessions["word_kv"])
 
     def sample(self, text: Text, seed: int, temperature: float | None = None, top_k: int | None = None,
                min_codes: int | None = None) -> tuple[list[int], np.ndarray]:

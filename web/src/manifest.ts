@@ -8,7 +8,7 @@ export interface FileEntry {
   sha256: string;
 }
 
-export type FileKey = "text_encoder" | "generator_step" | "vq_decoder" | "tokenizer" | "tokenizer_config" | "golden";
+export type FileKey = "text_encoder" | "word_kv" | "generator_step" | "vq_decoder" | "tokenizer" | "tokenizer_config" | "golden";
 
 export interface Manifest {
   format: "attt2m-manifest";
@@ -107,7 +107,7 @@ function numArray(obj: Json, path: string, length?: number): number[] {
   return v as number[];
 }
 
-export const FILE_KEYS: readonly FileKey[] = ["text_encoder", "generator_step", "vq_decoder", "tokenizer", "tokenizer_config", "golden"];
+export const FILE_KEYS: readonly FileKey[] = ["text_encoder", "word_kv", "generator_step", "vq_decoder", "tokenizer", "tokenizer_config", "golden"];
 
 /** Validates a parsed manifest.json; throws ManifestError naming the first bad field. */
 export function parseManifest(m: Json): Manifest {

@@ -1,5 +1,6 @@
-// Prompt -> motion with the three exported graphs (docs/contract.md "ONNX graphs"): tokenise,
-// text encoder, the KV-cache generator step driven by the seeded sampler, VQ decoder, recovery.
+// Prompt -> motion with the exported graphs (docs/contract.md "ONNX graphs"): tokenise, text
+// encoder, the words' cross-attention keys/values (word_kv, once per prompt), the KV-cache
+// generator step driven by the seeded sampler, VQ decoder, recovery.
 // Free of any worker or DOM code, so the unit tests run it in Node against golden.json.
 import type * as ortTypes from "onnxruntime-web";
 import type { Manifest } from "./manifest";
@@ -14,6 +15,7 @@ type Tensor = ortTypes.Tensor;
 
 export interface Sessions {
   textEncoder: Session;
+  wordKv: Session;
   generatorStep: Session;
   vqDecoder: Session;
 }
@@ -52,6 +54,8 @@ export class MotionGenerator {
     const wordMask = new ort.Tensor("float32", new Float32Array(N).fill(1), [1, N]);
     const t1 = performance.now();
 
+    const { word_key: wordKey, word_value: wordValue } = await this.s.wordKv.run({ words }); // (nL, 1, H, N, Dh), the same at every step
+
     const g = mf.generator;
     const [nG, nL, H, Dh] = [g.n_layer_global, g.n_layer_local, g.n_head, g.head_dim];
     let pastKey: Tensor = new ort.Tensor("float32", new Float32Array(0), [nG, 1, H, 0, Dh]);
@@ -62,7 +66,8 @@ export class MotionGenerator {
         code: new ort.Tensor("int64", BigInt64Array.of(BigInt(i === 0 ? 0 : prev[i - 1])), [1, 1]),
         position: new ort.Tensor("int64", BigInt64Array.of(BigInt(i)), [1]),
         sentence,
-        words,
+        word_key: wordKey,
+        word_value: wordValue,
         word_mask: wordMask,
         past_key: pastKey,
         past_value: pastValue,

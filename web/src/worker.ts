@@ -94,7 +94,7 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
       throw new LoadError(`onnxruntime could not open ${manifest.files[k].path}: ${(e as Error).message ?? e}`, "WebAssembly may be blocked, or the file is not a valid ONNX model: re-run the export and reload.");
     }
   };
-  const sessions = { textEncoder: await open("text_encoder"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder") };
+  const sessions = { textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder") };
   model = { manifest, generator: new MotionGenerator(ort, manifest, tokenizer, sessions) };
   post({ type: "ready", manifest, fromCache: allCached, loadMs: performance.now() - t0, filesMs });
 }

@@ -2,12 +2,15 @@
 // sampler, recovery) run in Node on the shipped model, against golden.json written by Python.
 import { describe, expect, it } from "vitest";
 import { existsSync, readFileSync } from "node:fs";
+import path from "node:path";
+import { pathToFileURL } from "node:url";
 import * as ort from "onnxruntime-web";
 import { parseManifest } from "../src/manifest";
 import { PromptTokenizer } from "../src/text";
 import { MotionGenerator } from "../src/pipeline";
 
-const models = new URL("../../public/models/", import.meta.url);
+// ATTT2M_PUBLIC_DIR: a folder holding models/ (a scratch export), as for vite
+const models = process.env.ATTT2M_PUBLIC_DIR ? pathToFileURL(path.join(process.env.ATTT2M_PUBLIC_DIR, "models/")) : new URL("../../public/models/", import.meta.url);
 const present = existsSync(new URL("manifest.json", models)) && existsSync(new URL("golden.json", models));
 
 describe.skipIf(!present)("MotionGenerator on public/models (skipped: no exported model)", () => {
@@ -16,8 +19,8 @@ describe.skipIf(!present)("MotionGenerator on public/models (skipped: no exporte
     const file = (k: keyof typeof manifest.files) => readFileSync(new URL(manifest.files[k].path, models));
     const tok = new PromptTokenizer(JSON.parse(file("tokenizer").toString()), JSON.parse(file("tokenizer_config").toString()), manifest.text);
     ort.env.wasm.numThreads = 1;
-    const open = (k: "text_encoder" | "generator_step" | "vq_decoder") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
-    const sessions = { textEncoder: await open("text_encoder"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder") };
+    const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
+    const sessions = { textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder") };
     return { manifest, gen: new MotionGenerator(ort, manifest, tok, sessions) };
   };
 

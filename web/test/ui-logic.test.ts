@@ -1,5 +1,6 @@
 import { describe, expect, it } from "vitest";
 import { readFileSync, existsSync } from "node:fs";
+import { pathToFileURL } from "node:url";
 import { applySwap, diffWords, findSwaps } from "../src/swaps";
 import { readShare, writeShare } from "../src/share";
 import { parseManifest, ManifestError } from "../src/manifest";
@@ -35,7 +36,7 @@ describe("share URL", () => {
 });
 
 describe("manifest validation", () => {
-  const path = new URL("../../public/models/manifest.json", import.meta.url);
+  const path = process.env.ATTT2M_PUBLIC_DIR ? pathToFileURL(`${process.env.ATTT2M_PUBLIC_DIR}/models/manifest.json`) : new URL("../../public/models/manifest.json", import.meta.url);
   it.skipIf(!existsSync(path))("accepts the shipped manifest and names the first bad field", () => {
     const good = JSON.parse(readFileSync(path, "utf8"));
     expect(parseManifest(structuredClone(good)).skeleton.n_joints).toBe(good.skeleton.n_joints);
