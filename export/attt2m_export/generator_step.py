@@ -42,20 +42,38 @@ def word_kv(model: nn.Module, words: torch.Tensor):
     return torch.stack(keys), torch.stack(values)
 
 
+# One token per step, so every reshape below is written with constant sizes (-1 for B): the traced
+# graph then has no Shape -> Gather -> Concat chains to rebuild the sizes at every step.
+
+
 def _local(model: nn.Module, c, word_key, word_value, word_mask):
     """Trans_local over precomputed word keys / values: `GLATransformer._local` for one token."""
-    B, T, d = c.shape
-    H = model.cfg.n_head
+    d, H = model.cfg.d_model, model.cfg.n_head
     pad = (1.0 - word_mask)[:, None, None, :] * -1e9                   # (B, 1, 1, N)
     atts = []
     for l, blk in enumerate(model.local):
-        q = blk.cross.W_q(blk.ln_c(c)).view(B, T, H, d // H).transpose(1, 2)      # (B, H, T, Dh)
-        att = torch.softmax(q @ word_key[l].transpose(-1, -2) / math.sqrt(d // H) + pad, dim=-1)  # (B, H, T, N)
-        y = (att @ word_value[l]).transpose(1, 2).reshape(B, T, d)
+        q = blk.cross.W_q(blk.ln_c(c)).view(-1, 1, H, d // H).transpose(1, 2)     # (B, H, 1, Dh)
+        att = torch.softmax(q @ word_key[l].transpose(-1, -2) / math.sqrt(d // H) + pad, dim=-1)  # (B, H, 1, N)
+        y = (att @ word_value[l]).transpose(1, 2).reshape(-1, 1, d)
         c = c + blk.cross.proj(y)
         c = c + blk.ffn(blk.ln2(c))
         atts.append(att)
     return c, atts
+
+
+def _global(blk: nn.Module, x, past_k, past_v, H: int):
+    """`GlobalBlock.forward` for one token over the cache. The attention is written out the way
+    torch.onnx exports `F.scaled_dot_product_attention` (q and k^T each times sqrt(1/sqrt(Dh))), with
+    the scale a constant, so the values are the exported SDPA's bit for bit."""
+    d = blk.proj.out_features
+    Dh = d // H
+    q, k, v = blk.qkv(blk.ln1(x)).view(-1, 1, 3, H, Dh).permute(2, 0, 3, 1, 4)  # each (B, H, 1, Dh)
+    k = torch.cat([past_k, k], dim=2)                                  # (B, H, P+1, Dh)
+    v = torch.cat([past_v, v], dim=2)
+    s = math.sqrt(1.0 / math.sqrt(Dh))
+    att = torch.softmax((q * s) @ (k.transpose(-1, -2) * s), dim=-1)  # (B, H, 1, P+1)
+    x = x + blk.proj((att @ v).transpose(1, 2).reshape(-1, 1, d))
+    return x + blk.ffn(blk.ln2(x)), k, v
 
 
 def step(model: nn.Module, code, position, sentence, word_key, word_value, word_mask, past_key, past_value):
@@ -75,7 +93,7 @@ def step(model: nn.Module, code, position, sentence, word_key, word_value, word_
         x, atts = _local(model, x, word_key, word_value, word_mask)
     keys, values = [], []
     for l, blk in enumerate(model.blocks):
-        x, k, v = blk(x, past_key[l], past_value[l])
+        x, k, v = _global(blk, x, past_key[l], past_value[l], cfg.n_head)
         keys.append(k)
         values.append(v)
     logits = model.head(model.ln_f(x))[:, 0]
