@@ -43,7 +43,9 @@ def word_kv(model: nn.Module, words: torch.Tensor):
 
 
 # One token per step, so every reshape below is written with constant sizes (-1 for B): the traced
-# graph then has no Shape -> Gather -> Concat chains to rebuild the sizes at every step.
+# graph then has no Shape -> Gather -> Concat chains to rebuild the sizes at every step. And with
+# T = 1, (B, 1, H, Dh) and (B, H, 1, Dh) are the same memory: the heads are split and merged by a
+# reshape alone, without the Transpose that `.transpose(1, 2)` would add.
 
 
 def _local(model: nn.Module, c, word_key, word_value, word_mask):
@@ -52,9 +54,9 @@ def _local(model: nn.Module, c, word_key, word_value, word_mask):
     pad = (1.0 - word_mask)[:, None, None, :] * -1e9                   # (B, 1, 1, N)
     atts = []
     for l, blk in enumerate(model.local):
-        q = blk.cross.W_q(blk.ln_c(c)).view(-1, 1, H, d // H).transpose(1, 2)     # (B, H, 1, Dh)
+        q = blk.cross.W_q(blk.ln_c(c)).view(-1, H, 1, d // H)                     # (B, H, 1, Dh)
         att = torch.softmax(q @ word_key[l].transpose(-1, -2) / math.sqrt(d // H) + pad, dim=-1)  # (B, H, 1, N)
-        y = (att @ word_value[l]).transpose(1, 2).reshape(-1, 1, d)
+        y = (att @ word_value[l]).reshape(-1, 1, d)                                # (B, 1, H * Dh)
         c = c + blk.cross.proj(y)
         c = c + blk.ffn(blk.ln2(c))
         atts.append(att)
@@ -67,12 +69,12 @@ def _global(blk: nn.Module, x, past_k, past_v, H: int):
     the scale a constant, so the values are the exported SDPA's bit for bit."""
     d = blk.proj.out_features
     Dh = d // H
-    q, k, v = blk.qkv(blk.ln1(x)).view(-1, 1, 3, H, Dh).permute(2, 0, 3, 1, 4)  # each (B, H, 1, Dh)
+    q, k, v = blk.qkv(blk.ln1(x)).view(-1, 3 * H, 1, Dh).split(H, dim=1)     # each (B, H, 1, Dh)
     k = torch.cat([past_k, k], dim=2)                                  # (B, H, P+1, Dh)
     v = torch.cat([past_v, v], dim=2)
     s = math.sqrt(1.0 / math.sqrt(Dh))
     att = torch.softmax((q * s) @ (k.transpose(-1, -2) * s), dim=-1)  # (B, H, 1, P+1)
-    x = x + blk.proj((att @ v).transpose(1, 2).reshape(-1, 1, d))
+    x = x + blk.proj((att @ v).reshape(-1, 1, d))
     return x + blk.ffn(blk.ln2(x)), k, v
 
 
