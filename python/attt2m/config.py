@@ -24,6 +24,7 @@ class VQConfig:
     codebook_size: int = 256      # K
     code_dim: int = 256           # D_C
     ema_decay: float = 0.99
+    reset_share: float = 0.125    # reset a code used less than this share of N / K per batch (vqvae.py)
     dropout: float = 0.1
     # loss (Eq. 3-4); L_emb is replaced by the EMA codebook update, as in the paper / T2M-GPT
     alpha_vel: float = 0.5
@@ -61,9 +62,10 @@ class GLAConfig:
 @dataclass
 class TrainVQConfig:
     model: VQConfig = field(default_factory=VQConfig)
-    steps: int = 1400            # the shipped model (README); the paper: 300k
+    steps: int = 2400            # the shipped model (README); the paper: 300k
     batch_size: int = 32
     window: int = 64              # frames per training window
+    ae_warmup: int = 300          # first steps as a plain autoencoder, no codebook (vqvae.py); paper: 0
     lr: float = 2e-4
     warmup: int = 100
     lr_decay_at: float = 0.8      # lr x lr_decay after this fraction of the steps
@@ -99,7 +101,7 @@ PRESETS = {
     "paper": {
         "vq": dict(spatial_width=128, spatial_layers=2, spatial_heads=4, spatial_ffn=512, width=512,
                    depth=3, codebook_size=512, code_dim=512, dropout=0.2),
-        "vq_train": dict(steps=300_000, batch_size=256, warmup=1000, lr_decay_at=2 / 3),
+        "vq_train": dict(steps=300_000, batch_size=256, warmup=1000, lr_decay_at=2 / 3, ae_warmup=0),
         "gpt": dict(codebook_size=512, d_model=1024, n_head=16, n_layer_local=2, n_layer_global=18),
         "gpt_train": dict(steps=300_000, batch_size=128, lr=1e-4, warmup=1000, lr_decay_at=0.5, phases=4),
     },
@@ -107,7 +109,7 @@ PRESETS = {
     "tiny": {
         "vq": dict(spatial_width=16, spatial_layers=1, spatial_heads=2, spatial_ffn=32,
                    width=32, depth=1, codebook_size=32, code_dim=16),
-        "vq_train": dict(steps=6, batch_size=4, window=16, warmup=2, log_every=1, eval_every=3, ckpt_every=2),
+        "vq_train": dict(steps=6, batch_size=4, window=16, warmup=2, ae_warmup=2, log_every=1, eval_every=3, ckpt_every=2),
         "gpt": dict(codebook_size=32, d_model=32, n_head=2, n_layer_local=1, n_layer_global=2, max_codes=12),
         "gpt_train": dict(steps=6, batch_size=4, warmup=2, log_every=1, eval_every=3, ckpt_every=2, phases=4),
     },

@@ -336,7 +336,8 @@ class Trainer:
     def loss(self, batch, gen_eval: bool = False):
         if self.stage == "vq":
             x = batch.to(self.device)
-            _, L = self.net(x)
+            quantise = self.step >= self.cfg.ae_warmup                               # warm-up: no codebook yet
+            _, L = self.net(x, quantise=quantise)
             return L["loss"], {k: float(v.detach()) for k, v in L.items()}
         target, sent, words, mask = (t.to(self.device) for t in batch)
         inp = target[:, :-1]

@@ -4,6 +4,11 @@ x_norm (B, T, D) -> [BPST spatial transformer] -> f_s (B, T, (n+1) W) -> TCN_enc
 -> F_st (B, T/4, D_C) -> EMA codebook C (K x D_C, dead-code reset) -> TCN_dec (x4 up) -> x_hat (B, T, D).
 With `VQConfig.bpst = False` the TCN reads the D-dim vectors directly (the "w/o BPST" baseline, AS4).
 
+Training may start with `TrainVQConfig.ae_warmup` steps of a plain autoencoder (the decoder reads
+F_st unquantised); the codebook is then seeded from encoder outputs at the first quantised step.
+On a short CPU budget this keeps the encoder from collapsing small motions (an arm raised left or
+right) onto one code before it has learnt to tell them apart (measured: docs/models.md).
+
 Loss (Eq. 3): L = L_rec + alpha L_vel + beta L_com, with L1 reconstruction, L1 on the local-velocity
 dims (the true velocities of the HumanML3D vector), and commitment ||F_st - sg[C]||^2. L_emb is
 carried out by the EMA codebook update (as T2M-GPT / the paper's [47] do) rather than by a gradient.
@@ -73,12 +78,16 @@ class TCNDecoder(nn.Module):
 
 
 class QuantizeEMAReset(nn.Module):
-    """EMA codebook C (K, D_C) with reset of codes whose EMA count falls below 1.
-    Under torch.distributed the EMA statistics are summed over ranks and resets come from rank 0."""
+    """EMA codebook C (K, D_C) with reset of dead codes: a code whose EMA count (uses per batch)
+    falls below `reset_share` x N / K (N vectors per batch) takes a random encoder output.
+    T2M-GPT resets below a count of 1 at N / K = 8 (batch 256 x 16 codes, K = 512): share 1/8.
+    A fixed 1 at our N / K = 2 would reset every code used less than half the uniform rate each
+    step, so rare motions never keep a code. Under torch.distributed the EMA statistics are summed
+    over ranks and resets come from rank 0."""
 
-    def __init__(self, K: int, dim: int, decay: float):
+    def __init__(self, K: int, dim: int, decay: float, reset_share: float = 0.125):
         super().__init__()
-        self.K, self.dim, self.decay = K, dim, decay
+        self.K, self.dim, self.decay, self.reset_share = K, dim, decay, reset_share
         self.register_buffer("codebook", torch.zeros(K, dim))
         self.register_buffer("code_sum", torch.zeros(K, dim))
         self.register_buffer("code_count", torch.zeros(K))
@@ -117,7 +126,8 @@ class QuantizeEMAReset(nn.Module):
             dist.all_reduce(code_count)
         self.code_sum.mul_(self.decay).add_(code_sum, alpha=1 - self.decay)
         self.code_count.mul_(self.decay).add_(code_count, alpha=1 - self.decay)
-        usage = (self.code_count >= 1.0).unsqueeze(1).type(x.dtype)  # (K, 1)
+        alive = self.reset_share * float(code_count.sum()) / self.K   # uses per batch a live code keeps
+        usage = (self.code_count >= alive).unsqueeze(1).type(x.dtype)  # (K, 1)
         updated = self.code_sum / self.code_count.clamp(min=1e-8).unsqueeze(1)
         random = self._random_rows(x, self.K)
         self.codebook.copy_(usage * updated + (1 - usage) * random)
@@ -158,7 +168,7 @@ class VQVAE(nn.Module):
             self.spatial = None
             c_in = D
         self.encoder = TCNEncoder(c_in, cfg.width, cfg.code_dim, cfg.depth, cfg.down_t)
-        self.quantizer = QuantizeEMAReset(cfg.codebook_size, cfg.code_dim, cfg.ema_decay)
+        self.quantizer = QuantizeEMAReset(cfg.codebook_size, cfg.code_dim, cfg.ema_decay, cfg.reset_share)
         self.decoder = TCNDecoder(cfg.code_dim, cfg.width, D, cfg.depth, cfg.down_t)
 
     def _check(self, x):
@@ -181,11 +191,15 @@ class VQVAE(nn.Module):
         z = self.quantizer.dequantize(codes)                         # (B, M, D_C)
         return self.decoder(z.transpose(1, 2)).transpose(1, 2)
 
-    def forward(self, x):                                            # x (B, T, D)
+    def forward(self, x, quantise: bool = True):                     # x (B, T, D)
+        """quantise=False (training warm-up only): the decoder reads F_st itself, no codebook."""
         F_st = self.features(x)
         B, M, C = F_st.shape
-        z, codes, commit, perplexity = self.quantizer(F_st.reshape(B * M, C))
-        x_hat = self.decoder(z.view(B, M, C).transpose(1, 2)).transpose(1, 2)  # (B, T, D)
+        if quantise:
+            z, codes, commit, perplexity = self.quantizer(F_st.reshape(B * M, C))
+        else:
+            z, commit, perplexity = F_st, F_st.new_zeros(()), F_st.new_zeros(())
+        x_hat = self.decoder(z.reshape(B, M, C).transpose(1, 2)).transpose(1, 2)  # (B, T, D)
         rec = F.l1_loss(x_hat, x)
         vel = F.l1_loss(x_hat[..., self.vel_slice], x[..., self.vel_slice])
         loss = rec + self.cfg.alpha_vel * vel + self.cfg.beta_commit * commit

@@ -31,6 +31,7 @@ def main() -> None:
     root = Path(a.data)
     names = [l.strip() for l in open(root / f"{a.split}.txt") if l.strip()][:a.n]
     rates: dict[str, list[bool]] = {}
+    moves: dict[str, list[float]] = {}
     for n in names:
         labels = json.loads((root / "labels" / f"{n}.json").read_text())
         x = np.load(root / "new_joint_vecs" / f"{n}.npy")
@@ -38,12 +39,21 @@ def main() -> None:
         with torch.no_grad():
             codes = vq.encode(torch.tensor((x[:T] - mean) / std, dtype=torch.float32)[None])
             y = vq.decode(codes)[0].numpy() * std + mean
+        joints = {}
         for tag, feats in (("original", x[:T]), ("reconstruction", y)):
-            for k, v in check_motion(recover_joints(feats), labels).items():
+            joints[tag] = recover_joints(feats)
+            for k, v in check_motion(joints[tag], labels).items():
                 rates.setdefault(f"{tag} {k}", []).append(bool(v))
+        # how much the body moves about the root: time std of root-relative joints, reconstruction / original
+        cat = (labels.get("actions") or [{}])[0].get("category", labels.get("source", "?"))
+        rel = {t: (j - j[:, :1]).std(0).mean() for t, j in joints.items()}
+        moves.setdefault(cat, []).append(rel["reconstruction"] / max(rel["original"], 1e-6))
     print(f"{a.split}: first {len(names)} motions, VQ {a.vq}")
     for k in sorted(rates):
         print(f"  {k:<28} {np.mean(rates[k]):.3f}  ({len(rates[k])} motions)")
+    print("movement about the root, reconstruction / original (1 = as much), by first action's category:")
+    for k in sorted(moves):
+        print(f"  {k:<28} {np.mean(moves[k]):.2f}  ({len(moves[k])} motions)")
 
 
 if __name__ == "__main__":

@@ -55,6 +55,32 @@ def test_dead_codes_are_reset_to_encoder_outputs():
         assert (F_st - q.codebook[k]).abs().amax(1).min() < 1e-4
 
 
+def test_reset_threshold_is_a_share_of_the_uniform_rate():
+    from attt2m.vqvae import QuantizeEMAReset
+
+    torch.manual_seed(0)
+    q = QuantizeEMAReset(K=8, dim=2, decay=1.0, reset_share=0.5).train()   # decay 1: counts stay as set
+    q.codebook.copy_(torch.arange(16.0).view(8, 2) * 10)
+    counts = torch.tensor([5, 5, 5, 5, 1.5, 0.9, 0.5, 0.1])
+    q.code_count.copy_(counts)
+    q.code_sum.copy_(q.codebook * counts[:, None])          # EMA mean = the code itself
+    q.initted.fill_(True)
+    x = q.codebook[:4].repeat(4, 1)                         # N = 16 vectors: uniform share N / K = 2
+    before = q.codebook.clone()
+    q(x)
+    kept = (q.codebook == before).all(1)
+    # alive = 0.5 x 2 = 1 use per batch: 1.5 survives, 0.9 and below are reset (a fixed 1 would agree
+    # here; at reset_share 0.125 the threshold is 0.25 and only the 0.1 code goes)
+    assert kept.tolist() == [True] * 5 + [False] * 3
+    q2 = QuantizeEMAReset(K=8, dim=2, decay=1.0, reset_share=0.125).train()
+    q2.codebook.copy_(before)
+    q2.code_count.copy_(counts)
+    q2.code_sum.copy_(before * counts[:, None])
+    q2.initted.fill_(True)
+    q2(x)
+    assert (q2.codebook == before).all(1).tolist() == [True] * 7 + [False]
+
+
 def test_loss_decreases_when_fitting_a_batch():
     torch.manual_seed(0)
     m = VQVAE(TINY, skel=skeleton("t2m"))
