@@ -15,6 +15,10 @@ interface Model {
   generator: MotionGenerator;
 }
 
+const GRAPHS = ["text_encoder", "word_kv", "generator_step", "vq_decoder"] as const;
+type GraphKey = (typeof GRAPHS)[number];
+const isGraph = (k: FileKey): k is GraphKey => (GRAPHS as readonly string[]).includes(k);
+
 const post = (m: FromWorker, transfer: Transferable[] = []): void => (self as unknown as Worker).postMessage(m, transfer);
 
 let model: Model | null = null;
@@ -61,6 +65,21 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   const loaded: Record<string, number> = {};
   let allCached = true;
   const data = {} as Record<FileKey, ArrayBuffer>;
+  ort.env.wasm.wasmPaths = { mjs: ortMjsUrl, wasm: ortWasmUrl };
+  // default 1 (the page's ?threads=N overrides): measured, threads do not help step-by-step decoding on small CPUs (docs/bench.md)
+  ort.env.wasm.numThreads = threads;
+  const open = async (k: GraphKey): Promise<ort.InferenceSession> => {
+    try {
+      return await ort.InferenceSession.create(new Uint8Array(data[k]), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
+    } catch (e) {
+      throw new LoadError(`onnxruntime could not open ${manifest.files[k].path}: ${(e as Error).message ?? e}`, "WebAssembly may be blocked, or the file is not a valid ONNX model: re-run the export and reload.");
+    }
+  };
+  // Each graph's session is created as soon as its file is verified, while the larger files are
+  // still downloading (the first one also starts ORT's WebAssembly). One at a time: ORT's WASM
+  // runs on this thread. Measured in docs/bench.md ("What was tried").
+  const sessions: Partial<Record<GraphKey, Promise<ort.InferenceSession>>> = {};
+  let queue: Promise<unknown> = Promise.resolve();
   const abort = new AbortController(); // the first failure stops the other downloads
   await Promise.all(
     keys.map(async (k) => {
@@ -70,6 +89,12 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
       });
       data[k] = r.data;
       allCached &&= r.fromCache;
+      if (isGraph(k)) {
+        const s = queue.then(() => open(k));
+        s.catch(() => undefined); // handled below, after the downloads
+        queue = s.catch(() => undefined);
+        sessions[k] = s;
+      }
     }),
   ).catch((e: unknown) => {
     abort.abort();
@@ -84,18 +109,9 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   } catch (e) {
     throw new LoadError(`the tokenizer files could not be read: ${(e as Error).message}`, "Re-run the ONNX export.");
   }
-  ort.env.wasm.wasmPaths = { mjs: ortMjsUrl, wasm: ortWasmUrl };
-  // default 1 (the page's ?threads=N overrides): measured, threads do not help step-by-step decoding on small CPUs (docs/bench.md)
-  ort.env.wasm.numThreads = threads;
-  const open = async (k: FileKey): Promise<ort.InferenceSession> => {
-    try {
-      return await ort.InferenceSession.create(new Uint8Array(data[k]), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
-    } catch (e) {
-      throw new LoadError(`onnxruntime could not open ${manifest.files[k].path}: ${(e as Error).message ?? e}`, "WebAssembly may be blocked, or the file is not a valid ONNX model: re-run the export and reload.");
-    }
-  };
-  const sessions = { textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder") };
-  model = { manifest, generator: new MotionGenerator(ort, manifest, tokenizer, sessions) };
+  const [textEncoder, wordKv, generatorStep, vqDecoder] = await Promise.all(GRAPHS.map((k) => sessions[k]!));
+  const opened = { textEncoder, wordKv, generatorStep, vqDecoder };
+  model = { manifest, generator: new MotionGenerator(ort, manifest, tokenizer, opened) };
   post({ type: "ready", manifest, fromCache: allCached, loadMs: performance.now() - t0, filesMs });
 }
 
