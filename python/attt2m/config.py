@@ -63,8 +63,9 @@ class GLAConfig:
 class TrainVQConfig:
     model: VQConfig = field(default_factory=VQConfig)
     steps: int = 2400            # the shipped model (README); the paper: 300k
-    batch_size: int = 32
-    window: int = 64              # frames per training window
+    batch_size: int = 40
+    window: int = 48              # frames per training window (motions shorter than this are left out:
+                                  # at 64, 39% of the single-arm clips of the corpus were)
     ae_warmup: int = 300          # first steps as a plain autoencoder, no codebook (vqvae.py); paper: 0
     lr: float = 2e-4
     warmup: int = 100
@@ -101,7 +102,7 @@ PRESETS = {
     "paper": {
         "vq": dict(spatial_width=128, spatial_layers=2, spatial_heads=4, spatial_ffn=512, width=512,
                    depth=3, codebook_size=512, code_dim=512, dropout=0.2),
-        "vq_train": dict(steps=300_000, batch_size=256, warmup=1000, lr_decay_at=2 / 3, ae_warmup=0),
+        "vq_train": dict(steps=300_000, batch_size=256, window=64, warmup=1000, lr_decay_at=2 / 3, ae_warmup=0),
         "gpt": dict(codebook_size=512, d_model=1024, n_head=16, n_layer_local=2, n_layer_global=18),
         "gpt_train": dict(steps=300_000, batch_size=128, lr=1e-4, warmup=1000, lr_decay_at=0.5, phases=4),
     },

@@ -9,8 +9,12 @@ F_st unquantised); the codebook is then seeded from encoder outputs at the first
 On a short CPU budget this keeps the encoder from collapsing small motions (an arm raised left or
 right) onto one code before it has learnt to tell them apart (measured: docs/models.md).
 
-Loss (Eq. 3): L = L_rec + alpha L_vel + beta L_com, with L1 reconstruction, L1 on the local-velocity
-dims (the true velocities of the HumanML3D vector), and commitment ||F_st - sg[C]||^2. L_emb is
+Loss (Eq. 3): L = L_rec + alpha L_vel + beta L_com, with smooth-L1 reconstruction, smooth-L1 on the
+local-velocity dims (the true velocities of the HumanML3D vector), and commitment ||F_st - sg[C]||^2.
+The paper writes L1; the authors' code and T2M-GPT use smooth-L1, and so do we: under plain L1
+every error pulls equally, so the few large errors of a raised arm lose to the many small ones
+elsewhere (measured, docs/models.md: an arm moves 0.09 of its real amount after 200 autoencoder
+steps with L1, 0.42 with smooth-L1). L_emb is
 carried out by the EMA codebook update (as T2M-GPT / the paper's [47] do) rather than by a gradient.
 """
 from __future__ import annotations
@@ -200,7 +204,7 @@ class VQVAE(nn.Module):
         else:
             z, commit, perplexity = F_st, F_st.new_zeros(()), F_st.new_zeros(())
         x_hat = self.decoder(z.reshape(B, M, C).transpose(1, 2)).transpose(1, 2)  # (B, T, D)
-        rec = F.l1_loss(x_hat, x)
-        vel = F.l1_loss(x_hat[..., self.vel_slice], x[..., self.vel_slice])
+        rec = F.smooth_l1_loss(x_hat, x)
+        vel = F.smooth_l1_loss(x_hat[..., self.vel_slice], x[..., self.vel_slice])
         loss = rec + self.cfg.alpha_vel * vel + self.cfg.beta_commit * commit
         return x_hat, {"loss": loss, "rec": rec, "vel": vel, "commit": commit, "perplexity": perplexity}
