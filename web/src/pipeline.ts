@@ -22,10 +22,19 @@ export interface Sessions {
 
 export interface RunHooks {
   shouldStop?: () => boolean; // checked between steps: a superseded request stops early
-  onStep?: (step: number) => void;
+  onStep?: (step: number, prompt: number) => void; // prompt: index of the first prompt of the running batch
 }
 
 const f32 = (t: Tensor): Float32Array => t.data as Float32Array;
+
+interface Encoded {
+  text: string;
+  pieces: string[];
+  truncated: boolean;
+  sentence: Float32Array; // (384,)
+  words: Float32Array; // (N, 384)
+  encodeMs: number;
+}
 
 export class MotionGenerator {
   constructor(
@@ -37,8 +46,44 @@ export class MotionGenerator {
 
   /** codes: a fixed number of codes (min = max), null = the manifest's min_codes..max_codes. */
   async generate(text: string, seed: number, codes: number | null, hooks: RunHooks = {}): Promise<Motion | null> {
-    const { ort, manifest: mf } = this;
+    const r = await this.generateMany([text], seed, codes, hooks);
+    return r && r[0];
+  }
+
+  /**
+   * Several prompts with the same seed (the compare view). Prompts with the same number of word
+   * pieces run as one batch through word_kv and generator_step (rows of a batch equal the
+   * prompt run alone bit for bit: measured in onnxruntime-web, docs/bench.md); prompts of other
+   * lengths run in their own batches, since padding the words changes the attention's rounding.
+   */
+  async generateMany(texts: readonly string[], seed: number, codes: number | null, hooks: RunHooks = {}): Promise<Motion[] | null> {
     const stop = hooks.shouldStop ?? (() => false);
+    const enc: Encoded[] = [];
+    for (const t of texts) {
+      enc.push(await this.encode(t));
+      if (stop()) return null;
+    }
+    const groups = new Map<number, number[]>(); // N -> prompt indices, in order
+    enc.forEach((e, k) => groups.set(e.words.length, [...(groups.get(e.words.length) ?? []), k]));
+    const out: Motion[] = new Array(texts.length);
+    for (const idx of [...groups.values()].sort((a, b) => a[0] - b[0])) {
+      const t1 = performance.now();
+      const res = await this.sampleBatch(idx.map((k) => enc[k]), seed, codes, stop, (step) => hooks.onStep?.(step, idx[0]));
+      if (res === null) return null;
+      const generateMs = performance.now() - t1;
+      for (let j = 0; j < idx.length; j++) {
+        const e = enc[idx[j]];
+        if (res[j].tokens.length === 0) throw new Error(`the model ended at once for this prompt (seed ${seed}): try another seed or set a length`);
+        out[idx[j]] = await this.finish(e, seed, res[j].tokens, res[j].rows, e.encodeMs, generateMs);
+        if (stop()) return null;
+      }
+    }
+    return out;
+  }
+
+  /** Tokeniser + text encoder: the sentence feature and the word pieces' features. */
+  private async encode(text: string): Promise<Encoded> {
+    const { ort, manifest: mf } = this;
     const t0 = performance.now();
     const enc = this.tokenizer.encode(text);
     const N = enc.pieces.length;
@@ -49,21 +94,43 @@ export class MotionGenerator {
       attention_mask: new ort.Tensor("int64", new BigInt64Array(L).fill(1n), [1, L]),
     });
     const E = mf.text.dim;
-    const sentence = new ort.Tensor("float32", f32(te.sentence_feature).slice(0, E), [1, E]); // (1, 384)
-    const words = new ort.Tensor("float32", f32(te.word_features).slice(E, E * (L - 1)), [1, N, E]); // (1, N, 384): CLS/SEP dropped
-    const wordMask = new ort.Tensor("float32", new Float32Array(N).fill(1), [1, N]);
-    const t1 = performance.now();
+    const sentence = f32(te.sentence_feature).slice(0, E); // (384,)
+    const words = f32(te.word_features).slice(E, E * (L - 1)); // (N, 384): CLS/SEP dropped
+    return { text, pieces: enc.pieces, truncated: enc.truncated, sentence, words, encodeMs: performance.now() - t0 };
+  }
 
-    const { word_key: wordKey, word_value: wordValue } = await this.s.wordKv.run({ words }); // (nL, 1, H, N, Dh), the same at every step
-
+  /**
+   * The KV-cache step loop for B prompts of the same word-piece count N at once: word_kv once,
+   * then one generator_step run per position for all rows, each row driven by its own sampler
+   * (the same seed). A row that has ended is fed a dummy code until the others end.
+   * -> per row the codes and the cross-attention rows (code k over the pieces, (nL, H, N) each).
+   */
+  private async sampleBatch(items: Encoded[], seed: number, codes: number | null, stop: () => boolean, onStep: (step: number) => void): Promise<{ tokens: number[]; rows: Float32Array[] }[] | null> {
+    const { ort, manifest: mf } = this;
     const g = mf.generator;
-    const [nG, nL, H, Dh] = [g.n_layer_global, g.n_layer_local, g.n_head, g.head_dim];
-    let pastKey: Tensor = new ort.Tensor("float32", new Float32Array(0), [nG, 1, H, 0, Dh]);
-    let pastValue: Tensor = new ort.Tensor("float32", new Float32Array(0), [nG, 1, H, 0, Dh]);
-    const rows: Float32Array[] = []; // cross_attention at position p >= 1: code p-1 over the pieces, (nL, 1, H, N)
-    const step = async (i: number, prev: readonly number[]): Promise<Float32Array> => {
+    const E = mf.text.dim;
+    const B = items.length;
+    const N = items[0].words.length / E;
+    const [nG, nL, H, Dh, K1] = [g.n_layer_global, g.n_layer_local, g.n_head, g.head_dim, g.end_id + 1];
+    const cat = (xs: Float32Array[]): Float32Array => {
+      const o = new Float32Array(xs.reduce((n, x) => n + x.length, 0));
+      xs.reduce((at, x) => (o.set(x, at), at + x.length), 0);
+      return o;
+    };
+    const sentence = new ort.Tensor("float32", cat(items.map((e) => e.sentence)), [B, E]);
+    const words = new ort.Tensor("float32", cat(items.map((e) => e.words)), [B, N, E]);
+    const wordMask = new ort.Tensor("float32", new Float32Array(B * N).fill(1), [B, N]);
+    const { word_key: wordKey, word_value: wordValue } = await this.s.wordKv.run({ words }); // (nL, B, H, N, Dh), the same at every step
+    let pastKey: Tensor = new ort.Tensor("float32", new Float32Array(0), [nG, B, H, 0, Dh]);
+    let pastValue: Tensor = new ort.Tensor("float32", new Float32Array(0), [nG, B, H, 0, Dh]);
+    const rows: Float32Array[][] = items.map(() => []);
+    const code = new BigInt64Array(B);
+
+    // one batched run for the codes in `prev` (null: a row that is not stepping, fed code 0)
+    const run = async (i: number, prev: (readonly number[] | null)[]): Promise<Float32Array> => {
+      prev.forEach((c, b) => (code[b] = BigInt(c && i > 0 ? c[i - 1] : 0)));
       const out = await this.s.generatorStep.run({
-        code: new ort.Tensor("int64", BigInt64Array.of(BigInt(i === 0 ? 0 : prev[i - 1])), [1, 1]),
+        code: new ort.Tensor("int64", code.slice(), [B, 1]),
         position: new ort.Tensor("int64", BigInt64Array.of(BigInt(i)), [1]),
         sentence,
         word_key: wordKey,
@@ -74,23 +141,60 @@ export class MotionGenerator {
       });
       pastKey.dispose();
       pastValue.dispose();
-      pastKey = out.present_key; // (nG, 1, H, i+1, Dh)
+      pastKey = out.present_key; // (nG, B, H, i+1, Dh)
       pastValue = out.present_value;
-      if (i > 0) rows.push(f32(out.cross_attention).slice());
-      hooks.onStep?.(i);
-      return f32(out.logits); // (1, K+1)
+      if (i > 0) {
+        const ca = f32(out.cross_attention); // (nL, B, H, N)
+        prev.forEach((c, b) => {
+          if (!c) return;
+          const r = new Float32Array(nL * H * N);
+          for (let l = 0; l < nL; l++) r.set(ca.subarray((l * B + b) * H * N, (l * B + b + 1) * H * N), l * H * N);
+          rows[b].push(r);
+        });
+      }
+      onStep(i);
+      return f32(out.logits); // (B, K+1)
     };
-    const tokens = await sampleTokens(
-      seed,
-      step,
-      { endId: g.end_id, minCodes: codes ?? mf.sampling.min_codes, maxCodes: codes ?? g.max_codes, temperature: mf.sampling.temperature, topK: mf.sampling.top_k },
-      stop,
+
+    // the samplers call step(i) in lockstep: the batch runs once every active row is waiting
+    const waiting: ({ i: number; prev: readonly number[]; resolve: (x: Float32Array) => void; reject: (e: unknown) => void } | null)[] = items.map(() => null);
+    const active = new Set(items.map((_, b) => b));
+    const flush = (): void => {
+      if (active.size === 0 || [...active].some((b) => !waiting[b])) return;
+      const calls = waiting.slice();
+      waiting.fill(null);
+      const i = calls.find((c) => c)!.i;
+      run(i, calls.map((c) => c && c.prev)).then(
+        (logits) => calls.forEach((c, b) => c?.resolve(logits.subarray(b * K1, (b + 1) * K1))),
+        (e: unknown) => calls.forEach((c) => c?.reject(e)),
+      );
+    };
+    const opts = { endId: g.end_id, minCodes: codes ?? mf.sampling.min_codes, maxCodes: codes ?? g.max_codes, temperature: mf.sampling.temperature, topK: mf.sampling.top_k };
+    const tokens = await Promise.all(
+      items.map((_, b) =>
+        sampleTokens(seed, (i, prev) => new Promise<Float32Array>((resolve, reject) => ((waiting[b] = { i, prev, resolve, reject }), flush())), opts, stop).finally(() => {
+          active.delete(b);
+          flush();
+        }),
+      ),
     );
-    if (tokens === null) return null;
-    const M = tokens.length;
-    if (M === 0) throw new Error(`the model ended at once for this prompt (seed ${seed}): try another seed or set a length`);
-    if (rows.length < M) await step(M, tokens); // stopped by the length limit: the last code's attention (pos_emb has max_codes + 1 rows)
+    if (tokens.some((t) => t === null)) return null;
+    const done = tokens as number[][];
+    // a row stopped by the length limit has no attention for its last code yet: one more step at
+    // position max_codes (pos_emb has max_codes + 1 rows), for those rows only
+    const short = done.map((t, b) => (t.length > 0 && rows[b].length < t.length ? t : null));
+    if (short.some((t) => t)) await run(short.find((t) => t)!.length, short);
     if (stop()) return null;
+    return done.map((t, b) => ({ tokens: t, rows: rows[b] }));
+  }
+
+  /** VQ decoder, joint recovery and the attention layout of one motion. */
+  private async finish(e: Encoded, seed: number, tokens: number[], rows: Float32Array[], encodeMs: number, generateMs: number): Promise<Motion> {
+    const { ort, manifest: mf } = this;
+    const g = mf.generator;
+    const [nL, H] = [g.n_layer_local, g.n_head];
+    const N = e.pieces.length;
+    const M = tokens.length;
     const t2 = performance.now();
     const dec = await this.s.vqDecoder.run({ codes: new ort.Tensor("int64", BigInt64Array.from(tokens, BigInt), [1, M]) });
     const feats = f32(dec.features); // (1, 4M, D), de-normalised in the graph
@@ -101,7 +205,7 @@ export class MotionGenerator {
     for (let k = 0; k < M; k++) for (let l = 0; l < nL; l++) for (let h = 0; h < H; h++) {
       attention.set(rows[k].subarray((l * H + h) * N, (l * H + h + 1) * N), ((l * H + h) * M + k) * N);
     }
-    const timings = { encode_ms: t1 - t0, generate_ms: t2 - t1, decode_ms: performance.now() - t2 };
-    return { text, seed, tokens, frames: T, joints, pieces: enc.pieces, truncated: enc.truncated, attention, timings };
+    const timings = { encode_ms: encodeMs, generate_ms: generateMs, decode_ms: performance.now() - t2 };
+    return { text: e.text, seed, tokens, frames: T, joints, pieces: e.pieces, truncated: e.truncated, attention, timings };
   }
 }

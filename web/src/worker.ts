@@ -115,13 +115,6 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   post({ type: "ready", manifest, fromCache: allCached, loadMs: performance.now() - t0, filesMs });
 }
 
-async function generateOne(m: Model, req: GenerateRequest, index: number): Promise<Motion | null> {
-  return m.generator.generate(req.prompts[index], req.seed, req.codes, {
-    shouldStop: () => latest !== req.id,
-    onStep: (step) => post({ type: "step", id: req.id, prompt: index, step }),
-  });
-}
-
 async function pump(): Promise<void> {
   if (running) return;
   running = true;
@@ -131,12 +124,12 @@ async function pump(): Promise<void> {
     const t0 = performance.now();
     try {
       if (!model) throw new Error("the model is not loaded yet");
-      const motions: Motion[] = [];
-      for (let k = 0; k < req.prompts.length; k++) {
-        const mo = await generateOne(model, req, k);
-        if (!mo) break;
-        motions.push(mo);
-      }
+      // the compare view's prompts as batches (src/pipeline.ts generateMany)
+      const motions: Motion[] =
+        (await model.generator.generateMany(req.prompts, req.seed, req.codes, {
+          shouldStop: () => latest !== req.id,
+          onStep: (step, prompt) => post({ type: "step", id: req.id, prompt, step }),
+        })) ?? [];
       if (motions.length < req.prompts.length || latest !== req.id) post({ type: "superseded", id: req.id });
       else post({ type: "result", id: req.id, motions, ms: performance.now() - t0, wasmBytes: wasmBytes() }, motions.flatMap((mo) => [mo.joints.buffer, mo.attention.buffer]));
     } catch (e) {

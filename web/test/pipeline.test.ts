@@ -58,4 +58,23 @@ describe.skipIf(!present)("MotionGenerator on public/models (skipped: no exporte
     const r = await gen.generate("a person jumps", 5, null, { onStep: () => steps++, shouldStop: () => steps >= 2 });
     expect(r).toBeNull();
   }, 60_000);
+
+  it("the compare view's batch equals each prompt run alone, bit for bit", async () => {
+    const { gen } = await setup();
+    // the first two have the same number of word pieces (one batch), the third its own
+    const prompts = ["a person waves with the left hand", "a person waves with the right hand", "a person jumps"];
+    for (const codes of [null, 6]) {
+      const many = (await gen.generateMany(prompts, 3, codes))!;
+      expect(many.map((m) => m.text)).toEqual(prompts);
+      expect(many[0].pieces.length).toBe(many[1].pieces.length);
+      for (const [k, p] of prompts.entries()) {
+        const one = (await gen.generate(p, 3, codes))!;
+        expect(many[k].tokens, p).toEqual(one.tokens);
+        expect(Array.from(many[k].attention), `${p}: attention`).toEqual(Array.from(one.attention));
+        expect(Array.from(many[k].joints), `${p}: joints`).toEqual(Array.from(one.joints));
+      }
+    }
+    let steps = 0;
+    expect(await gen.generateMany(prompts, 3, null, { onStep: () => steps++, shouldStop: () => steps >= 3 })).toBeNull();
+  }, 120_000);
 });
