@@ -104,7 +104,9 @@ for (let round = 0; round < rounds; round++) {
     v.r.sessions_cached.push(again.loadMs - again.filesMs);
     await again.page.close();
     await context.close();
-    console.log(`ab: round ${round + 1} ${v.label} done (load ${os.loadavg()[0].toFixed(2)})`);
+    const last = (x, n = 1) => x.slice(-n).map((y) => y.toFixed(0)).join("/");
+    // per round too, so that a run cut short still says something
+    console.log(`ab: round ${round + 1} ${v.label}: ready ${last(v.r.interactive)} first, ${last(v.r.interactive_cached)} cached; totals ${last(v.r.total, nPrompts)} ms (load ${os.loadavg()[0].toFixed(2)})`);
   }
 }
 await browser.close();
