@@ -1,4 +1,4 @@
-// Inference worker: loads and verifies the model files (src/loader.ts), opens the three graphs in
+// Inference worker: loads and verifies the model files (src/loader.ts), opens the four graphs in
 // onnxruntime-web (WASM) and runs requests through src/pipeline.ts. Requests are handled one at a
 // time; a newer request supersedes the one in flight, which notices between steps and stops.
 import * as ort from "onnxruntime-web/wasm";
