@@ -81,8 +81,8 @@ def vq_errors(vq_run: Path, data: Path, split: str) -> dict:
             if n == 0:
                 continue
             x = torch.from_numpy(((e.features[:n] - meta["mean"]) / meta["std"]).astype(np.float32))[None]
-            _, L = vq(x)
-            rec += float(L["rec"]) * n
+            x_hat, L = vq(x)
+            rec += float((x_hat - x).abs().mean()) * n                 # L1 (the training loss is smooth-L1)
             commit += float(L["commit"]) * n
             frames += n
     if not frames:
