@@ -220,13 +220,12 @@ def normalisation_stats(s1, s2, count: int, skel: Skeleton = T2M) -> tuple[np.nd
     groups divided by FEAT_BIAS. One Std per group keeps near-constant dims (a 6D rotation
     entry that hardly moves) from being blown up to unit variance, so the loss weighs a joint
     by how far it really moves."""
-    J, D = skel.n_joints, skel.feature_dim
     mean = s1 / count
     std = np.sqrt(np.maximum(s2 / count - mean ** 2, 0.0))
-    out = np.empty(D)
-    cuts = [0, 1, 3, 4, 4 + 3 * (J - 1), 4 + 9 * (J - 1), 4 + 9 * (J - 1) + 3 * J, D]
-    for g, (a, b) in enumerate(zip(cuts[:-1], cuts[1:])):
-        out[a:b] = std[a:b].mean() / (FEAT_BIAS if g in (0, 1, 2, 6) else 1.0)
+    out = np.empty(skel.feature_dim)
+    for group, sl in skel.layout.items():
+        biased = group.startswith("root_") or group == "foot_contact"
+        out[sl] = std[sl].mean() / (FEAT_BIAS if biased else 1.0)
     if not np.all(out > 0):
         raise ValueError(f"normalisation: a feature group has zero variance over {count} frames (std {out.min()})")
     return mean.astype(np.float32), out.astype(np.float32)

@@ -314,20 +314,23 @@ def _worker(args):
     return rows
 
 
-
 def write_stats(out: Path, train: list[str], skel=None) -> None:
     """OUT/Mean.npy, OUT/Std.npy from the `train` motions, the way HumanML3D makes them
-    (`features.normalisation_stats`: Std averaged per feature group)."""
+    (`features.normalisation_stats`: Std averaged per feature group). `skel=None`: inferred
+    from the first motion's feature dim."""
+    from attt2m.data import read_motion
     from attt2m.features import normalisation_stats
-    from attt2m.skeleton import T2M
+    from attt2m.skeleton import skeleton_for_dim
 
     s1, s2, count = 0.0, 0.0, 0
     for n in train:               # running sums in float64: the features never sit in memory at once
-        f = np.load(out / "new_joint_vecs" / f"{n}.npy").astype(np.float64)
+        f = read_motion(out / "new_joint_vecs" / f"{n}.npy", skel).astype(np.float64)
+        skel = skel or skeleton_for_dim(f.shape[1])
         s1, s2, count = s1 + f.sum(0), s2 + (f * f).sum(0), count + len(f)
-    mean, std = normalisation_stats(s1, s2, count, skel or T2M)
+    mean, std = normalisation_stats(s1, s2, count, skel)
     np.save(out / "Mean.npy", mean)
     np.save(out / "Std.npy", std)
+
 
 def build(out: Path, seed: int = 0, limit: int | None = None, n_motions: int = 10400,
           workers: int = 2, log=print) -> dict:

@@ -18,16 +18,11 @@ def main(argv: list[str]) -> int:
     st.add_argument("dir", type=Path)
     args = ap.parse_args(argv)
     if args.cmd == "stats":
-        from attt2m.skeleton import skeleton_for_dim
+        from attt2m.data import read_split
 
         from .build import write_stats
-        train = (args.dir / "train.txt").read_text().split() if (args.dir / "train.txt").exists() else []
-        if not train:
-            ap.error(f"{args.dir / 'train.txt'}: missing or empty")
-        import numpy as np
-
-        dim = np.load(args.dir / "new_joint_vecs" / f"{train[0]}.npy", mmap_mode="r").shape[-1]
-        write_stats(args.dir, train, skeleton_for_dim(dim))
+        train = read_split(args.dir, "train")          # a missing / empty split file: DatasetError naming it
+        write_stats(args.dir, train)
         print(f"{args.dir}: Mean.npy, Std.npy from {len(train)} train motions")
         return 0
     if args.limit is not None and args.limit < 2:
