@@ -1,6 +1,10 @@
 """Diagnostic (not a test): do the VQ-VAE's own reconstructions keep what the captions say?
 Encodes and decodes the first N motions of a split and runs the corpus caption checks on the
-recovered joints of the original and of the reconstruction.
+recovered joints of the original and of the reconstruction. Also prints, for the one-sided arm
+and leg actions with a speed label, the effector speed the speed check reads (95th percentile /
+the action's reference, checks.SPEED_REF) of the original, of the reconstruction, and of the
+decoder reading the encoder output F_st unquantised: what the codebook costs, apart from the
+encoder and decoder.
 
     .venv/bin/python python/bench/vq_consistency.py --vq runs/shipped/vq --data data/corpus --split test -n 100
 """
@@ -13,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from attt2m.corpus.checks import check_motion
+from attt2m.corpus.checks import SIDE, SPEED_REF, Motion, check_motion
 from attt2m.features import recover_joints
 from attt2m.train import load_vq
 
@@ -32,13 +36,15 @@ def main() -> None:
     names = [l.strip() for l in open(root / f"{a.split}.txt") if l.strip()][:a.n]
     rates: dict[str, list[bool]] = {}
     moves: dict[str, list[float]] = {}
+    speeds: dict[str, list[list[float]]] = {}
     for n in names:
         labels = json.loads((root / "labels" / f"{n}.json").read_text())
         x = np.load(root / "new_joint_vecs" / f"{n}.npy")
         T = len(x) // 4 * 4                                               # whole codes
+        x_norm = torch.tensor((x[:T] - mean) / std, dtype=torch.float32)[None]
         with torch.no_grad():
-            codes = vq.encode(torch.tensor((x[:T] - mean) / std, dtype=torch.float32)[None])
-            y = vq.decode(codes)[0].numpy() * std + mean
+            y = vq.decode(vq.encode(x_norm))[0].numpy() * std + mean
+            y_cont = vq.decoder(vq.features(x_norm).transpose(1, 2)).transpose(1, 2)[0].numpy() * std + mean
         joints = {}
         for tag, feats in (("original", x[:T]), ("reconstruction", y)):
             joints[tag] = recover_joints(feats)
@@ -46,6 +52,14 @@ def main() -> None:
                 rates.setdefault(f"{tag} {k}", []).append(bool(v))
         # how much the body moves about the root: time std of root-relative joints, reconstruction / original
         cat = (labels.get("actions") or [{}])[0].get("category", labels.get("source", "?"))
+        act = (labels.get("actions") or [{}])[0]
+        if cat in ("arm", "leg") and act.get("speed") and act.get("side") in ("left", "right"):
+            eff = SIDE[act["side"]]["wrist" if cat == "arm" else "ankle"]
+            row = []
+            for j in (joints["original"], joints["reconstruction"], recover_joints(y_cont)):
+                m = Motion(j)
+                row.append(float(np.percentile(m.speed(eff, m.win(act, labels)), 95)) / SPEED_REF[act["action"]])
+            speeds.setdefault(act["speed"], []).append(row)
         rel = {t: (j - j[:, :1]).std(0).mean() for t, j in joints.items()}
         moves.setdefault(cat, []).append(rel["reconstruction"] / max(rel["original"], 1e-6))
     print(f"{a.split}: first {len(names)} motions, VQ {a.vq}")
@@ -54,6 +68,12 @@ def main() -> None:
     print("movement about the root, reconstruction / original (1 = as much), by first action's category:")
     for k in sorted(moves):
         print(f"  {k:<28} {np.mean(moves[k]):.2f}  ({len(moves[k])} motions)")
+    print("one-sided arm/leg actions: effector speed / reference (median; the check: slow < 0.79 < normal < 1.29 < fast)")
+    print(f"  {'label':<8} {'n':>4} {'original':>9} {'reconstr.':>10} {'unquantised':>12}")
+    for k in ("slow", "normal", "fast"):
+        if k in speeds:
+            v = np.median(np.array(speeds[k]), axis=0)
+            print(f"  {k:<8} {len(speeds[k]):>4} {v[0]:>9.2f} {v[1]:>10.2f} {v[2]:>12.2f}")
 
 
 if __name__ == "__main__":
