@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from attt2m.corpus.checks import SIDE, SPEED_REF, Motion, check_motion
+from attt2m.corpus.checks import SIDE, SPEED_RATIO, SPEED_REF, Motion, check_motion
 from attt2m.features import recover_joints
 from attt2m.train import load_vq
 
@@ -50,9 +50,8 @@ def main() -> None:
             joints[tag] = recover_joints(feats)
             for k, v in check_motion(joints[tag], labels).items():
                 rates.setdefault(f"{tag} {k}", []).append(bool(v))
-        # how much the body moves about the root: time std of root-relative joints, reconstruction / original
-        cat = (labels.get("actions") or [{}])[0].get("category", labels.get("source", "?"))
         act = (labels.get("actions") or [{}])[0]
+        cat = act.get("category", labels.get("source", "?"))
         if cat in ("arm", "leg") and act.get("speed") and act.get("side") in ("left", "right"):
             eff = SIDE[act["side"]]["wrist" if cat == "arm" else "ankle"]
             row = []
@@ -60,6 +59,7 @@ def main() -> None:
                 m = Motion(j)
                 row.append(float(np.percentile(m.speed(eff, m.win(act, labels)), 95)) / SPEED_REF[act["action"]])
             speeds.setdefault(act["speed"], []).append(row)
+        # how much the body moves about the root: time std of root-relative joints, reconstruction / original
         rel = {t: (j - j[:, :1]).std(0).mean() for t, j in joints.items()}
         moves.setdefault(cat, []).append(rel["reconstruction"] / max(rel["original"], 1e-6))
     print(f"{a.split}: first {len(names)} motions, VQ {a.vq}")
@@ -68,7 +68,8 @@ def main() -> None:
     print("movement about the root, reconstruction / original (1 = as much), by first action's category:")
     for k in sorted(moves):
         print(f"  {k:<28} {np.mean(moves[k]):.2f}  ({len(moves[k])} motions)")
-    print("one-sided arm/leg actions: effector speed / reference (median; the check: slow < 0.79 < normal < 1.29 < fast)")
+    lo, hi = SPEED_RATIO
+    print(f"one-sided arm/leg actions: effector speed / reference (median; the check: slow < {lo} < normal < {hi} < fast)")
     print(f"  {'label':<8} {'n':>4} {'original':>9} {'reconstr.':>10} {'unquantised':>12}")
     for k in ("slow", "normal", "fast"):
         if k in speeds:
