@@ -44,7 +44,7 @@ def main() -> None:
         x_norm = torch.tensor((x[:T] - mean) / std, dtype=torch.float32)[None]
         with torch.no_grad():
             y = vq.decode(vq.encode(x_norm))[0].numpy() * std + mean
-            y_cont = vq.decoder(vq.features(x_norm).transpose(1, 2)).transpose(1, 2)[0].numpy() * std + mean
+            y_cont = vq(x_norm, quantise=False)[0][0].numpy() * std + mean   # the decoder on F_st itself
         joints = {}
         for tag, feats in (("original", x[:T]), ("reconstruction", y)):
             joints[tag] = recover_joints(feats)

@@ -74,7 +74,7 @@ export class MotionGenerator {
       for (let j = 0; j < idx.length; j++) {
         const e = enc[idx[j]];
         if (res[j].tokens.length === 0) throw new Error(`the model ended at once for this prompt (seed ${seed}): try another seed or set a length`);
-        out[idx[j]] = await this.finish(e, seed, res[j].tokens, res[j].rows, e.encodeMs, generateMs);
+        out[idx[j]] = await this.finish(e, seed, res[j].tokens, res[j].rows, generateMs);
         if (stop()) return null;
       }
     }
@@ -189,7 +189,7 @@ export class MotionGenerator {
   }
 
   /** VQ decoder, joint recovery and the attention layout of one motion. */
-  private async finish(e: Encoded, seed: number, tokens: number[], rows: Float32Array[], encodeMs: number, generateMs: number): Promise<Motion> {
+  private async finish(e: Encoded, seed: number, tokens: number[], rows: Float32Array[], generateMs: number): Promise<Motion> {
     const { ort, manifest: mf } = this;
     const g = mf.generator;
     const [nL, H] = [g.n_layer_local, g.n_head];
@@ -205,7 +205,7 @@ export class MotionGenerator {
     for (let k = 0; k < M; k++) for (let l = 0; l < nL; l++) for (let h = 0; h < H; h++) {
       attention.set(rows[k].subarray((l * H + h) * N, (l * H + h + 1) * N), ((l * H + h) * M + k) * N);
     }
-    const timings = { encode_ms: encodeMs, generate_ms: generateMs, decode_ms: performance.now() - t2 };
+    const timings = { encode_ms: e.encodeMs, generate_ms: generateMs, decode_ms: performance.now() - t2 };
     return { text: e.text, seed, tokens, frames: T, joints, pieces: e.pieces, truncated: e.truncated, attention, timings };
   }
 }
