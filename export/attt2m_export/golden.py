@@ -1,7 +1,7 @@
 """`golden.json`: what the web tests compare against (docs/contract.md), computed by running the
 exported files through `attt2m.onnx_backend` (the same path the browser takes: int8 text encoder,
 generator_step with its KV cache, the Mulberry32 sampler, vq_decoder) and
-`attt2m.features.recover_joints`."""
+`attt2m.features.motion_joints` (recovery, then foot grounding)."""
 from __future__ import annotations
 
 import json
@@ -33,17 +33,17 @@ def sample_frames(T: int) -> list[int]:
 
 
 def golden_case(backend, skel, text: str, seed: int) -> dict:
-    from attt2m.features import recover_joints
+    from attt2m.features import motion_joints
 
     g = backend.generate(text, seed)
-    joints = recover_joints(g.features, skel) if len(g.features) else np.zeros((0, skel.n_joints, 3))
+    joints = motion_joints(g.features, skel) if len(g.features) else np.zeros((0, skel.n_joints, 3))
     frames = sample_frames(len(joints))
     return {"text": text, "seed": seed, "ids": g.text.ids, "tokens": g.codes, "frames": len(g.features),
             "joints_sample": {"frames": frames, "values": joints[frames].astype(float).tolist()}}
 
 
 def build_golden(backend, skel, prompts=PROMPTS) -> dict:
-    from attt2m.features import recover_joints
+    from attt2m.features import ground_feet, recover_joints
 
     cases = [golden_case(backend, skel, t, s) for t, s in prompts]
     # recovery fixture: the decoded features of the first case that has frames
@@ -51,10 +51,12 @@ def build_golden(backend, skel, prompts=PROMPTS) -> dict:
     if feats is None:
         raise ValueError("golden: every golden prompt ended at once (no codes), no recovery fixture")
     feats = feats[:RECOVERY_FRAMES]
+    joints = recover_joints(feats, skel)
     return {"model_version": backend.manifest["model_version"],
             "sampling": backend.manifest["sampling"], "cases": cases,
             "recovery": {"features": feats.astype(float).tolist(),
-                         "joints": recover_joints(feats, skel).astype(float).tolist()}}
+                         "joints": joints.astype(float).tolist(),
+                         "grounded": ground_feet(joints, feats, skel).astype(float).tolist()}}
 
 
 def write_golden(golden: dict, out: Path) -> Path:

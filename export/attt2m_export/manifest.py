@@ -21,13 +21,7 @@ def file_entry(out: Path, name: str) -> dict:
 
 
 def skeleton_entry(skel) -> dict:
-    return {
-        "name": skel.name, "fps": float(skel.fps), "n_joints": int(skel.n_joints),
-        "feature_dim": int(skel.feature_dim), "joint_names": list(skel.joint_names),
-        "parents": [int(p) for p in skel.parents],
-        "kinematic_chain": [[int(j) for j in chain] for chain in skel.kinematic_chain],
-        "feet_left": [int(j) for j in skel.feet_left], "feet_right": [int(j) for j in skel.feet_right],
-    }
+    return skel.to_dict()
 
 
 def build_manifest(*, out: Path, files: dict[str, str], skel, mean: np.ndarray, std: np.ndarray,

@@ -6,7 +6,7 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 
-from attt2m.features import recover_joints
+from attt2m.features import ground_feet, motion_joints, recover_joints
 from attt2m.skeleton import T2M
 from attt2m_export import manifest as manifest_mod
 
@@ -82,7 +82,7 @@ def test_golden_reproduces_from_the_exported_files(exported, backend, manifest):
         g = backend.generate(case["text"], case["seed"])
         assert g.codes == case["tokens"] and g.text.ids == case["ids"], case["text"]
         assert case["frames"] == 4 * len(case["tokens"]) and len(case["tokens"]) >= 2
-        joints = recover_joints(g.features, T2M)
+        joints = motion_joints(g.features, T2M)
         fr = case["joints_sample"]["frames"]
         assert fr[0] == 0 and fr[-1] == case["frames"] - 1
         np.testing.assert_allclose(np.array(case["joints_sample"]["values"]), joints[fr], atol=1e-5)
@@ -90,6 +90,7 @@ def test_golden_reproduces_from_the_exported_files(exported, backend, manifest):
     feats = np.array(rec["features"], np.float32)
     assert feats.shape[1] == 263 and len(feats) > 4
     np.testing.assert_allclose(np.array(rec["joints"]), recover_joints(feats, T2M), atol=1e-6)
+    np.testing.assert_allclose(np.array(rec["grounded"]), ground_feet(recover_joints(feats, T2M), feats, T2M), atol=1e-6)
     assert np.ptp(np.array(rec["joints"])[:, 0, 1]) > 0  # the fixture moves (a constant one would test little)
 
 

@@ -161,14 +161,15 @@ def _labels(data: Path, clip: str):
 
 
 def consistency(data: Path, items, motions, skel) -> dict | None:
-    """Pass rate per check kind of check_motion on the joints of `motions` (raw features), each
+    """Pass rate per check kind of check_motion on the joints of `motions` (raw features; the joints
+    are `motion_joints`, what the product shows, for the real motions as for the generated), each
     judged against labels/CLIP.json of its item's clip ("all" = every check of a motion passed).
     Only whole clips are judged (a timed segment does not carry its clip's labels).
     None when the dataset has no labels/ folder."""
     if not (data / "labels").is_dir():
         return None
     from attt2m.corpus.checks import check_motion
-    from attt2m.features import recover_joints
+    from attt2m.features import motion_joints
 
     passed: dict[str, list[bool]] = {}
     skipped = 0
@@ -177,7 +178,7 @@ def consistency(data: Path, items, motions, skel) -> dict | None:
         if labels is None:
             skipped += 1
             continue
-        res = check_motion(recover_joints(np.asarray(m, np.float32), skel), labels)
+        res = check_motion(motion_joints(np.asarray(m, np.float32), skel), labels)
         for kind, ok in res.items():
             passed.setdefault(kind, []).append(bool(ok))
     return {"rate": {k: float(np.mean(v)) for k, v in sorted(passed.items())},

@@ -13,6 +13,8 @@ extract_features: joints (T, J, 3) -> features (T-1, D), HumanML3D's `process_fi
   8. foot contacts: squared displacement of heel and toe below `skel.contact_threshold`.
 recover_joints: features (T, D) -> joints (T, J, 3) from root velocities + ric (HumanML3D's
   `recover_from_ric`, what produced the released `new_joints`).
+ground_feet: joints + features -> joints stood on the floor where the features mark a foot in
+  contact (decoded motions only; the product's and the evaluation's joints are `motion_joints`).
 
 See `skeleton.py` for the layout. Where this differs from HumanML3D, the docstring of the
 function says so.
@@ -207,6 +209,41 @@ def recover_joints(features, skel: Skeleton = T2M) -> np.ndarray:
     joints = qrot(qinv(r_rot)[:, None], ric)
     joints[..., [0, 2]] += r_pos[:, None, [0, 2]]
     return np.concatenate([r_pos[:, None], joints], axis=1).astype(np.float32)
+
+
+def ground_feet(joints, features, skel: Skeleton = T2M, contact_threshold: float = 0.5) -> np.ndarray:
+    """joints (T, J, 3) recovered from `features` (T, D) -> the same joints, each frame shifted in y
+    so that its lowest grounded foot joint stands at y = 0. A foot joint is grounded in a frame when
+    its contact channel exceeds `contact_threshold` and it is within `skel.ground_gate` of the
+    clip's floor (the `skel.ground_quantile` quantile of the lowest foot joint's height per frame).
+    Frames without a grounded foot get the shift interpolated linearly between their neighbours
+    (held at the ends); no grounded frame at all leaves the joints as they are.
+
+    Why: a decoded motion's foot heights carry 1-3 cm of jitter (within the VQ's error in
+    normalised units), so a walk's feet seem to leave the floor; the contact channels say when
+    they should not. The gate is there because HumanML3D's contacts are velocity-only: at a jump's
+    apex the still feet read "in contact", and ungated they would pull the jump down."""
+    f = _check_features(features, skel)
+    j = np.asarray(joints, dtype=np.float64)  # (T, J, 3)
+    if j.shape != (len(f), skel.n_joints, 3):
+        raise ValueError(f"ground_feet: joints {j.shape} do not match features {f.shape}")
+    if len(f) == 0:
+        return j.astype(np.float32)
+    feet = list(skel.feet_left) + list(skel.feet_right)
+    h = j[:, feet, 1]  # (T, 4), in the order of the contact channels
+    floor = np.quantile(h.min(axis=1), skel.ground_quantile)
+    grounded = (f[:, skel.layout["foot_contact"]] > contact_threshold) & (h <= floor + skel.ground_gate)
+    lowest = np.where(grounded, h, np.inf).min(axis=1)  # (T,)
+    frames = np.flatnonzero(np.isfinite(lowest))
+    if len(frames):
+        j[..., 1] -= np.interp(np.arange(len(f)), frames, lowest[frames])[:, None]
+    return j.astype(np.float32)
+
+
+def motion_joints(features, skel: Skeleton = T2M) -> np.ndarray:
+    """Decoded features (T, D) -> the joints (T, J, 3) a generated motion is shown and judged by:
+    `recover_joints`, then `ground_feet` (web/src/recovery.ts does the same, bit for bit)."""
+    return ground_feet(recover_joints(features, skel), features, skel)
 
 
 FEAT_BIAS = 5.0  # HumanML3D: the root and foot-contact groups weigh 5x after normalisation

@@ -10,7 +10,8 @@ Outputs, chosen by extension (several `--out` files at once):
 - .npy: joints (T, J, 3) float32, metres, y up, frame 0 facing +z (HumanML3D `new_joints`);
 - .json: {text, seed, fps, tokens, joints (T x J x 3), frames, skeleton, backend, sampling};
 - .bvh: rotations by IK from the joints, offsets from the skeleton (attt2m.bvh).
-Joints are attt2m.features.recover_joints of the de-normalised decoded features.
+Joints are attt2m.features.motion_joints of the de-normalised decoded features (recovery, then
+foot grounding on the contact channels).
 Torch imports stay inside the torch backend.
 """
 from __future__ import annotations
@@ -106,7 +107,7 @@ def backend_skeleton(backend):
 
 
 def run(backend, prompt: str, seed: int, outs: list[str], **sampling) -> dict:
-    from attt2m.features import recover_joints
+    from attt2m.features import motion_joints
 
     skel = backend_skeleton(backend)
     text = backend.text(prompt)
@@ -114,7 +115,7 @@ def run(backend, prompt: str, seed: int, outs: list[str], **sampling) -> dict:
     if not codes:
         raise ValueError(f"generate: the model ended at once for {prompt!r} (seed {seed}); use --min-codes > 0")
     features = backend.decode(codes)
-    joints = recover_joints(features, skel)                                      # (T, J, 3)
+    joints = motion_joints(features, skel)                                       # (T, J, 3)
     result = {"text": prompt, "seed": int(seed), "fps": float(skel.fps), "tokens": [int(c) for c in codes],
               "frames": int(len(joints)), "skeleton": skel.name, "backend": getattr(backend, "name", "?"),
               "sampling": {k: v for k, v in sampling.items() if v is not None},

@@ -41,6 +41,8 @@ class Skeleton:
     leg_joints: tuple[int, int]  # the two bones whose summed length sets the retarget scale
     body_parts: dict[str, tuple[int, ...]]  # part -> token indices (0 root, 1..J-1, J contact)
     contact_threshold: float = 0.002  # squared per-frame foot displacement below which = contact
+    ground_gate: float = 0.05  # `features.ground_feet`: a contact counts within this of the floor (m)
+    ground_quantile: float = 0.05  # ... the floor: this quantile of the lowest foot height per frame
     max_frames: int = 196
     min_frames: int = 40  # T2M's length filter: keep min_frames <= T (< 200 in T2M; see data)
     parents: tuple[int, ...] = field(init=False)
@@ -85,11 +87,19 @@ class Skeleton:
 
     def to_dict(self) -> dict:
         """The JSON-able facts the manifest carries (see docs/contract.md)."""
-        return {"name": self.name, "fps": self.fps, "n_joints": self.n_joints,
-                "feature_dim": self.feature_dim, "joint_names": list(self.joint_names),
-                "parents": list(self.parents),
-                "kinematic_chain": [list(c) for c in self.kinematic_chain],
-                "feet_left": list(self.feet_left), "feet_right": list(self.feet_right)}
+        return {"name": self.name, "fps": float(self.fps), "n_joints": int(self.n_joints),
+                "feature_dim": int(self.feature_dim), "joint_names": list(self.joint_names),
+                "parents": [int(p) for p in self.parents],
+                "kinematic_chain": [[int(j) for j in c] for c in self.kinematic_chain],
+                "feet_left": [int(j) for j in self.feet_left], "feet_right": [int(j) for j in self.feet_right],
+                "grounding": self.grounding()}
+
+    def grounding(self) -> dict:
+        """`features.ground_feet`'s parameters as the manifest carries them (docs/contract.md)."""
+        return {"contact_dims": list(range(self.layout["foot_contact"].start, self.layout["foot_contact"].stop)),
+                "foot_joints": list(self.feet_left) + list(self.feet_right),
+                "contact_threshold": 0.5, "gate": float(self.ground_gate),
+                "floor_quantile": float(self.ground_quantile)}
 
 
 T2M = Skeleton(
@@ -152,6 +162,7 @@ KIT = Skeleton(
     face_joints=(11, 16, 5, 8),
     leg_joints=(17, 18),
     min_frames=24,  # T2M's KIT minimum
+    ground_gate=50.0,  # the released KIT-ML features are in millimetres
     body_parts={
         "torso": (0, 1, 2, 3, 4),
         "left_arm": (3, 5, 6, 7),

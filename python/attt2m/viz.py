@@ -1,7 +1,8 @@
 """`attt2m viz FILE --out sheet.png`: a motion as a PNG contact sheet (matplotlib, Agg).
 
 FILE is one of
-  - features `.npy` (T, 263) or (T, 251): joints recovered with `features.recover_joints`
+  - features `.npy` (T, 263) or (T, 251): joints from `features.motion_joints` (recovery, then
+    foot grounding, as the app shows a motion)
     (the caption comes from ../texts/NAME.txt when FILE lies in a dataset's new_joint_vecs/);
   - joints `.npy` (T, 22, 3) or (T, 21, 3) (at the skeleton's fps);
   - the JSON that `attt2m generate` writes: {text, seed, fps, tokens, joints (T, J, 3)}.
@@ -19,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .data import DatasetError, read_motion, read_texts
-from .features import facing, recover_joints
+from .features import facing, motion_joints
 from .skeleton import Skeleton, skeleton_for_dim, skeleton_for_joints
 
 FIGSIZE, DPI = (16.0, 9.0), 100  # the sheet is 1600 x 900 pixels
@@ -54,7 +55,7 @@ def load_motion(path) -> Motion:
         try:
             skel = skeleton_for_dim(a.shape[1])
             feats = read_motion(path, skel)
-            joints = recover_joints(feats, skel)
+            joints = motion_joints(feats, skel)
         except (DatasetError, ValueError) as e:
             raise VizError(f"{path}: {getattr(e, 'problem', e)}") from None
         return Motion(joints.astype(np.float64), skel, skel.fps, _dataset_caption(path) or path.stem)

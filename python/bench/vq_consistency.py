@@ -1,6 +1,7 @@
 """Diagnostic (not a test): do the VQ-VAE's own reconstructions keep what the captions say?
 Encodes and decodes the first N motions of a split and runs the corpus caption checks on the
-recovered joints of the original and of the reconstruction. Also prints, for the one-sided arm
+joints of the original and of the reconstruction (`motion_joints`: recovery + foot grounding, what
+the product shows; also the reconstruction's joints without the grounding). Also prints, for the one-sided arm
 and leg actions with a speed label, the effector speed the speed check reads (95th percentile /
 the action's reference, checks.SPEED_REF) of the original, of the reconstruction, and of the
 decoder reading the encoder output F_st unquantised: what the codebook costs, apart from the
@@ -18,7 +19,7 @@ import numpy as np
 import torch
 
 from attt2m.corpus.checks import SIDE, SPEED_RATIO, SPEED_REF, Motion, check_motion
-from attt2m.features import recover_joints
+from attt2m.features import motion_joints, recover_joints
 from attt2m.train import load_vq
 
 
@@ -47,15 +48,17 @@ def main() -> None:
             y_cont = vq(x_norm, quantise=False)[0][0].numpy() * std + mean   # the decoder on F_st itself
         joints = {}
         for tag, feats in (("original", x[:T]), ("reconstruction", y)):
-            joints[tag] = recover_joints(feats)
+            joints[tag] = motion_joints(feats)
             for k, v in check_motion(joints[tag], labels).items():
                 rates.setdefault(f"{tag} {k}", []).append(bool(v))
+        for k, v in check_motion(recover_joints(y), labels).items():
+            rates.setdefault(f"reconstr. ungrounded {k}", []).append(bool(v))
         act = (labels.get("actions") or [{}])[0]
         cat = act.get("category", labels.get("source", "?"))
         if cat in ("arm", "leg") and act.get("speed") and act.get("side") in ("left", "right"):
             eff = SIDE[act["side"]]["wrist" if cat == "arm" else "ankle"]
             row = []
-            for j in (joints["original"], joints["reconstruction"], recover_joints(y_cont)):
+            for j in (joints["original"], joints["reconstruction"], motion_joints(y_cont)):
                 m = Motion(j)
                 row.append(float(np.percentile(m.speed(eff, m.win(act, labels)), 95)) / SPEED_REF[act["action"]])
             speeds.setdefault(act["speed"], []).append(row)

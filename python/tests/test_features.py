@@ -1,4 +1,6 @@
 """HumanML3D features both ways: against the released clips, and round trips on synthetic motion."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -216,3 +218,78 @@ def test_quaternion_helpers():
     # opposite vectors: a half turn about some perpendicular axis, not NaN
     np.testing.assert_allclose(qrot(qbetween(np.array([0.0, -1.0, 0.0]), np.array([0.0, 2.0, 0.0])),
                                     np.array([0.0, -1.0, 0.0])), [0.0, 1.0, 0.0], atol=1e-12)
+
+
+# --- foot grounding (decoded motions) ----------------------------------------------------------
+
+def _lift(feats, dy, skel=T2M):
+    """The same features with the whole body raised by dy (T,) in y (root height and ric y)."""
+    f = feats.copy()
+    f[:, 3] += dy
+    ric = skel.layout["ric"]
+    f[:, ric.start + 1:ric.stop:3] += dy[:, None]
+    return f
+
+
+def _still(T=40):
+    pose = synthetic_motion(T2M, T=2, seed=5)[:1]
+    return F.extract_features(np.repeat(pose, T + 1, axis=0))  # every foot in contact
+
+
+def test_ground_feet_removes_jitter_where_feet_are_in_contact():
+    feats = _still()
+    want = F.recover_joints(feats)
+    jitter = 0.02 * np.random.default_rng(0).uniform(-1, 1, len(feats))
+    jittered = _lift(feats, jitter)
+    got = F.ground_feet(F.recover_joints(jittered), jittered)
+    assert got.dtype == np.float32 and got.shape == want.shape
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    feet = list(T2M.feet_left) + list(T2M.feet_right)
+    np.testing.assert_allclose(got[:, feet, 1].min(axis=1), 0.0, atol=1e-6)
+    # motion_joints is recovery + grounding
+    np.testing.assert_array_equal(F.motion_joints(jittered), got)
+
+
+def test_ground_feet_keeps_a_jump_whose_feet_read_in_contact():
+    """HumanML3D contacts are velocity-only: still feet at a jump's apex read 'in contact'. The
+    height gate keeps those frames in the air; their shift is interpolated from take-off to landing."""
+    feats = _still(40)
+    t = np.arange(40)
+    lift = np.where((t >= 15) & (t <= 25), 0.4 * np.sin(np.pi * (t - 15) / 10), 0.0)
+    jump = _lift(feats, lift)
+    got = F.ground_feet(F.recover_joints(jump), jump)
+    np.testing.assert_allclose(got, F.recover_joints(jump), atol=1e-5)  # the jump is unchanged
+    ungated = F.ground_feet(F.recover_joints(jump), jump, dataclasses.replace(T2M, ground_gate=np.inf))
+    assert ungated[20, 0, 1] == pytest.approx(F.recover_joints(feats)[20, 0, 1], abs=1e-5)  # pulled down
+
+
+def test_ground_feet_interpolates_between_contacts_and_holds_the_ends():
+    feats = _still(30)
+    contact = T2M.layout["foot_contact"]
+    feats[:, contact] = 0.0
+    feats[[5, 15], contact] = 1.0  # grounded only at frames 5 and 15
+    lifted = _lift(feats, np.linspace(0.0, 0.029, 30))  # 1 mm per frame (inside the gate)
+    shift = F.recover_joints(lifted)[:, 0, 1] - F.ground_feet(F.recover_joints(lifted), lifted)[:, 0, 1]
+    np.testing.assert_allclose(shift[:6], shift[5], atol=1e-6)  # held before the first contact
+    np.testing.assert_allclose(shift[15:], shift[15], atol=1e-6)  # and after the last
+    np.testing.assert_allclose(shift[5:16], np.linspace(shift[5], shift[15], 11), atol=1e-6)
+    assert shift[15] - shift[5] == pytest.approx(0.010, abs=1e-5)
+    # no grounded frame at all: nothing moves
+    feats[:, contact] = 0.0
+    np.testing.assert_array_equal(F.ground_feet(F.recover_joints(feats), feats), F.recover_joints(feats))
+
+
+@pytest.mark.parametrize("name", CLIPS)
+def test_ground_feet_barely_moves_real_motion(humanml3d_dir, name):
+    _, vecs = load(humanml3d_dir, name)
+    rec = F.recover_joints(vecs)
+    shift = np.abs(rec[:, 0, 1] - F.ground_feet(rec, vecs)[:, 0, 1])
+    # measured: median 0.8 / 1.0 cm (the toes in contact stand ~1 cm high in HumanML3D), 95th
+    # percentile 4.2 / 3.3 cm (frames where only an ankle is in contact and is lowered to the floor)
+    assert np.median(shift) < 0.015 and np.percentile(shift, 95) < 0.05, (np.median(shift), np.percentile(shift, 95))
+
+
+def test_ground_feet_errors():
+    feats = _still(10)
+    with pytest.raises(ValueError, match=r"ground_feet: joints \(9, 22, 3\)"):
+        F.ground_feet(F.recover_joints(feats)[:9], feats)

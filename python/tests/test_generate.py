@@ -48,10 +48,10 @@ def test_seeded_and_backend_calls_agree(run):
     assert len(seqs) > 1                                    # the seed matters
     att = a["attention"]                                    # (steps, n_layer_local, H, N)
     assert att.shape[1:3] == (1, 2) and np.allclose(att[1:].sum(-1), 1, atol=1e-5) and (att[0] == 0).all()
-    from attt2m.features import recover_joints
+    from attt2m.features import motion_joints
 
     feats = be.decode(a["tokens"])
-    np.testing.assert_allclose(np.round(recover_joints(feats), 5), np.array(a["joints"]), atol=1e-5)
+    np.testing.assert_allclose(np.round(motion_joints(feats), 5), np.array(a["joints"]), atol=1e-5)
 
 
 def test_bad_extension(run, tmp_path):

@@ -25,6 +25,7 @@ export interface Manifest {
     kinematic_chain: number[][];
     feet_left: number[];
     feet_right: number[];
+    grounding: Grounding;
   };
   normalisation: { mean: number[]; std: number[]; applied_in_decoder: boolean };
   text: {
@@ -53,6 +54,15 @@ export interface Manifest {
   files: Record<FileKey, FileEntry>;
   training_data: string;
   evaluation?: Record<string, unknown>;
+}
+
+/** Parameters of the foot grounding after joint recovery (recovery.ts `groundFeet`). */
+export interface Grounding {
+  contact_dims: number[]; // the 4 foot-contact feature dims
+  foot_joints: number[]; // the joint of each contact dim
+  contact_threshold: number;
+  gate: number; // a contact counts within this height of the floor
+  floor_quantile: number; // the floor: this quantile of the lowest foot height per frame
 }
 
 export class ManifestError extends Error {
@@ -130,6 +140,18 @@ export function parseManifest(m: Json): Manifest {
       throw new ManifestError(`manifest.json: "skeleton.parents[${j}]" = ${p} is not a valid parent`);
     }
   });
+  const dims = numArray(m, "skeleton.grounding.contact_dims");
+  const feet = numArray(m, "skeleton.grounding.foot_joints", dims.length);
+  if (dims.some((d) => !Number.isInteger(d) || d < 0 || d >= D)) {
+    throw new ManifestError(`manifest.json: "skeleton.grounding.contact_dims" must be feature dims below ${D}`);
+  }
+  if (feet.some((j) => !Number.isInteger(j) || j < 0 || j >= J)) {
+    throw new ManifestError(`manifest.json: "skeleton.grounding.foot_joints" must be joints below ${J}`);
+  }
+  num(m, "skeleton.grounding.contact_threshold");
+  if (num(m, "skeleton.grounding.gate") < 0) throw new ManifestError(`manifest.json: "skeleton.grounding.gate" must be >= 0`);
+  const q = num(m, "skeleton.grounding.floor_quantile");
+  if (q < 0 || q > 1) throw new ManifestError(`manifest.json: "skeleton.grounding.floor_quantile" must be in [0, 1]`);
   numArray(m, "normalisation.mean", D);
   numArray(m, "normalisation.std", D);
   for (const k of ["max_tokens", "dim", "cls_id", "sep_id", "pad_id", "unk_id"]) int(m, `text.${k}`);

@@ -7,7 +7,7 @@ import type { Manifest } from "./manifest";
 import type { Motion } from "./protocol";
 import type { PromptTokenizer } from "./text";
 import { sampleTokens } from "./sampler";
-import { recoverJoints } from "./recovery";
+import { motionJoints } from "./recovery";
 
 type Ort = typeof ortTypes;
 type Session = ortTypes.InferenceSession;
@@ -200,7 +200,7 @@ export class MotionGenerator {
     const feats = f32(dec.features); // (1, 4M, D), de-normalised in the graph
     const D = mf.skeleton.feature_dim;
     const T = feats.length / D;
-    const joints = recoverJoints(feats, T, D, mf.skeleton.n_joints); // (T, J, 3)
+    const joints = motionJoints(feats, T, D, mf.skeleton); // (T, J, 3), feet grounded
     const attention = new Float32Array(nL * H * M * N); // (M, nL, H, N) -> (nL, H, M, N)
     for (let k = 0; k < M; k++) for (let l = 0; l < nL; l++) for (let h = 0; h < H; h++) {
       attention.set(rows[k].subarray((l * H + h) * N, (l * H + h + 1) * N), ((l * H + h) * M + k) * N);

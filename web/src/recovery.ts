@@ -4,6 +4,8 @@
 // velocity in the root frame (x, z), [3] root height, [4 : 4+3(J-1)] root-relative joint positions
 // (in the root's facing frame), then rotations, velocities and foot contacts (unused here).
 
+import type { Grounding, Manifest } from "./manifest";
+
 export type Joints = Float32Array; // (T, J, 3) flattened
 
 /** Rotates v by the inverse of the y-rotation quaternion (cos a, 0, sin a, 0). */
@@ -52,4 +54,73 @@ export function recoverJoints(features: ArrayLike<number>, T: number, D: number,
     }
   }
   return out;
+}
+
+/** numpy.quantile's default (linear) of an unsorted array, 0 <= q <= 1. */
+function quantile(values: Float64Array, q: number): number {
+  const a = Float64Array.from(values).sort();
+  const pos = q * (a.length - 1);
+  const lo = Math.floor(pos);
+  const hi = Math.min(lo + 1, a.length - 1);
+  const t = pos - lo;
+  // numpy's _lerp: a + (b - a) t, from the upper end when t >= 0.5
+  return t >= 0.5 ? a[hi] - (a[hi] - a[lo]) * (1 - t) : a[lo] + (a[hi] - a[lo]) * t;
+}
+
+/**
+ * The twin of Python's attt2m.features.ground_feet: shifts each frame in y so that its lowest
+ * grounded foot joint (contact channel > threshold, within `gate` of the clip's floor) stands at
+ * y = 0; frames without one get the shift interpolated between their neighbours (held at the
+ * ends). No grounded frame at all: the joints are returned unchanged. Returns a new array.
+ */
+export function groundFeet(joints: Joints, features: ArrayLike<number>, T: number, D: number, J: number, g: Grounding): Joints {
+  if (joints.length !== T * J * 3 || features.length !== T * D) {
+    throw new Error(`groundFeet: got ${joints.length} joint values and ${features.length} features for T = ${T}`);
+  }
+  const out = Float32Array.from(joints);
+  if (T === 0) return out;
+  const F = g.foot_joints.length;
+  const lowestFoot = new Float64Array(T);
+  for (let t = 0; t < T; t++) {
+    let m = Infinity;
+    for (let i = 0; i < F; i++) m = Math.min(m, joints[(t * J + g.foot_joints[i]) * 3 + 1]);
+    lowestFoot[t] = m;
+  }
+  const ceiling = quantile(lowestFoot, g.floor_quantile) + g.gate;
+  const frames: number[] = [];
+  const heights: number[] = [];
+  for (let t = 0; t < T; t++) {
+    let m = Infinity;
+    for (let i = 0; i < F; i++) {
+      const h = joints[(t * J + g.foot_joints[i]) * 3 + 1];
+      if (features[t * D + g.contact_dims[i]] > g.contact_threshold && h <= ceiling) m = Math.min(m, h);
+    }
+    if (m !== Infinity) {
+      frames.push(t);
+      heights.push(m);
+    }
+  }
+  if (frames.length === 0) return out;
+  let k = 0; // frames[k] <= t < frames[k + 1]
+  for (let t = 0; t < T; t++) {
+    while (k + 1 < frames.length && frames[k + 1] <= t) k++;
+    let shift: number;
+    if (t <= frames[0]) shift = heights[0];
+    else if (k + 1 >= frames.length) shift = heights[frames.length - 1];
+    else {
+      const t0 = frames[k];
+      const t1 = frames[k + 1];
+      const slope = (heights[k + 1] - heights[k]) / (t1 - t0);
+      shift = slope * (t - t0) + heights[k]; // numpy.interp's arithmetic, for bit equality
+    }
+    for (let j = 0; j < J; j++) out[(t * J + j) * 3 + 1] = joints[(t * J + j) * 3 + 1] - shift;
+  }
+  return out;
+}
+
+/** Decoded features -> the joints a motion is shown with: recovery, then foot grounding
+ *  (Python's attt2m.features.motion_joints). */
+export function motionJoints(features: ArrayLike<number>, T: number, D: number, skel: Manifest["skeleton"]): Joints {
+  const J = skel.n_joints;
+  return groundFeet(recoverJoints(features, T, D, J), features, T, D, J, skel.grounding);
 }

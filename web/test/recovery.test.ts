@@ -1,6 +1,7 @@
 import { describe, expect, it } from "vitest";
 import { readFileSync, existsSync } from "node:fs";
-import { recoverJoints } from "../src/recovery";
+import { groundFeet, motionJoints, recoverJoints } from "../src/recovery";
+import { parseManifest } from "../src/manifest";
 
 function maxAbsDiff(a: ArrayLike<number>, b: ArrayLike<number>): number {
   expect(a.length).toBe(b.length);
@@ -30,5 +31,43 @@ describe("recoverJoints", () => {
   it("rejects features of the wrong size", () => {
     expect(() => recoverJoints(new Float32Array(10), 2, 263, 22)).toThrow(/T\*D/);
     expect(() => recoverJoints(new Float32Array(20), 2, 10, 22)).toThrow(/too small/);
+  });
+});
+
+function checkGrounded(features: number[][], grounded: number[][][], g: Parameters<typeof groundFeet>[5]): number {
+  const T = features.length;
+  const D = features[0].length;
+  const J = grounded[0].length;
+  const f = features.flat();
+  return maxAbsDiff(groundFeet(recoverJoints(f, T, D, J), f, T, D, J, g), grounded.flat(2));
+}
+
+describe("groundFeet", () => {
+  const py = JSON.parse(readFileSync(new URL("./fixtures/python.json", import.meta.url), "utf8"));
+  it("equals Python's attt2m.features.ground_feet bit for bit on synthetic features", () => {
+    const r = py.recovery;
+    // the fixture grounds some frames and interpolates others, so it really moves the joints
+    expect(maxAbsDiff(r.joints.flat(2), r.grounded.flat(2))).toBeGreaterThan(1e-3);
+    expect(checkGrounded(r.features, r.grounded, r.grounding)).toBe(0);
+  });
+  const golden = new URL("../../public/models/golden.json", import.meta.url);
+  it.skipIf(!existsSync(golden))("equals golden.json's grounded recovery (the shipped model, the manifest's parameters)", () => {
+    const g = JSON.parse(readFileSync(golden, "utf8"));
+    const mf = parseManifest(JSON.parse(readFileSync(new URL("../../public/models/manifest.json", import.meta.url), "utf8")));
+    expect(checkGrounded(g.recovery.features, g.recovery.grounded, mf.skeleton.grounding)).toBe(0);
+    const T = g.recovery.features.length;
+    const D = g.recovery.features[0].length;
+    expect(maxAbsDiff(motionJoints(g.recovery.features.flat(), T, D, mf.skeleton), g.recovery.grounded.flat(2))).toBe(0);
+  });
+  it("leaves joints alone when no foot is in contact, and checks sizes", () => {
+    const r = py.recovery;
+    const T = r.features.length;
+    const D = r.features[0].length;
+    const J = r.joints[0].length;
+    const f = (r.features as number[][]).flat();
+    for (const d of r.grounding.contact_dims) for (let t = 0; t < T; t++) f[t * D + d] = 0;
+    const joints = recoverJoints(f, T, D, J);
+    expect(Array.from(groundFeet(joints, f, T, D, J, r.grounding))).toEqual(Array.from(joints));
+    expect(() => groundFeet(joints.subarray(3), f, T, D, J, r.grounding)).toThrow(/groundFeet/);
   });
 });
