@@ -285,7 +285,7 @@ def test_ground_feet_barely_moves_real_motion(humanml3d_dir, name):
     rec = F.recover_joints(vecs)
     shift = np.abs(rec[:, 0, 1] - F.ground_feet(rec, vecs)[:, 0, 1])
     # measured: median 0.8 / 1.0 cm (the toes in contact stand ~1 cm high in HumanML3D), 95th
-    # percentile 4.2 / 3.3 cm (frames where only an ankle is in contact and is lowered to the floor)
+    # percentile 4.2 / 3.3 cm (frames whose lowest foot joint marked in contact, a toe, stands 3-5 cm high)
     assert np.median(shift) < 0.015 and np.percentile(shift, 95) < 0.05, (np.median(shift), np.percentile(shift, 95))
 
 
