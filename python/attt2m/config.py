@@ -28,6 +28,7 @@ class VQConfig:
     dropout: float = 0.1
     # loss (Eq. 3-4); L_emb is replaced by the EMA codebook update, as in the paper / T2M-GPT
     alpha_vel: float = 0.5
+    alpha_pos_vel: float = 0.0    # smooth-L1 (beta POS_VEL_BETA) on the frame-to-frame change of the ric positions
     beta_commit: float = 0.02
 
 

@@ -155,6 +155,9 @@ class QuantizeEMAReset(nn.Module):
         return x_q, codes, commit, perplexity
 
 
+POS_VEL_BETA = 0.05  # normalised units; a frame-to-frame change of the ric dims is ~0.06 on average
+
+
 class VQVAE(nn.Module):
     def __init__(self, cfg: VQConfig, skel=None):
         super().__init__()
@@ -163,6 +166,7 @@ class VQVAE(nn.Module):
         self.skel_name, self.n_joints, self.feature_dim = skel.name, skel.n_joints, skel.feature_dim
         J, D = skel.n_joints, skel.feature_dim
         self.vel_slice = slice(4 + 9 * (J - 1), 4 + 9 * (J - 1) + 3 * J)   # local velocities
+        self.ric_slice = skel.layout["ric"]                                # root-relative positions
         self.frames_per_code = 2 ** cfg.down_t
         if cfg.bpst:
             self.spatial = BPST(skel, cfg.spatial_width, cfg.spatial_layers, cfg.spatial_heads,
@@ -206,5 +210,10 @@ class VQVAE(nn.Module):
         x_hat = self.decoder(z.reshape(B, M, C).transpose(1, 2)).transpose(1, 2)  # (B, T, D)
         rec = F.smooth_l1_loss(x_hat, x)
         vel = F.smooth_l1_loss(x_hat[..., self.vel_slice], x[..., self.vel_slice])
-        loss = rec + self.cfg.alpha_vel * vel + self.cfg.beta_commit * commit
-        return x_hat, {"loss": loss, "rec": rec, "vel": vel, "commit": commit, "perplexity": perplexity}
+        # the velocity dims above are separate outputs that the joint recovery never reads; this
+        # term asks the decoded positions themselves to move at the right pace (B, T-1, 3(J-1))
+        d_hat, d = (a[:, 1:, self.ric_slice] - a[:, :-1, self.ric_slice] for a in (x_hat, x))
+        pos_vel = F.smooth_l1_loss(d_hat, d, beta=POS_VEL_BETA)
+        loss = rec + self.cfg.alpha_vel * vel + self.cfg.alpha_pos_vel * pos_vel + self.cfg.beta_commit * commit
+        return x_hat, {"loss": loss, "rec": rec, "vel": vel, "pos_vel": pos_vel, "commit": commit,
+                       "perplexity": perplexity}

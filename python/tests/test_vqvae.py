@@ -18,7 +18,7 @@ def test_shapes(name, D, bpst):
     x = torch.randn(3, 32, D)
     x_hat, losses = m(x)
     assert x_hat.shape == x.shape
-    assert set(losses) == {"loss", "rec", "vel", "commit", "perplexity"}
+    assert set(losses) == {"loss", "rec", "vel", "pos_vel", "commit", "perplexity"}
     losses["loss"].backward()
     assert all(p.grad is not None for n, p in m.named_parameters()), "every parameter gets a gradient"
     m.eval()

@@ -95,13 +95,11 @@ export async function loadFile(base: URL, f: FileEntry, signal: AbortSignal, onP
       "The file is stale or corrupt: re-run the ONNX export so manifest.json and the files match, then reload.",
     );
   }
-  if (cache) {
-    try {
-      await cache.put(key, new Response(data.slice(0), { headers: { "content-type": "application/octet-stream" } }));
-    } catch {
-      /* quota exceeded: the app still works, it just downloads again next time */
-    }
-  }
+  // Not awaited: writing 24 MB to the Cache API is the browser's work, and the session for this
+  // file can be created meanwhile (docs/bench.md, "What was tried").
+  cache
+    ?.put(key, new Response(data.slice(0), { headers: { "content-type": "application/octet-stream" } }))
+    .catch(() => undefined); // quota exceeded: the app still works, it just downloads again next time
   return { data, fromCache: false };
 }
 
