@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from attt2m.sample import DEFAULT_SAMPLING
+
 from . import golden as golden_mod
 from . import manifest as manifest_mod
 from . import text_encoder as te
@@ -77,7 +79,8 @@ def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARIT
 
 def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluation: str | Path | None = None,
            training_data: str | None = None, model_version: str | None = None,
-           temperature: float = 1.0, top_k: int = 0, min_codes: int = 1, max_bytes: int = MAX_BYTES,
+           temperature: float = DEFAULT_SAMPLING["temperature"], top_k: int = DEFAULT_SAMPLING["top_k"],
+           min_codes: int = DEFAULT_SAMPLING["min_codes"], max_bytes: int = MAX_BYTES,
            graph_weights: str = "fp32", text_matmul: str = "folded", prompts=golden_mod.PROMPTS) -> dict:
     import copy
 
@@ -178,9 +181,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval", default=None, help="results.json of `attt2m evaluate run` (else evaluation: null)")
     ap.add_argument("--training-data", default=None, help="description of the training data for the manifest")
     ap.add_argument("--model-version", default=None, help="default: attt2m-<sha256 of the graphs, 12 hex>")
-    ap.add_argument("--temperature", type=float, default=1.0, help="sampling default for the web (1 = the paper)")
-    ap.add_argument("--top-k", type=int, default=0, help="sampling default for the web (0 = full softmax)")
-    ap.add_argument("--min-codes", type=int, default=1,
+    ap.add_argument("--temperature", type=float, default=DEFAULT_SAMPLING["temperature"],
+                    help="sampling default for the web (attt2m.sample.DEFAULT_SAMPLING; 1 = the paper)")
+    ap.add_argument("--top-k", type=int, default=DEFAULT_SAMPLING["top_k"], help="sampling default for the web (0 = full softmax)")
+    ap.add_argument("--min-codes", type=int, default=DEFAULT_SAMPLING["min_codes"],
                     help="sampling default: end is blocked before this many codes (1: never an empty motion)")
     ap.add_argument("--max-bytes", type=int, default=MAX_BYTES, help="fail when the files total more (default 40 MB)")
     ap.add_argument("--graph-weights", choices=("fp32", "fp16"), default="fp32",

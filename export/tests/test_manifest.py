@@ -6,6 +6,7 @@ import numpy as np
 import onnxruntime as ort
 import pytest
 
+from attt2m.sample import DEFAULT_SAMPLING
 from attt2m.features import ground_feet, motion_joints, recover_joints
 from attt2m.skeleton import T2M
 from attt2m_export import manifest as manifest_mod
@@ -40,7 +41,7 @@ def test_manifest_fields(manifest, exported, torch_models):
         "codebook_size": c.codebook_size, "end_id": c.codebook_size, "pad_id": c.codebook_size + 1,
         "max_codes": 20, "frames_per_code": 4, "n_layer_global": c.n_layer_global, "n_layer_local": c.n_layer_local,
         "n_head": c.n_head, "head_dim": c.d_model // c.n_head, "d_model": c.d_model}
-    assert manifest["sampling"] == {"rng": "mulberry32", "temperature": 1.0, "top_k": 0, "min_codes": 2}
+    assert manifest["sampling"] == {"rng": "mulberry32", "temperature": DEFAULT_SAMPLING["temperature"], "top_k": 0, "min_codes": 2}
     assert manifest["training_data"] == "random init (test)"
     assert manifest["evaluation"] == exported.evaluation
     assert manifest["created"].endswith("+00:00")

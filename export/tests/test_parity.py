@@ -150,7 +150,7 @@ def test_fp16_graph_weights(exported, exported_fp16, torch_models):
     for prompt, seed in PROMPTS20:
         text = b.text(prompt)
         codes, _ = b.sample(text, seed)
-        ref, _ = torch_codes(gpt, text, seed, min_codes=2)
+        ref, _ = torch_codes(gpt, text, seed, min_codes=2, temperature=b.sampling["temperature"])  # the manifest's defaults
         assert codes == ref, (prompt, seed)
 
 

@@ -24,9 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from attt2m.sample import sample_with_defaults
-
-DEFAULT_SAMPLING = {"temperature": 1.0, "top_k": 0, "min_codes": 1}   # torch backend defaults
+from attt2m.sample import DEFAULT_SAMPLING, sample_with_defaults
 
 
 @dataclass

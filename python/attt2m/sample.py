@@ -94,6 +94,12 @@ def sample_tokens(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id
     return codes
 
 
+# What the app and `attt2m generate` sample with unless told otherwise (the export writes it into the
+# manifest). Temperature 0.7 was chosen on the `val` split (docs/models.md "Sampling"); the
+# evaluation protocol keeps the paper's plain softmax (`attt2m evaluate run --temperature 1`).
+DEFAULT_SAMPLING = {"temperature": 0.7, "top_k": 0, "min_codes": 1}
+
+
 def sample_with_defaults(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id: int, max_codes: int,
                          defaults: dict, temperature: float | None = None, top_k: int | None = None,
                          min_codes: int | None = None) -> list[int]:

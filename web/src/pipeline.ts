@@ -10,18 +10,14 @@ import { sampleTokens } from "./sampler";
 import { motionJoints } from "./recovery";
 
 type Ort = typeof ortTypes;
+type Session = ortTypes.InferenceSession;
 type Tensor = ortTypes.Tensor;
 
-/** What the pipeline needs of a session: an ORT InferenceSession, or a RemoteSession (worker.ts). */
-export interface Runner {
-  run(feeds: Record<string, Tensor>): Promise<Record<string, Tensor>>;
-}
-
 export interface Sessions {
-  textEncoder: Runner;
-  wordKv: Runner;
-  generatorStep: Runner;
-  vqDecoder: Runner;
+  textEncoder: Session;
+  wordKv: Session;
+  generatorStep: Session;
+  vqDecoder: Session;
 }
 
 export interface RunHooks {

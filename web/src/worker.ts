@@ -7,8 +7,7 @@ import ortMjsUrl from "onnxruntime-web/ort-wasm-simd-threaded.mjs?url";
 import { FILE_KEYS, parseManifest, ManifestError, type FileKey, type Manifest } from "./manifest";
 import { loadFile, LoadError, pruneCache } from "./loader";
 import { PromptTokenizer } from "./text";
-import { MotionGenerator, type Runner } from "./pipeline";
-import { RemoteSession } from "./remote-session";
+import { MotionGenerator } from "./pipeline";
 import type { FromWorker, GenerateRequest, Motion, ToWorker } from "./protocol";
 
 interface Model {
@@ -37,8 +36,7 @@ for (const name of ["instantiate", "instantiateStreaming"] as const) {
     return original(m, imports);
   };
 }
-let remote: RemoteSession | null = null; // the text encoder, in a session worker of its own
-const wasmBytes = (): number => wasmMemories.reduce((s, m) => s + m.buffer.byteLength, 0) + (remote?.wasmBytes ?? 0);
+const wasmBytes = (): number => wasmMemories.reduce((s, m) => s + m.buffer.byteLength, 0);
 
 async function init(modelsUrl: string, threads: number): Promise<void> {
   const t0 = performance.now();
@@ -70,32 +68,17 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   ort.env.wasm.wasmPaths = { mjs: ortMjsUrl, wasm: ortWasmUrl };
   // default 1 (the page's ?threads=N overrides): measured, threads do not help step-by-step decoding on small CPUs (docs/bench.md)
   ort.env.wasm.numThreads = threads;
-  const failed = (k: GraphKey, e: unknown): LoadError =>
-    new LoadError(`onnxruntime could not open ${manifest.files[k].path}: ${(e as Error).message ?? e}`, "WebAssembly may be blocked, or the file is not a valid ONNX model: re-run the export and reload.");
   const open = async (k: GraphKey): Promise<ort.InferenceSession> => {
     try {
       return await ort.InferenceSession.create(new Uint8Array(data[k]), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
     } catch (e) {
-      throw failed(k, e);
-    }
-  };
-  // The text encoder (the largest graph, the slowest session to create) gets a worker of its own,
-  // so that its session is created on the other core while this one creates the rest; where a
-  // worker cannot start one (no nested workers), it is opened here like the others.
-  const openTextEncoder = async (): Promise<Runner> => {
-    if (typeof Worker === "undefined") return open("text_encoder");
-    try {
-      const w = new Worker(new URL("./session-worker.ts", import.meta.url), { type: "module" });
-      remote = await RemoteSession.open(ort, w, data.text_encoder, threads);
-      return remote;
-    } catch (e) {
-      throw failed("text_encoder", e);
+      throw new LoadError(`onnxruntime could not open ${manifest.files[k].path}: ${(e as Error).message ?? e}`, "WebAssembly may be blocked, or the file is not a valid ONNX model: re-run the export and reload.");
     }
   };
   // Each graph's session is created as soon as its file is verified, while the larger files are
-  // still downloading (the first one also starts ORT's WebAssembly). One at a time in this worker:
-  // ORT's WASM runs on this thread. Measured in docs/bench.md ("What was tried").
-  const sessions: Partial<Record<GraphKey, Promise<Runner>>> = {};
+  // still downloading (the first one also starts ORT's WebAssembly). One at a time: ORT's WASM
+  // runs on this thread. Measured in docs/bench.md ("What was tried").
+  const sessions: Partial<Record<GraphKey, Promise<ort.InferenceSession>>> = {};
   let queue: Promise<unknown> = Promise.resolve();
   const abort = new AbortController(); // the first failure stops the other downloads
   await Promise.all(
@@ -106,11 +89,7 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
       });
       data[k] = r.data;
       allCached &&= r.fromCache;
-      if (k === "text_encoder") {
-        const s = openTextEncoder();
-        s.catch(() => undefined); // handled below, after the downloads
-        sessions[k] = s;
-      } else if (isGraph(k)) {
+      if (isGraph(k)) {
         const s = queue.then(() => open(k));
         s.catch(() => undefined); // handled below, after the downloads
         queue = s.catch(() => undefined);
