@@ -211,10 +211,10 @@ def recover_joints(features, skel: Skeleton = T2M) -> np.ndarray:
     return np.concatenate([r_pos[:, None], joints], axis=1).astype(np.float32)
 
 
-def ground_feet(joints, features, skel: Skeleton = T2M, contact_threshold: float = 0.5) -> np.ndarray:
+def ground_feet(joints, features, skel: Skeleton = T2M) -> np.ndarray:
     """joints (T, J, 3) recovered from `features` (T, D) -> the same joints, each frame shifted in y
     so that its lowest grounded foot joint stands at y = 0. A foot joint is grounded in a frame when
-    its contact channel exceeds `contact_threshold` and it is within `skel.ground_gate` of the
+    its contact channel exceeds `skel.ground_contact` and it is within `skel.ground_gate` of the
     clip's floor (the `skel.ground_quantile` quantile of the lowest foot joint's height per frame).
     Frames without a grounded foot get the shift interpolated linearly between their neighbours
     (held at the ends); no grounded frame at all leaves the joints as they are.
@@ -232,7 +232,7 @@ def ground_feet(joints, features, skel: Skeleton = T2M, contact_threshold: float
     feet = list(skel.feet_left) + list(skel.feet_right)
     h = j[:, feet, 1]  # (T, 4), in the order of the contact channels
     floor = np.quantile(h.min(axis=1), skel.ground_quantile)
-    grounded = (f[:, skel.layout["foot_contact"]] > contact_threshold) & (h <= floor + skel.ground_gate)
+    grounded = (f[:, skel.layout["foot_contact"]] > skel.ground_contact) & (h <= floor + skel.ground_gate)
     lowest = np.where(grounded, h, np.inf).min(axis=1)  # (T,)
     frames = np.flatnonzero(np.isfinite(lowest))
     if len(frames):

@@ -41,7 +41,8 @@ class Skeleton:
     leg_joints: tuple[int, int]  # the two bones whose summed length sets the retarget scale
     body_parts: dict[str, tuple[int, ...]]  # part -> token indices (0 root, 1..J-1, J contact)
     contact_threshold: float = 0.002  # squared per-frame foot displacement below which = contact
-    ground_gate: float = 0.05  # `features.ground_feet`: a contact counts within this of the floor (m)
+    ground_contact: float = 0.5  # `features.ground_feet`: a decoded contact channel above this = foot down
+    ground_gate: float = 0.05  # ... and counts only within this of the floor (m)
     ground_quantile: float = 0.05  # ... the floor: this quantile of the lowest foot height per frame
     max_frames: int = 196
     min_frames: int = 40  # T2M's length filter: keep min_frames <= T (< 200 in T2M; see data)
@@ -98,7 +99,7 @@ class Skeleton:
         """`features.ground_feet`'s parameters as the manifest carries them (docs/contract.md)."""
         return {"contact_dims": list(range(self.layout["foot_contact"].start, self.layout["foot_contact"].stop)),
                 "foot_joints": list(self.feet_left) + list(self.feet_right),
-                "contact_threshold": 0.5, "gate": float(self.ground_gate),
+                "contact_threshold": float(self.ground_contact), "gate": float(self.ground_gate),
                 "floor_quantile": float(self.ground_quantile)}
 
 
