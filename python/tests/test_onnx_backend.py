@@ -60,7 +60,8 @@ def test_same_tokens_and_features_as_the_torch_checkpoint(exported):
                          ("the man sits down", 2 ** 31), ("run!", 7)]:
         g = b.generate(prompt, seed)
         ref = sample_tokens(TorchStepper(gpt, g.text.words, g.text.sentence), seed=seed, end_id=gpt.cfg.end_id,
-                            max_codes=gpt.cfg.max_codes, min_codes=b.sampling["min_codes"])
+                            max_codes=gpt.cfg.max_codes, min_codes=b.sampling["min_codes"],
+                            temperature=b.sampling["temperature"])  # the manifest's defaults
         assert g.codes == ref, prompt
         with torch.no_grad():
             x = vq.decode(torch.tensor([ref]))[0].numpy() * meta["std"] + meta["mean"]
