@@ -1,8 +1,9 @@
-// HumanML3D features -> joint positions (the TypeScript twin of Python's
-// attt2m.features.recover_joints; checked against golden.json's `recovery` fixture).
-// Feature layout per frame (J joints): [0] root angular velocity about y, [1:3] root linear
-// velocity in the root frame (x, z), [3] root height, [4 : 4+3(J-1)] root-relative joint positions
-// (in the root's facing frame), then rotations, velocities and foot contacts (unused here).
+// HumanML3D features -> joint positions (the TypeScript twins of Python's
+// attt2m.features.recover_joints / ground_feet / motion_joints; checked against golden.json's
+// `recovery` fixture). Feature layout per frame (J joints): [0] root angular velocity about y,
+// [1:3] root linear velocity in the root frame (x, z), [3] root height, [4 : 4+3(J-1)]
+// root-relative joint positions (in the root's facing frame), then rotations and velocities
+// (unused here) and the foot contacts (the manifest's skeleton.grounding.contact_dims, read by groundFeet).
 
 import type { Grounding, Manifest } from "./manifest";
 
