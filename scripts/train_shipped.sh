@@ -23,8 +23,9 @@ PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq" "$RUN/g
 [ -f "$RUN/evaluator/evaluator.pt" ] || $A evaluate train-evaluator --data "$DATA" --out "$RUN/evaluator" --threads "$T"
 # reduced protocol (5 repetitions, 20 MultiModality texts x 10): the full one is ~70 min per row here;
 # at the app's sampling temperature (attt2m.sample.DEFAULT_SAMPLING, chosen on val: docs/models.md)
+TEMP=$(.venv/bin/python -c 'from attt2m.sample import DEFAULT_SAMPLING; print(DEFAULT_SAMPLING["temperature"])')
 $A evaluate run --data "$DATA" --evaluator "$RUN/evaluator/evaluator.pt" --gpt "shipped=$RUN/gpt" \
-   --out "$RUN/eval" --reps 5 --mm-texts 20 --mm-samples 10 --threads "$T" --temperature 0.7
+   --out "$RUN/eval" --reps 5 --mm-texts 20 --mm-samples 10 --threads "$T" --temperature "$TEMP"
 $A export --vq "$RUN/vq" --gpt "$RUN/gpt" --out public/models --graph-weights fp16 \
    --eval "$RUN/eval/results.json" \
    --training-data "$(python3 -c 'import json, sys

@@ -20,10 +20,6 @@ def file_entry(out: Path, name: str) -> dict:
     return {"path": name, "bytes": p.stat().st_size, "sha256": sha256(p)}
 
 
-def skeleton_entry(skel) -> dict:
-    return skel.to_dict()
-
-
 def build_manifest(*, out: Path, files: dict[str, str], skel, mean: np.ndarray, std: np.ndarray,
                    text: dict, generator: dict, sampling: dict, model_version: str,
                    training_data: str, evaluation: dict | None, precision: dict) -> dict:
@@ -31,7 +27,7 @@ def build_manifest(*, out: Path, files: dict[str, str], skel, mean: np.ndarray, 
     return {
         "format": FORMAT, "version": VERSION, "model_version": model_version,
         "created": dt.datetime.now(dt.timezone.utc).replace(microsecond=0).isoformat(),
-        "skeleton": skeleton_entry(skel),
+        "skeleton": skel.to_dict(),
         "normalisation": {"mean": [float(v) for v in mean], "std": [float(v) for v in std],
                           "applied_in_decoder": True},
         "text": text,

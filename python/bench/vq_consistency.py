@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from attt2m.corpus.checks import SIDE, SPEED_RATIO, SPEED_REF, Motion, check_motion
-from attt2m.features import motion_joints, recover_joints
+from attt2m.features import ground_feet, motion_joints, recover_joints
 from attt2m.train import load_vq
 
 
@@ -46,13 +46,11 @@ def main() -> None:
         with torch.no_grad():
             y = vq.decode(vq.encode(x_norm))[0].numpy() * std + mean
             y_cont = vq(x_norm, quantise=False)[0][0].numpy() * std + mean   # the decoder on F_st itself
-        joints = {}
-        for tag, feats in (("original", x[:T]), ("reconstruction", y)):
-            joints[tag] = motion_joints(feats)
-            for k, v in check_motion(joints[tag], labels).items():
+        y_raw = recover_joints(y)
+        joints = {"original": motion_joints(x[:T]), "reconstruction": ground_feet(y_raw, y)}
+        for tag, j in (*joints.items(), ("reconstr. ungrounded", y_raw)):
+            for k, v in check_motion(j, labels).items():
                 rates.setdefault(f"{tag} {k}", []).append(bool(v))
-        for k, v in check_motion(recover_joints(y), labels).items():
-            rates.setdefault(f"reconstr. ungrounded {k}", []).append(bool(v))
         act = (labels.get("actions") or [{}])[0]
         cat = act.get("category", labels.get("source", "?"))
         if cat in ("arm", "leg") and act.get("speed") and act.get("side") in ("left", "right"):
