@@ -164,8 +164,8 @@ class VQVAE(nn.Module):
         self.cfg = cfg
         skel = skel or get_skel(cfg.skeleton)
         self.skel_name, self.n_joints, self.feature_dim = skel.name, skel.n_joints, skel.feature_dim
-        J, D = skel.n_joints, skel.feature_dim
-        self.vel_slice = slice(4 + 9 * (J - 1), 4 + 9 * (J - 1) + 3 * J)   # local velocities
+        D = skel.feature_dim
+        self.vel_slice = skel.layout["local_velocity"]                     # local velocities
         self.ric_slice = skel.layout["ric"]                                # root-relative positions
         self.frames_per_code = 2 ** cfg.down_t
         if cfg.bpst:
