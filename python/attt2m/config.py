@@ -83,7 +83,7 @@ class TrainVQConfig:
 @dataclass
 class TrainGPTConfig:
     model: GLAConfig = field(default_factory=GLAConfig)
-    steps: int = 2000            # the shipped model (README); the paper: 300k
+    steps: int = 3000            # the shipped model (README); the paper: 300k
     batch_size: int = 64
     lr: float = 3e-4
     warmup: int = 100
