@@ -61,10 +61,18 @@ def atomic_save(obj, path: Path):
     os.replace(tmp, path)
 
 
+def total_steps(cfg) -> int:
+    """`steps`, plus the VQ stage's decoder fine-tune steps after them."""
+    return cfg.steps + getattr(cfg, "decoder_steps", 0)
+
+
 def lr_lambda(cfg):
     decay_step = int(cfg.lr_decay_at * cfg.steps)
+    decoder_decay_step = cfg.steps + int(cfg.lr_decay_at * getattr(cfg, "decoder_steps", 0))
 
     def f(step):
+        if step >= cfg.steps:               # VQ decoder fine-tune: the same shape again, no warm-up
+            return cfg.lr_decay if step >= decoder_decay_step else 1.0
         warm = min(1.0, (step + 1) / max(cfg.warmup, 1))
         return warm * (cfg.lr_decay if step >= decay_step else 1.0)
     return f
@@ -294,15 +302,20 @@ class Trainer:
             self.model = GLATransformer(cfg.model).to(self.device)
             self.train_data = GPTData(self.codes("train", vq_meta), text, cfg.model)
             self.val_data = self._maybe(lambda: GPTData(self.codes("val", vq_meta), text, cfg.model))
+        self.wrap()
+        self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas),
+                                     weight_decay=cfg.weight_decay)
+        self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, lr_lambda(cfg))
+        self.step = 0
+
+    def wrap(self):
+        """self.net: the model, under DistributedDataParallel when there are several processes (DDP
+        tracks the parameters that require a gradient when it is built, so freezing re-wraps)."""
         self.net = self.model
         if self.world > 1:
             self.net = torch.nn.parallel.DistributedDataParallel(
                 self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None,
                 broadcast_buffers=False)
-        self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr, betas=tuple(cfg.betas),
-                                     weight_decay=cfg.weight_decay)
-        self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, lr_lambda(cfg))
-        self.step = 0
 
     def _maybe(self, make):
         try:
@@ -396,6 +409,12 @@ class Trainer:
         self.opt.load_state_dict(ck["optimizer"])
         self.sched.load_state_dict(ck["scheduler"])
         self.step = int(ck["step"])
+        # the next step's lr from this run's schedule (it differs from the saved one when the run is
+        # extended, e.g. --set steps=... or decoder_steps=...; the same value otherwise)
+        f = lr_lambda(self.cfg)
+        for g, base in zip(self.opt.param_groups, self.sched.base_lrs):
+            g["lr"] = base * f(self.step)
+        self.sched._last_lr = [g["lr"] for g in self.opt.param_groups]
         torch.set_rng_state(ck["rng"]["torch"])
         np.random.set_state(ck["rng"]["numpy"])
 
@@ -423,14 +442,17 @@ class Trainer:
         if self.rank == 0:
             from tqdm import tqdm
 
-            bar = tqdm(total=cfg.steps, initial=self.step, desc=f"train {self.stage} ({n_params / 1e6:.2f}M)",
+            bar = tqdm(total=total_steps(cfg), initial=self.step, desc=f"train {self.stage} ({n_params / 1e6:.2f}M)",
                        mininterval=2.0, dynamic_ncols=True)
         mf = open(metrics_path, "a") if self.rank == 0 else None
         self.model.train()
         acc: dict = {}
         n_acc, t0 = 0, time.time()
-        while self.step < cfg.steps:
+        while self.step < total_steps(cfg):
             s = self.step
+            if self.stage == "vq" and s >= cfg.steps and not self.model.codes_frozen:   # decoder fine-tune
+                self.model.freeze_codes()
+                self.wrap()
             torch.manual_seed((cfg.seed * 1_000_003 + s * 7_919 + self.rank * 104_729 + 17) % (2 ** 63))
             batch = self.local_batch(self.train_data, step_generator(cfg.seed, s))
             loss, m = self.loss(batch)
@@ -446,7 +468,7 @@ class Trainer:
             for k, v in m.items():
                 acc[k] = acc.get(k, 0.0) + v
             n_acc += 1
-            last = self.step == cfg.steps
+            last = self.step == total_steps(cfg)
             if self.step % cfg.log_every == 0 or last:
                 rec = {"step": self.step, "split": "train", **{k: v / n_acc for k, v in acc.items()},
                        "lr": self.sched.get_last_lr()[0], "sec_per_step": (time.time() - t0) / n_acc}

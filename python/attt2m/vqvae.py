@@ -178,6 +178,25 @@ class VQVAE(nn.Module):
         self.encoder = TCNEncoder(c_in, cfg.width, cfg.code_dim, cfg.depth, cfg.down_t)
         self.quantizer = QuantizeEMAReset(cfg.codebook_size, cfg.code_dim, cfg.ema_decay, cfg.reset_share)
         self.decoder = TCNDecoder(cfg.code_dim, cfg.width, D, cfg.depth, cfg.down_t)
+        self.codes_frozen = False
+
+    def freeze_codes(self):
+        """From here on only the decoder learns (TrainVQConfig.decoder_steps): BPST, encoder and
+        codebook get no gradient and stay in eval mode (no dropout, no EMA update, no reset), so
+        every motion keeps the codes the generator is trained on."""
+        self.codes_frozen = True
+        for m in (self.spatial, self.encoder, self.quantizer):
+            if m is not None:
+                m.requires_grad_(False)
+        return self.train(self.training)
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        if self.codes_frozen:
+            for m in (self.spatial, self.encoder, self.quantizer):
+                if m is not None:
+                    m.eval()
+        return self
 
     def _check(self, x):
         if x.dim() != 3 or x.shape[-1] != self.feature_dim:

@@ -58,10 +58,10 @@ def test_ema_update_is_summed_over_ranks(tmp_path):
 @pytest.mark.parametrize("stage", ["vq", "gpt"])
 def test_torchrun_two_processes(stage, tmp_path):
     data = write_dataset(tmp_path / "ds")
-    extra = []
+    extra, n = ["--set", "decoder_steps=2"], 5                # vq: 3 steps, then 2 of the decoder alone (re-wrapped DDP)
     if stage == "gpt":
         assert train.main(["vq", "--data", str(data), "--out", str(tmp_path / "vq"), "--preset", "tiny", "--set", "steps=2"]) == 0
-        extra = ["--vq", str(tmp_path / "vq")]
+        extra, n = ["--vq", str(tmp_path / "vq")], 3
     out = tmp_path / "ddp"
     cmd = [str(Path(sys.executable).parent / "torchrun"), "--nproc_per_node", "2", "--master_port", str(free_port()),
            "-m", "attt2m.cli", "train", stage, "--data", str(data), "--out", str(out), "--preset", "tiny",
@@ -70,6 +70,6 @@ def test_torchrun_two_processes(stage, tmp_path):
                        capture_output=True, text=True, timeout=180)
     assert r.returncode == 0, r.stderr[-3000:]
     ck = torch.load(out / "ckpt.pt", weights_only=False)
-    assert ck["step"] == 3 and ck["world_size"] == 2
+    assert ck["step"] == n and ck["world_size"] == 2
     steps = [m["step"] for m in train.read_jsonl(out / "metrics.jsonl") if m["split"] == "train"]
-    assert steps == [1, 2, 3]                              # one writer (rank 0)
+    assert steps == list(range(1, n + 1))                  # one writer (rank 0)

@@ -80,6 +80,39 @@ def test_kill9_resume_repeats_the_uninterrupted_run(stage, data, vq_run, tmp_pat
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
 
 
+def test_vq_decoder_steps_train_the_decoder_alone_on_fixed_codes(data, vq_run, tmp_path):
+    """decoder_steps after `steps`: BPST, encoder and codebook stay as they were at `steps` (so the
+    codes, what the generator learns, do not change); the decoder keeps learning; a run killed
+    inside that phase resumes to the same curve, and a finished run extended with --set resumes."""
+    from attt2m.data import read_mean_std
+
+    common = ["vq", "--data", str(data), "--preset", "tiny", "--set", "decoder_steps=4"]
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    assert train.main([*common, "--out", str(a)]) == 0
+    s0 = torch.load(vq_run / "ckpt.pt", weights_only=False)["model"]        # the same run stopped at `steps`
+    s1 = torch.load(a / "ckpt.pt", weights_only=False)["model"]
+    assert torch.load(a / "ckpt.pt", weights_only=False)["step"] == 10
+    frozen = [k for k in s0 if not k.startswith("decoder.")]
+    assert frozen and all(torch.equal(s0[k], s1[k]) for k in frozen)
+    assert not all(torch.equal(s0[k], s1[k]) for k in s0 if k.startswith("decoder."))
+    vq0, _ = train.load_vq(vq_run)
+    vq1, _ = train.load_vq(a)
+    mean, std = read_mean_std(data)
+    import numpy as np
+    x = np.load(sorted((data / "new_joint_vecs").glob("*.npy"))[0])
+    x = torch.tensor((x[: len(x) // 4 * 4] - mean) / std, dtype=torch.float32)[None]
+    with torch.no_grad():
+        assert torch.equal(vq0.encode(x), vq1.encode(x))
+    r = cli([*common, "--out", str(b)], ATTT2M_KILL_AT_STEP="9")   # checkpoint at 8 (decoder phase), killed after 9
+    assert r.returncode == -signal.SIGKILL, r.stderr[-2000:]
+    assert train.main([*common, "--out", str(b)]) == 0
+    assert losses(b) == losses(a)
+    import shutil
+    shutil.copytree(vq_run, c)                                      # finished at 6, then extended
+    assert train.main(["vq", "--data", str(data), "--out", str(c), "--preset", "tiny", "--set", "decoder_steps=4"]) == 0
+    assert losses(c) == losses(a)
+
+
 def test_bad_override_and_missing_vq(data, tmp_path):
     with pytest.raises(ValueError, match="no_such_field"):
         train.main(["vq", "--data", str(data), "--out", str(tmp_path / "x"), "--preset", "tiny", "--set", "no_such_field=1"])
