@@ -1,6 +1,6 @@
 """Config dataclasses of both stages and their training runs.
 
-Defaults = the shipped CPU model (trains in about an hour on a 2-core CPU, runs 49 generator
+Defaults = the shipped CPU model (trains in 1-2 hours on a 2-core CPU, README; runs 49 generator
 steps in the browser in ~100 ms). `preset("paper")` gives the paper's sizes (the authors'
 released configuration: VQ width 128 / code 512 x 512, GPT width 1024, 2 local + 18 global).
 """
@@ -68,7 +68,7 @@ class TrainVQConfig:
     window: int = 48              # frames per training window (motions shorter than this are left out:
                                   # at 64, 39% of the single-arm clips of the corpus were)
     ae_warmup: int = 300          # first steps as a plain autoencoder, no codebook (vqvae.py); paper: 0
-    decoder_steps: int = 0        # after `steps`: the decoder alone learns on the fixed codes (VQVAE.freeze_codes)
+    decoder_steps: int = 2400     # after `steps`: the decoder alone learns on the fixed codes (VQVAE.freeze_codes); paper: 0
     lr: float = 2e-4
     warmup: int = 100
     lr_decay_at: float = 0.8      # lr x lr_decay after this fraction of the steps
@@ -104,7 +104,8 @@ PRESETS = {
     "paper": {
         "vq": dict(spatial_width=128, spatial_layers=2, spatial_heads=4, spatial_ffn=512, width=512,
                    depth=3, codebook_size=512, code_dim=512, dropout=0.2),
-        "vq_train": dict(steps=300_000, batch_size=256, window=64, warmup=1000, lr_decay_at=2 / 3, ae_warmup=0),
+        "vq_train": dict(steps=300_000, batch_size=256, window=64, warmup=1000, lr_decay_at=2 / 3, ae_warmup=0,
+                         decoder_steps=0),
         "gpt": dict(codebook_size=512, d_model=1024, n_head=16, n_layer_local=2, n_layer_global=18),
         "gpt_train": dict(steps=300_000, batch_size=128, lr=1e-4, warmup=1000, lr_decay_at=0.5, phases=4),
     },
@@ -112,7 +113,8 @@ PRESETS = {
     "tiny": {
         "vq": dict(spatial_width=16, spatial_layers=1, spatial_heads=2, spatial_ffn=32,
                    width=32, depth=1, codebook_size=32, code_dim=16),
-        "vq_train": dict(steps=6, batch_size=4, window=16, warmup=2, ae_warmup=2, log_every=1, eval_every=3, ckpt_every=2),
+        "vq_train": dict(steps=6, batch_size=4, window=16, warmup=2, ae_warmup=2, decoder_steps=0, log_every=1, eval_every=3,
+                         ckpt_every=2),
         "gpt": dict(codebook_size=32, d_model=32, n_head=2, n_layer_local=1, n_layer_global=2, max_codes=12),
         "gpt_train": dict(steps=6, batch_size=4, warmup=2, log_every=1, eval_every=3, ckpt_every=2, phases=4),
     },
