@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Rebuilds the shipped default model (public/models/) from nothing, on this 2-core CPU:
-# corpus (~4 min), text cache (~1 min), VQ-VAE (2,400 steps + 2,400 of the decoder alone), GLA generator (3,000 steps),
+# corpus (~4 min), text cache (~1 min), VQ-VAE (2,400 steps + 4,800 of the decoder alone), GLA generator (3,000 steps),
 # evaluator, evaluation, export. The README records the wall times of the run that made the
 # committed files. Every stage resumes where it stopped when run again (checkpoints).
 # Run it in the background:  nohup bash scripts/train_shipped.sh > runs/shipped.log 2>&1 &

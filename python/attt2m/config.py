@@ -68,7 +68,7 @@ class TrainVQConfig:
     window: int = 48              # frames per training window (motions shorter than this are left out:
                                   # at 64, 39% of the single-arm clips of the corpus were)
     ae_warmup: int = 300          # first steps as a plain autoencoder, no codebook (vqvae.py); paper: 0
-    decoder_steps: int = 2400     # after `steps`: the decoder alone learns on the fixed codes (VQVAE.freeze_codes); paper: 0
+    decoder_steps: int = 4800     # after `steps`: the decoder alone learns on the fixed codes (VQVAE.freeze_codes); paper: 0
     lr: float = 2e-4
     warmup: int = 100
     lr_decay_at: float = 0.8      # lr x lr_decay after this fraction of the steps
