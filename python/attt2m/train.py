@@ -68,7 +68,7 @@ def total_steps(cfg) -> int:
 
 def lr_lambda(cfg):
     decay_step = int(cfg.lr_decay_at * cfg.steps)
-    decoder_decay_step = cfg.steps + int(cfg.lr_decay_at * getattr(cfg, "decoder_steps", 0))
+    decoder_decay_step = cfg.steps + int(cfg.lr_decay_at * (total_steps(cfg) - cfg.steps))
 
     def f(step):
         if step >= cfg.steps:               # VQ decoder fine-tune: the same shape again, no warm-up

@@ -185,17 +185,18 @@ class VQVAE(nn.Module):
         codebook get no gradient and stay in eval mode (no dropout, no EMA update, no reset), so
         every motion keeps the codes the generator is trained on."""
         self.codes_frozen = True
-        for m in (self.spatial, self.encoder, self.quantizer):
-            if m is not None:
-                m.requires_grad_(False)
+        for m in self._code_side():
+            m.requires_grad_(False)
         return self.train(self.training)
+
+    def _code_side(self) -> list[nn.Module]:                        # what turns a motion into codes
+        return [m for m in (self.spatial, self.encoder, self.quantizer) if m is not None]
 
     def train(self, mode: bool = True):
         super().train(mode)
         if self.codes_frozen:
-            for m in (self.spatial, self.encoder, self.quantizer):
-                if m is not None:
-                    m.eval()
+            for m in self._code_side():
+                m.eval()
         return self
 
     def _check(self, x):
