@@ -2,15 +2,18 @@
 exact resume after kill -9 (crash injected with ATTT2M_KILL_AT_STEP, a real SIGKILL)."""
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from attt2m import train
+from attt2m.data import read_mean_std
 from train_helpers import write_dataset
 
 torch.set_num_threads(1)
@@ -84,8 +87,6 @@ def test_vq_decoder_steps_train_the_decoder_alone_on_fixed_codes(data, vq_run, t
     """decoder_steps after `steps`: BPST, encoder and codebook stay as they were at `steps` (so the
     codes, what the generator learns, do not change); the decoder keeps learning; a run killed
     inside that phase resumes to the same curve, and a finished run extended with --set resumes."""
-    from attt2m.data import read_mean_std
-
     common = ["vq", "--data", str(data), "--preset", "tiny", "--set", "decoder_steps=4"]
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
     assert train.main([*common, "--out", str(a)]) == 0
@@ -98,7 +99,6 @@ def test_vq_decoder_steps_train_the_decoder_alone_on_fixed_codes(data, vq_run, t
     vq0, _ = train.load_vq(vq_run)
     vq1, _ = train.load_vq(a)
     mean, std = read_mean_std(data)
-    import numpy as np
     x = np.load(sorted((data / "new_joint_vecs").glob("*.npy"))[0])
     x = torch.tensor((x[: len(x) // 4 * 4] - mean) / std, dtype=torch.float32)[None]
     with torch.no_grad():
@@ -107,9 +107,8 @@ def test_vq_decoder_steps_train_the_decoder_alone_on_fixed_codes(data, vq_run, t
     assert r.returncode == -signal.SIGKILL, r.stderr[-2000:]
     assert train.main([*common, "--out", str(b)]) == 0
     assert losses(b) == losses(a)
-    import shutil
     shutil.copytree(vq_run, c)                                      # finished at 6, then extended
-    assert train.main(["vq", "--data", str(data), "--out", str(c), "--preset", "tiny", "--set", "decoder_steps=4"]) == 0
+    assert train.main([*common, "--out", str(c)]) == 0
     assert losses(c) == losses(a)
 
 
