@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Rebuilds the shipped default model (public/models/) from nothing, on this 2-core CPU:
-# corpus (~4 min), text cache (~1 min), VQ-VAE (2,400 steps + 4,800 of the decoder alone), GLA generator (3,000 steps),
+# corpus (~4 min), text cache (~1 min), VQ-VAE (2,400 steps + 4,800 + 4,800 of the decoder alone), GLA generator
+# (3,000 steps + 1,500),
 # evaluator, evaluation, export. The README records the wall times of the run that made the
 # committed files. Every stage resumes where it stopped when run again (checkpoints).
 # Run it in the background:  nohup bash scripts/train_shipped.sh > runs/shipped.log 2>&1 &
@@ -16,7 +17,12 @@ T=${THREADS:-1}            # 1 torch thread per process: faster than 2 on a shar
 [ -f "$DATA/corpus.json" ] || $A corpus build --out "$DATA" --seed 0
 [ -f "$DATA/cache/text_minilm.npz" ] || $A text-cache "$DATA"
 $A train vq  --data "$DATA" --out "$RUN/vq" --threads "$T"
+# the shipped decoder: the finished run extended by 4,800 more decoder-only steps (its lr schedule
+# starts again at full rate for them; the codes do not change). A finished run ignores the line above.
+$A train vq  --data "$DATA" --out "$RUN/vq" --threads "$T" --set decoder_steps=9600
 $A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt" --threads "$T"
+# the shipped generator: the finished 3,000-step run extended to 4,500 steps the same way
+$A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt" --threads "$T" --set steps=4500
 # generator + decoder weights stored as fp16 (compute fp32) to stay under the 40 MB budget; the
 # checkpoints are rounded the same way first, so the evaluation, `attt2m generate --checkpoint RUN` and the shipped files are one model
 PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq" "$RUN/gpt"

@@ -5,7 +5,8 @@ the product shows; also the reconstruction's joints without the grounding). Also
 and leg actions with a speed label, the effector speed the speed check reads (95th percentile /
 the action's reference, checks.SPEED_REF) of the original, of the reconstruction, and of the
 decoder reading the encoder output F_st unquantised: what the codebook costs, apart from the
-encoder and decoder.
+encoder and decoder. And the speed check's pass rate by the first action's category and speed
+label (where a pace is lost: standing limbs or locomotion, slow or fast).
 
     .venv/bin/python python/bench/vq_consistency.py --vq runs/shipped/vq --data data/corpus --split test -n 100
 """
@@ -38,6 +39,7 @@ def main() -> None:
     rates: dict[str, list[bool]] = {}
     moves: dict[str, list[float]] = {}
     speeds: dict[str, list[list[float]]] = {}
+    pace: dict[str, list[list[bool]]] = {}                               # "category speed" -> [original, reconstruction]
     for n in names:
         labels = json.loads((root / "labels" / f"{n}.json").read_text())
         x = np.load(root / "new_joint_vecs" / f"{n}.npy")
@@ -48,11 +50,14 @@ def main() -> None:
             y_cont = vq(x_norm, quantise=False)[0][0].numpy() * std + mean   # the decoder on F_st itself
         y_raw = recover_joints(y)
         joints = {"original": motion_joints(x[:T]), "reconstruction": ground_feet(y_raw, y)}
-        for tag, j in (*joints.items(), ("reconstr. ungrounded", y_raw)):
-            for k, v in check_motion(j, labels).items():
+        checks = {tag: check_motion(j, labels) for tag, j in (*joints.items(), ("reconstr. ungrounded", y_raw))}
+        for tag, c in checks.items():
+            for k, v in c.items():
                 rates.setdefault(f"{tag} {k}", []).append(bool(v))
         act = (labels.get("actions") or [{}])[0]
         cat = act.get("category", labels.get("source", "?"))
+        if "speed" in checks["original"] and act.get("speed"):
+            pace.setdefault(f"{cat} {act['speed']}", []).append([checks[t]["speed"] for t in joints])
         if cat in ("arm", "leg") and act.get("speed") and act.get("side") in ("left", "right"):
             eff = SIDE[act["side"]]["wrist" if cat == "arm" else "ankle"]
             row = []
@@ -69,6 +74,10 @@ def main() -> None:
     print("movement about the root, reconstruction / original (1 = as much), by first action's category:")
     for k in sorted(moves):
         print(f"  {k:<28} {np.mean(moves[k]):.2f}  ({len(moves[k])} motions)")
+    print("speed check by the first action's category and speed label: original / reconstruction")
+    for k in sorted(pace):
+        v = np.mean(pace[k], axis=0)
+        print(f"  {k:<28} {v[0]:.2f} / {v[1]:.2f}  ({len(pace[k])} motions)")
     lo, hi = SPEED_RATIO
     print(f"one-sided arm/leg actions: effector speed / reference (median; the check: slow < {lo} < normal < {hi} < fast)")
     print(f"  {'label':<8} {'n':>4} {'original':>9} {'reconstr.':>10} {'unquantised':>12}")
