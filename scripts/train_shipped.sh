@@ -18,7 +18,8 @@ T=${THREADS:-1}            # 1 torch thread per process: faster than 2 on a shar
 [ -f "$DATA/cache/text_minilm.npz" ] || $A text-cache "$DATA"
 $A train vq  --data "$DATA" --out "$RUN/vq" --threads "$T"
 # the shipped decoder: the finished run extended by 4,800 more decoder-only steps (its lr schedule
-# starts again at full rate for them; the codes do not change). A finished run ignores the line above.
+# starts again at full rate for them; the codes do not change). When the script runs again, the
+# line above finds the extended run's own config (decoder_steps 9600) and goes on from its last checkpoint.
 $A train vq  --data "$DATA" --out "$RUN/vq" --threads "$T" --set decoder_steps=9600
 $A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt" --threads "$T"
 # the shipped generator: the finished 3,000-step run extended to 4,500 steps the same way
