@@ -43,7 +43,7 @@ def main() -> None:
     for n in names:
         labels = json.loads((root / "labels" / f"{n}.json").read_text())
         x = np.load(root / "new_joint_vecs" / f"{n}.npy")
-        T = len(x) // 4 * 4                                               # whole codes
+        T = len(x) // vq.frames_per_code * vq.frames_per_code            # whole codes
         x_norm = torch.tensor((x[:T] - mean) / std, dtype=torch.float32)[None]
         with torch.no_grad():
             y = vq.decode(vq.encode(x_norm))[0].numpy() * std + mean
