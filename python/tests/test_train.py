@@ -100,7 +100,7 @@ def test_vq_decoder_steps_train_the_decoder_alone_on_fixed_codes(data, vq_run, t
     vq1, _ = train.load_vq(a)
     mean, std = read_mean_std(data)
     x = np.load(sorted((data / "new_joint_vecs").glob("*.npy"))[0])
-    x = torch.tensor((x[: len(x) // 4 * 4] - mean) / std, dtype=torch.float32)[None]
+    x = torch.tensor((x[: len(x) // vq0.frames_per_code * vq0.frames_per_code] - mean) / std, dtype=torch.float32)[None]
     with torch.no_grad():
         assert torch.equal(vq0.encode(x), vq1.encode(x))
     r = cli([*common, "--out", str(b)], ATTT2M_KILL_AT_STEP="9")   # checkpoint at 8 (decoder phase), killed after 9
