@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Rebuilds the shipped default model (public/models/) from nothing, on this 2-core CPU:
-# corpus (~4 min), text cache (~1 min), VQ-VAE (2,400 steps + 4,800 + 4,800 of the decoder alone), GLA generator
+# corpus (~4 min), text cache (~1 min), VQ-VAE (2,400 steps + 4,800 + 4,800 + 4,800 of the decoder alone), GLA generator
 # (3,000 steps + 1,500),
 # evaluator, evaluation, export. The README records the wall times of the run that made the
 # committed files. Every stage resumes where it stopped when run again (checkpoints).
@@ -17,10 +17,12 @@ T=${THREADS:-1}            # 1 torch thread per process: faster than 2 on a shar
 [ -f "$DATA/corpus.json" ] || $A corpus build --out "$DATA" --seed 0
 [ -f "$DATA/cache/text_minilm.npz" ] || $A text-cache "$DATA"
 $A train vq  --data "$DATA" --out "$RUN/vq" --threads "$T"
-# the shipped decoder: the finished run extended by 4,800 more decoder-only steps (its lr schedule
-# starts again at full rate for them; the codes do not change). When the script runs again, the
-# line above finds the extended run's own config (decoder_steps 9600) and goes on from its last checkpoint.
+# the shipped decoder: the finished run extended twice by 4,800 more decoder-only steps (each time
+# its lr schedule starts again at full rate; the codes do not change). When the script runs again,
+# each line finds the run's own last config and goes on from its last checkpoint (a line whose
+# total is already reached trains nothing).
 $A train vq  --data "$DATA" --out "$RUN/vq" --threads "$T" --set decoder_steps=9600
+$A train vq  --data "$DATA" --out "$RUN/vq" --threads "$T" --set decoder_steps=14400
 $A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt" --threads "$T"
 # the shipped generator: the finished 3,000-step run extended to 4,500 steps the same way
 $A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt" --threads "$T" --set steps=4500

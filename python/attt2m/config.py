@@ -29,6 +29,7 @@ class VQConfig:
     # loss (Eq. 3-4); L_emb is replaced by the EMA codebook update, as in the paper / T2M-GPT
     alpha_vel: float = 0.5
     alpha_pos_vel: float = 0.0    # smooth-L1 (beta POS_VEL_BETA) on the frame-to-frame change of the ric positions
+    alpha_end_speed: float = 0.0  # L1 on the per-frame speed of the chain ends (hands, feet, head; vqvae.py)
     beta_commit: float = 0.02
 
 

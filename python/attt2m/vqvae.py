@@ -167,6 +167,10 @@ class VQVAE(nn.Module):
         D = skel.feature_dim
         self.vel_slice = skel.layout["local_velocity"]                     # local velocities
         self.ric_slice = skel.layout["ric"]                                # root-relative positions
+        # the ric dims (x, y, z) of the chain ends: hands, feet, head (joint j > 0 sits at 3(j-1))
+        ends = [c[-1] for c in skel.kinematic_chain]
+        self.register_buffer("end_dims", torch.tensor(
+            [self.ric_slice.start + 3 * (j - 1) + k for j in ends for k in range(3)]), persistent=False)
         self.frames_per_code = 2 ** cfg.down_t
         if cfg.bpst:
             self.spatial = BPST(skel, cfg.spatial_width, cfg.spatial_layers, cfg.spatial_heads,
@@ -219,6 +223,12 @@ class VQVAE(nn.Module):
         z = self.quantizer.dequantize(codes)                         # (B, M, D_C)
         return self.decoder(z.transpose(1, 2)).transpose(1, 2)
 
+    def end_speeds(self, x):                                         # x (B, T, D) -> (B, T-1, E)
+        """|p_t+1 - p_t| of each chain end (hands, feet, head) in the ric dims: the pace that the
+        captions' "quickly" / "slowly" are about (normalised units, one Std for all ric dims)."""
+        d = (x[:, 1:, self.end_dims] - x[:, :-1, self.end_dims]).unflatten(-1, (-1, 3))
+        return torch.sqrt(d.square().sum(-1) + 1e-8)
+
     def forward(self, x, quantise: bool = True):                     # x (B, T, D)
         """quantise=False (training warm-up only): the decoder reads F_st itself, no codebook."""
         F_st = self.features(x)
@@ -234,6 +244,9 @@ class VQVAE(nn.Module):
         # term asks the decoded positions themselves to move at the right pace (B, T-1, 3(J-1))
         d_hat, d = (a[:, 1:, self.ric_slice] - a[:, :-1, self.ric_slice] for a in (x_hat, x))
         pos_vel = F.smooth_l1_loss(d_hat, d, beta=POS_VEL_BETA)
-        loss = rec + self.cfg.alpha_vel * vel + self.cfg.alpha_pos_vel * pos_vel + self.cfg.beta_commit * commit
-        return x_hat, {"loss": loss, "rec": rec, "vel": vel, "pos_vel": pos_vel, "commit": commit,
-                       "perplexity": perplexity}
+        # a blurred oscillation of a hand scores well on the terms above and badly on this one
+        end_speed = F.l1_loss(self.end_speeds(x_hat), self.end_speeds(x))
+        loss = (rec + self.cfg.alpha_vel * vel + self.cfg.alpha_pos_vel * pos_vel
+                + self.cfg.alpha_end_speed * end_speed + self.cfg.beta_commit * commit)
+        return x_hat, {"loss": loss, "rec": rec, "vel": vel, "pos_vel": pos_vel, "end_speed": end_speed,
+                       "commit": commit, "perplexity": perplexity}

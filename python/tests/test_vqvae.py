@@ -18,7 +18,7 @@ def test_shapes(name, D, bpst):
     x = torch.randn(3, 32, D)
     x_hat, losses = m(x)
     assert x_hat.shape == x.shape
-    assert set(losses) == {"loss", "rec", "vel", "pos_vel", "commit", "perplexity"}
+    assert set(losses) == {"loss", "rec", "vel", "pos_vel", "end_speed", "commit", "perplexity"}
     losses["loss"].backward()
     assert all(p.grad is not None for n, p in m.named_parameters()), "every parameter gets a gradient"
     m.eval()
@@ -35,6 +35,21 @@ def test_velocity_slice_and_frame_check():
         m.encode(torch.randn(1, 30, 263))
     with pytest.raises(ValueError, match="263"):
         m.encode(torch.randn(1, 32, 250))
+
+
+def test_end_speeds_read_the_chain_ends_only():
+    m = VQVAE(TINY, skel=skeleton("t2m"))
+    assert m.end_dims.tolist()[9:] == [4 + 3 * 20 + k for k in range(3)] + [4 + 3 * 19 + k for k in range(3)]
+    x = torch.zeros(1, 8, 263)
+    t = torch.arange(8.0)
+    x[0, :, 4 + 3 * 19 + 0] = 0.3 * t                       # left wrist (joint 20) x moves 0.3 per frame
+    x[0, :, 4 + 3 * 17 + 1] = 0.5 * t                       # left elbow (18): not a chain end
+    s = m.end_speeds(x)                                     # ends: r foot, l foot, head, r wrist, l wrist
+    assert s.shape == (1, 7, 5)
+    assert torch.allclose(s[..., 4], torch.full((1, 7), 0.3), atol=1e-3)
+    assert s[..., :4].max() < 1e-3
+    _, losses = m(x)
+    assert losses["end_speed"] > 0
 
 
 def test_dead_codes_are_reset_to_encoder_outputs():
