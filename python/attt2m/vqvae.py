@@ -244,7 +244,8 @@ class VQVAE(nn.Module):
         # term asks the decoded positions themselves to move at the right pace (B, T-1, 3(J-1))
         d_hat, d = (a[:, 1:, self.ric_slice] - a[:, :-1, self.ric_slice] for a in (x_hat, x))
         pos_vel = F.smooth_l1_loss(d_hat, d, beta=POS_VEL_BETA)
-        # a blurred oscillation of a hand scores well on the terms above and badly on this one
+        # a blurred oscillation of a hand scores well on the terms above and badly on this one (off by
+        # default: it did not bring back the pace at this budget, docs/models.md "Where the pace is lost")
         end_speed = F.l1_loss(self.end_speeds(x_hat), self.end_speeds(x))
         loss = (rec + self.cfg.alpha_vel * vel + self.cfg.alpha_pos_vel * pos_vel
                 + self.cfg.alpha_end_speed * end_speed + self.cfg.beta_commit * commit)
