@@ -1,5 +1,5 @@
 /// <reference types="vitest/config" />
-import { defineConfig } from "vite";
+import { defineConfig, type Plugin } from "vite";
 import { fileURLToPath } from "node:url";
 
 // COOP/COEP make the page crossOriginIsolated (ORT may use SharedArrayBuffer);
@@ -10,7 +10,23 @@ const isolation = {
   "Cross-Origin-Embedder-Policy": "require-corp",
 };
 
+// `vite preview` (the local demo server) gzips responses on the fly, the .onnx graphs (their type
+// is unknown to it) and ORT's 14.8 MB .wasm included: on this 2-core machine that cost ~3.3 s of CPU
+// for the graphs (7 % fewer bytes, 38.0 -> 34.6 MB) and ~0.45 s for the .wasm on a first visit
+// (docs/bench.md). On localhost the bytes cost nothing, so these go out as they are; a static host
+// on a real network should serve a precompressed .wasm instead.
+const uncompressedWeights: Plugin = {
+  name: "attt2m:uncompressed-weights",
+  configurePreviewServer(server) {
+    server.middlewares.use((req, _res, next) => {
+      if (req.url && /\.(onnx|wasm)(\?|$)/.test(req.url)) delete req.headers["accept-encoding"];
+      next();
+    });
+  },
+};
+
 export default defineConfig({
+  plugins: [uncompressedWeights],
   root: fileURLToPath(new URL(".", import.meta.url)),
   // ATTT2M_PUBLIC_DIR serves another folder holding models/ (development against a scratch export)
   publicDir: process.env.ATTT2M_PUBLIC_DIR ?? fileURLToPath(new URL("../public", import.meta.url)),
