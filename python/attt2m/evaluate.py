@@ -172,17 +172,23 @@ def consistency(data: Path, items, motions, skel) -> dict | None:
     from attt2m.features import motion_joints
 
     passed: dict[str, list[bool]] = {}
-    skipped = 0
+    only: dict[str, int] = {}                      # kind -> motions that fail this check and no other
+    skipped = judged = 0
     for it, m in zip(items, motions):
         labels = _labels(data, it.clip) if it.name == it.clip else None
         if labels is None:
             skipped += 1
             continue
         res = check_motion(motion_joints(np.asarray(m, np.float32), skel), labels)
+        judged += 1
         for kind, ok in res.items():
             passed.setdefault(kind, []).append(bool(ok))
+        failed = [k for k, ok in res.items() if k != "all" and not ok]
+        if len(failed) == 1:
+            only[failed[0]] = only.get(failed[0], 0) + 1
     return {"rate": {k: float(np.mean(v)) for k, v in sorted(passed.items())},
-            "n": {k: len(v) for k, v in sorted(passed.items())}, "not_judged": skipped}
+            "n": {k: len(v) for k, v in sorted(passed.items())}, "not_judged": skipped,
+            "only_failure": {k: only[k] / judged for k in sorted(only)}}
 
 
 def evaluate_split(model, items, cache, rows: dict, s: Settings, data: Path, skel,
@@ -257,7 +263,8 @@ def fmt(v) -> str:
 
 
 def consistency_table(cons: dict) -> list[str]:
-    """Markdown lines: rows x check kinds, pass rates ("all" last)."""
+    """Markdown lines: rows x check kinds, pass rates ("all" last), then per row the share of the
+    motions that fail one check and no other (what fixing that check alone would add to "all")."""
     kinds = sorted({k for c in cons.values() for k in c["rate"]} - {"all"})
     kinds += ["all"] if any("all" in c["rate"] for c in cons.values()) else []
     n = max((max(c["n"].values(), default=0) for c in cons.values()), default=0)
@@ -266,6 +273,12 @@ def consistency_table(cons: dict) -> list[str]:
              "| Method | " + " | ".join(kinds) + " |", "|---|" + "---|" * len(kinds)]
     for name, c in cons.items():
         lines.append(f"| {name} | " + " | ".join(f"{c['rate'][k]:.3f}" if k in c["rate"] else "-" for k in kinds) + " |")
+    lines.append("")
+    for name, c in cons.items():
+        only = c.get("only_failure") or {}
+        if only:
+            lines.append(f"{name}: motions failing only this check: "
+                         + ", ".join(f"{k} {v:.3f}" for k, v in sorted(only.items(), key=lambda kv: -kv[1])) + ".")
     return lines + [""]
 
 

@@ -264,24 +264,32 @@ def test_caption_consistency_rates(dataset, trained_evaluator, tmp_path, monkeyp
     (root / "labels").mkdir()
     names = (root / "test.txt").read_text().split()
     want = {n: i % 3 == 0 for i, n in enumerate(names)}
+    slow = {n: i % 4 == 1 for i, n in enumerate(names)}          # a second check failing on some motions
     for n, ok in want.items():
-        (root / "labels" / f"{n}.json").write_text(json.dumps({"ok": ok}))
+        (root / "labels" / f"{n}.json").write_text(json.dumps({"ok": ok, "slow": slow[n]}))
     seen = []
 
     def fake_check(joints, labels):
         assert joints.ndim == 3 and joints.shape[1:] == (22, 3)   # recovered joints, not features
         seen.append(len(joints))
-        return {"said": labels["ok"], "moves": True, "all": labels["ok"]}
+        return {"said": labels["ok"], "moves": not labels["slow"], "all": labels["ok"] and not labels["slow"]}
 
     monkeypatch.setattr(checks, "check_motion", fake_check)
     s = E.Settings(reps=1, mm_texts=0)
     res = E.run(root, trained_evaluator, {}, ["test"], s, tmp_path / "eval", progress=False)
     c = res["splits"]["test"]["rows"]["Real"]["consistency"]
     rate = np.mean(list(want.values()))
-    assert c["rate"] == {"all": pytest.approx(rate), "moves": 1.0, "said": pytest.approx(rate)}
+    both = [want[n] and not slow[n] for n in names]
+    assert c["rate"] == {"all": pytest.approx(np.mean(both)), "moves": pytest.approx(1 - np.mean(list(slow.values()))),
+                         "said": pytest.approx(rate)}
     assert c["n"]["said"] == len(names) == len(seen)
+    # "only": the motions whose one failing check is this one (a motion failing both counts for neither)
+    only_said = np.mean([not want[n] and not slow[n] for n in names])
+    only_moves = np.mean([want[n] and slow[n] for n in names])
+    assert c["only_failure"] == {"said": pytest.approx(only_said), "moves": pytest.approx(only_moves)}
     md = (tmp_path / "eval" / "results.md").read_text()
     assert "| Method | moves | said | all |" in md
+    assert f"Real: motions failing only this check: said {only_said:.3f}, moves {only_moves:.3f}." in md
 
 
 def test_results_page_states_agreement(tmp_path):
