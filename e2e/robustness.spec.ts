@@ -119,6 +119,26 @@ test("second visit loads the model from the browser cache", async ({ page }) => 
   expect(await page.evaluate(async () => (await (await caches.open("attt2m-models-v1")).keys()).length)).toBe(kept);
 });
 
+test("the demo server sends the model graphs and ORT's .wasm as they are, not gzipped on the fly", async ({ page, request }) => {
+  // vite preview compressed them per request: ~1.6 s of a first visit on 2 cores (docs/bench.md)
+  const wasm: string[] = [];
+  page.on("request", (r) => r.url().endsWith(".wasm") && wasm.push(r.url()));
+  await openReady(page);
+  const manifest = await page.evaluate(() => window.__attt2m.manifest as { files: Record<string, { path: string; bytes: number }> });
+  const graphs = Object.values(manifest.files).filter((f) => f.path.endsWith(".onnx"));
+  expect(graphs.length).toBe(4);
+  expect(wasm.length).toBe(1);
+  for (const [url, bytes] of [...graphs.map((f) => [`models/${f.path}`, f.bytes] as const), [wasm[0], null] as const]) {
+    const res = await request.get(url, { headers: { "Accept-Encoding": "gzip, deflate, br, zstd" } });
+    expect(res.ok(), url).toBe(true);
+    expect(res.headers()["content-encoding"], url).toBeUndefined();
+    if (bytes !== null) expect((await res.body()).byteLength, url).toBe(bytes);
+  }
+  // the rest (HTML, JS, JSON) is still compressed
+  const manifestRes = await request.get("models/manifest.json", { headers: { "Accept-Encoding": "gzip" } });
+  expect(manifestRes.headers()["content-encoding"]).toBe("gzip");
+});
+
 test("Content-Security-Policy: no inline script, no eval; the app works under it", async ({ page }) => {
   const w = watch(page);
   await openReady(page);
