@@ -6,7 +6,9 @@ and leg actions with a speed label, the effector speed the speed check reads (95
 the action's reference, checks.SPEED_REF) of the original, of the reconstruction, and of the
 decoder reading the encoder output F_st unquantised: what the codebook costs, apart from the
 encoder and decoder. And the speed check's pass rate by the first action's category and speed
-label (where a pace is lost: standing limbs or locomotion, slow or fast).
+label (where a pace is lost: standing limbs or locomotion, slow or fast), and for the one-arm
+lifts (raise, reach, point: single-action clips) the rise time of the wrist's lift (10-90 % of its
+distance from the first pose, frames) by speed label: how fast the decoder lets an arm go up.
 
     .venv/bin/python python/bench/vq_consistency.py --vq runs/shipped/vq --data data/corpus --split test -n 100
 """
@@ -22,6 +24,23 @@ import torch
 from attt2m.corpus.checks import SIDE, SPEED_RATIO, SPEED_REF, Motion, check_motion
 from attt2m.features import ground_feet, motion_joints, recover_joints
 from attt2m.train import load_vq
+
+
+LIFTS = ("raise_forward", "raise_sideways", "raise_overhead", "reach", "point")
+
+
+def rise_frames(d: np.ndarray) -> float | None:
+    """Frames (sub-frame, linear interpolation) from 10 % to 90 % of the first rise of d (T,) from
+    d[0] to its maximum; None when it hardly moves (< 5 cm)."""
+    d = d - d[0]
+    top = d.max()
+    if top < 0.05:
+        return None
+
+    def cross(level: float) -> float:
+        i = int(np.argmax(d >= level))
+        return float(i) if i == 0 else i - 1 + (level - d[i - 1]) / (d[i] - d[i - 1])
+    return cross(0.9 * top) - cross(0.1 * top)
 
 
 def main() -> None:
@@ -40,6 +59,7 @@ def main() -> None:
     moves: dict[str, list[float]] = {}
     speeds: dict[str, list[list[float]]] = {}
     pace: dict[str, list[list[bool]]] = {}                               # "category speed" -> [original, reconstruction]
+    lifts: dict[str, list[list[float]]] = {}                             # speed -> rise frames [original, reconstruction, unquantised]
     for n in names:
         labels = json.loads((root / "labels" / f"{n}.json").read_text())
         x = np.load(root / "new_joint_vecs" / f"{n}.npy")
@@ -65,6 +85,12 @@ def main() -> None:
                 m = Motion(j)
                 row.append(float(np.percentile(m.speed(eff, m.win(act, labels)), 95)) / SPEED_REF[act["action"]])
             speeds.setdefault(act["speed"], []).append(row)
+        if len(labels.get("actions") or []) == 1 and cat == "arm" and act.get("action") in LIFTS and act.get("speed"):
+            w = SIDE[act["side"]]["wrist"]
+            r = [rise_frames(np.linalg.norm(m.local[:, w] - m.local[0, w], axis=-1))
+                 for m in (Motion(j) for j in (joints["original"], joints["reconstruction"], motion_joints(y_cont)))]
+            if r[0] is not None:                                          # a column that does not lift: left out of its median
+                lifts.setdefault(act["speed"], []).append([np.nan if v is None else v for v in r])
         # how much the body moves about the root: time std of root-relative joints, reconstruction / original
         rel = {t: (j - j[:, :1]).std(0).mean() for t, j in joints.items()}
         moves.setdefault(cat, []).append(rel["reconstruction"] / max(rel["original"], 1e-6))
@@ -85,6 +111,13 @@ def main() -> None:
         if k in speeds:
             v = np.median(np.array(speeds[k]), axis=0)
             print(f"  {k:<8} {len(speeds[k]):>4} {v[0]:>9.2f} {v[1]:>10.2f} {v[2]:>12.2f}")
+    print("one-arm lifts (raise / reach / point, single-action clips): rise time 10-90 %, frames (median)")
+    print(f"  {'label':<8} {'n':>4} {'original':>9} {'reconstr.':>10} {'unquantised':>12}")
+    for k in ("slow", "normal", "fast"):
+        if k in lifts:
+            a = np.array(lifts[k])
+            v = [f"{np.nanmedian(c):.1f}" if np.isfinite(c).any() else "-" for c in a.T]
+            print(f"  {k:<8} {len(a):>4} {v[0]:>9} {v[1]:>10} {v[2]:>12}")
 
 
 if __name__ == "__main__":
