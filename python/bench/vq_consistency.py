@@ -80,17 +80,13 @@ def main() -> None:
             pace.setdefault(f"{cat} {act['speed']}", []).append([checks[t]["speed"] for t in joints])
         if cat in ("arm", "leg") and act.get("speed") and act.get("side") in ("left", "right"):
             eff = SIDE[act["side"]]["wrist" if cat == "arm" else "ankle"]
-            row = []
-            for j in (joints["original"], joints["reconstruction"], motion_joints(y_cont)):
-                m = Motion(j)
-                row.append(float(np.percentile(m.speed(eff, m.win(act, labels)), 95)) / SPEED_REF[act["action"]])
-            speeds.setdefault(act["speed"], []).append(row)
-        if len(labels.get("actions") or []) == 1 and cat == "arm" and act.get("action") in LIFTS and act.get("speed"):
-            w = SIDE[act["side"]]["wrist"]
-            r = [rise_frames(np.linalg.norm(m.local[:, w] - m.local[0, w], axis=-1))
-                 for m in (Motion(j) for j in (joints["original"], joints["reconstruction"], motion_joints(y_cont)))]
-            if r[0] is not None:                                          # a column that does not lift: left out of its median
-                lifts.setdefault(act["speed"], []).append([np.nan if v is None else v for v in r])
+            ms = [Motion(j) for j in (joints["original"], joints["reconstruction"], motion_joints(y_cont))]
+            speeds.setdefault(act["speed"], []).append(
+                [float(np.percentile(m.speed(eff, m.win(act, labels)), 95)) / SPEED_REF[act["action"]] for m in ms])
+            if cat == "arm" and len(labels["actions"]) == 1 and act["action"] in LIFTS:
+                r = [rise_frames(np.linalg.norm(m.local[:, eff] - m.local[0, eff], axis=-1)) for m in ms]
+                if r[0] is not None:                                      # a column that does not lift: left out of its median
+                    lifts.setdefault(act["speed"], []).append([np.nan if v is None else v for v in r])
         # how much the body moves about the root: time std of root-relative joints, reconstruction / original
         rel = {t: (j - j[:, :1]).std(0).mean() for t, j in joints.items()}
         moves.setdefault(cat, []).append(rel["reconstruction"] / max(rel["original"], 1e-6))
