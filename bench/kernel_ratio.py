@@ -63,6 +63,7 @@ def model_graphs(models: Path) -> list[dict]:
     m = json.loads((models / "manifest.json").read_text())
     g, K = m["generator"], int(m["generator"]["codebook_size"])
     nG, H, Dh, nL = g["n_layer_global"], g["n_head"], g["head_dim"], g["n_layer_local"]
+    E = int(m["text"]["dim"])
     f = lambda k: str(models / m["files"][k]["path"])  # noqa: E731
     N, P = 10, 24
     return [
@@ -70,11 +71,11 @@ def model_graphs(models: Path) -> list[dict]:
          "inputs": {"input_ids": {"dtype": "int64", "shape": [1, 12], "fill": 2000},
                     "attention_mask": {"dtype": "int64", "shape": [1, 12], "fill": 1}}},
         {"name": "word_kv.onnx", "what": f"{N} word pieces", "file": f("word_kv"),
-         "inputs": {"words": {"dtype": "float32", "shape": [1, N, 384]}}},
+         "inputs": {"words": {"dtype": "float32", "shape": [1, N, E]}}},
         {"name": "generator_step.onnx", "what": f"one step, cache of {P} codes, {N} word pieces", "file": f("generator_step"),
          "inputs": {"code": {"dtype": "int64", "shape": [1, 1], "fill": 3},
                     "position": {"dtype": "int64", "shape": [1], "fill": P},
-                    "sentence": {"dtype": "float32", "shape": [1, 384]},
+                    "sentence": {"dtype": "float32", "shape": [1, E]},
                     "word_key": {"dtype": "float32", "shape": [nL, 1, H, N, Dh]},
                     "word_value": {"dtype": "float32", "shape": [nL, 1, H, N, Dh]},
                     "word_mask": {"dtype": "float32", "shape": [1, N], "fill": 1.0},
