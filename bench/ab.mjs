@@ -10,6 +10,7 @@
 // env: AB_ROUNDS (default 3), AB_PROMPTS (default 6), AB_PORT (first port, default 4180), CHROMIUM_PATH,
 //      AB_MBPS: throttle the page's network to this many Mbit/s (CDP; the worker's fetches included)
 import { chromium } from "@playwright/test";
+import { untilStill } from "./still.mjs";
 import { spawn, execFileSync } from "node:child_process";
 import os from "node:os";
 import path from "node:path";
@@ -67,12 +68,15 @@ async function open(context, v) {
   if (info.err) throw new Error(`${v.label}: ${info.err}`);
   return { page, ms, ...info };
 }
+let notStill = 0; // generations started while the page still redrew (bench/still.mjs)
 async function generate(page, prompt) {
   await page.evaluate(() => {
     window.__attt2m.last = null;
     const play = document.querySelector('[data-testid="play"]');
     if (play?.getAttribute("aria-label") === "Pause") play.click();
   });
+  const { still } = await untilStill(page);
+  if (!still) notStill++;
   await page.fill('[data-testid="prompt"]', prompt);
   await page.fill('[data-testid="seed"]', "0");
   await page.click('[data-testid="generate"]');
@@ -114,6 +118,7 @@ const med = (xs) => {
   const s = [...xs].sort((a, b) => a - b);
   return s.length % 2 ? s[(s.length - 1) / 2] : (s[s.length / 2 - 1] + s[s.length / 2]) / 2;
 };
+if (notStill) console.log(`ab: ${notStill} generations started while the page was still redrawing`);
 console.log(`\nab: ${rounds} rounds x ${nPrompts} prompts${mbps > 0 ? `, network ${mbps} Mbit/s` : ""}, medians (ms); 1-min load average ${loadStart.toFixed(2)} at the start, ${os.loadavg()[0].toFixed(2)} at the end\n`);
 console.log("| variant | ready, first visit | ready, cached | files | sessions | sessions, cached | encode | generate | decode | total | WASM MiB |");
 console.log("|---|---|---|---|---|---|---|---|---|---|---|");

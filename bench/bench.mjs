@@ -7,6 +7,7 @@
 //      BENCH_PROMPTS     prompts timed per thread count (default 20), BENCH_MEMORY_RUNS (default 200)
 //      BENCH_PORT        preview port (default 4175), CHROMIUM_PATH (default /usr/bin/chromium)
 import { chromium } from "@playwright/test";
+import { untilStill } from "./still.mjs";
 import { spawn, execFileSync } from "node:child_process";
 import { readFileSync, writeFileSync, existsSync } from "node:fs";
 import os from "node:os";
@@ -127,14 +128,18 @@ async function open(context, threads) {
   return { page, errors, interactiveMs, ...info };
 }
 
-/** One generation with the page otherwise idle: the previous motion's playback is paused first
- * (headless Chromium renders with SwiftShader on the same 2 cores; docs/bench.md). */
+/** One generation with the page otherwise idle: the previous motion's playback is paused and the
+ * players have stopped redrawing (bench/still.mjs; headless Chromium renders with SwiftShader on
+ * the same 2 cores; docs/bench.md). */
+let notStill = 0; // generations started while the page still redrew (after 3 s of waiting)
 async function generate(page, prompt, seed) {
   await page.evaluate(() => {
     window.__attt2m.last = null;
     const play = document.querySelector('[data-testid="play"]');
     if (play?.getAttribute("aria-label") === "Pause") play.click();
   });
+  const { still } = await untilStill(page);
+  if (!still) notStill++;
   await page.fill('[data-testid="prompt"]', prompt);
   await page.fill('[data-testid="seed"]', String(seed));
   await page.click('[data-testid="generate"]');
@@ -215,7 +220,9 @@ const results = {
   torch: python.torch,
   ratios: { browser_over_onnxruntime: b1 / python.onnxruntime.total_ms.p50, browser_over_torch: b1 / python.torch.total_ms.p50 },
   memory: memoryResult,
+  generations_started_while_redrawing: notStill,
 };
+if (notStill) console.warn(`bench: ${notStill} generations started while the page was still redrawing (bench/still.mjs)`);
 writeFileSync(path.join(root, "bench/results.json"), JSON.stringify(results, null, 2) + "\n");
 
 // ---------- the table ----------

@@ -102,6 +102,28 @@ test("the page keeps rendering while a motion is generated (inference is off the
   expect(w.errors).toEqual([]);
 });
 
+test("a still scene is not redrawn: before the first motion, and soon after a pause with the follow camera on", async ({ page }) => {
+  // in a browser without a GPU every redraw is software WebGL on the cores the worker needs
+  const w = watch(page);
+  await openReady(page);
+  const drawn = (ms: number): Promise<number> =>
+    page.evaluate(async (ms) => {
+      const a = window.__attt2m.renders();
+      await new Promise((r) => setTimeout(r, ms));
+      return window.__attt2m.renders() - a;
+    }, ms);
+  expect(await drawn(1000), "redraws of the empty scene in 1 s").toBe(0);
+  await page.getByTestId("length").selectOption("4");
+  await generate(page, "a person runs forward", 2);
+  await expect(page.getByTestId("play")).toHaveAttribute("aria-label", "Pause");
+  expect(await drawn(500), "redraws while playing").toBeGreaterThan(0);
+  await expect(page.getByTestId("follow")).toBeChecked();
+  await page.getByTestId("play").click();
+  await page.waitForTimeout(2500); // the follow camera settles on the paused root (~1 s)
+  expect(await drawn(1000), "redraws in 1 s, 2.5 s after pausing").toBe(0);
+  expect(w.errors).toEqual([]);
+});
+
 test("a newer request supersedes the one in flight", async ({ page }) => {
   const w = watch(page);
   await openReady(page);

@@ -401,8 +401,8 @@ function animate(now: number): void {
   const f = timeline.shown;
   if (view === "single") {
     mainPlayer?.setFrame(f);
-    mainPlayer?.render();
-  } else comparePlayers.forEach((p) => (p.setFrame(f), p.render()));
+    mainPlayer?.render(now);
+  } else comparePlayers.forEach((p) => (p.setFrame(f), p.render(now)));
   if (manifest) heatmap.setPlayhead(Math.floor(f / manifest.generator.frames_per_code));
   requestAnimationFrame(animate);
 }

@@ -14,6 +14,7 @@ export interface PlayerMotion {
   frames: number;
 }
 
+const FOLLOW_TAU = 0.13; // s: the follow camera's time constant (0.12 of the gap per frame at 60 fps)
 const CHAIN_COLOURS = [0xe07a3f, 0x3f8fe0, 0xb8bcc6, 0xf0a35e, 0x6cb0f0]; // right leg, left leg, spine, right arm, left arm
 
 export class Player {
@@ -142,12 +143,13 @@ export class Player {
 
   setFrame(frame: number): void {
     const m = this.motion;
-    for (const mesh of [...this.jointMeshes, ...this.boneMeshes]) if (mesh) mesh.visible = !!m;
-    this.rootMarker.visible = !!m;
-    if (!m) {
+    if (this.rootMarker.visible !== !!m) {
+      // shown or hidden: drawn once (a still scene is not redrawn, so an idle page costs no CPU)
+      for (const mesh of [...this.jointMeshes, ...this.boneMeshes]) if (mesh) mesh.visible = !!m;
+      this.rootMarker.visible = !!m;
       this.dirty = true;
-      return;
     }
+    if (!m) return;
     const f = Math.max(0, Math.min(m.frames - 1, Math.floor(frame)));
     if (f === this.frame) return;
     this.frame = f;
@@ -172,18 +174,25 @@ export class Player {
     this.dirty = true;
   }
 
-  /** Called once per animation frame. */
-  render(): void {
+  private lastRender = 0;
+
+  /** Called once per animation frame (`now`: its time in ms). */
+  render(now: number = performance.now()): void {
     const m = this.motion;
+    const dt = this.lastRender ? Math.min(0.1, (now - this.lastRender) / 1000) : 0;
+    this.lastRender = now;
     if (m && this.follow && this.frame >= 0) {
+      // the camera eases towards the root (time constant FOLLOW_TAU s, whatever the frame rate) and
+      // snaps within 1 mm: once paused, the scene is still again within ~1 s and is not redrawn
       const o = this.frame * this.J * 3;
-      const dx = (m.joints[o] - this.controls.target.x) * 0.12;
-      const dz = (m.joints[o + 2] - this.controls.target.z) * 0.12;
-      if (Math.abs(dx) + Math.abs(dz) > 1e-5) {
-        this.controls.target.x += dx;
-        this.controls.target.z += dz;
-        this.camera.position.x += dx;
-        this.camera.position.z += dz;
+      const ex = m.joints[o] - this.controls.target.x;
+      const ez = m.joints[o + 2] - this.controls.target.z;
+      if (Math.abs(ex) + Math.abs(ez) > 0) {
+        const k = Math.abs(ex) + Math.abs(ez) < 1e-3 ? 1 : 1 - Math.exp(-dt / FOLLOW_TAU);
+        this.controls.target.x += ex * k;
+        this.controls.target.z += ez * k;
+        this.camera.position.x += ex * k;
+        this.camera.position.z += ez * k;
         this.dirty = true;
       }
     }
