@@ -30,8 +30,6 @@ class VQConfig:
     alpha_vel: float = 0.5
     alpha_pos_vel: float = 0.0    # smooth-L1 (beta POS_VEL_BETA) on the frame-to-frame change of the ric positions
     alpha_end_speed: float = 0.0  # L1 on the per-frame speed of the chain ends (hands, feet, head; vqvae.py)
-    alpha_end_pace: float = 0.0   # L1 between the sorted speeds of the chain ends in windows of pace_window frames (vqvae.py)
-    pace_window: int = 8
     beta_commit: float = 0.02
 
 

@@ -134,7 +134,7 @@ def plot_curves(metrics: list[dict], path: Path):
                 ax.plot(*zip(*pts), label=split, marker="o" if split == "val" else None, ms=3)
         ax.set_title(k)
         ax.set_xlabel("step")
-        if k in ("loss", "rec", "vel", "pos_vel", "end_speed", "end_pace", "ce", "commit"):
+        if k in ("loss", "rec", "vel", "pos_vel", "end_speed", "ce", "commit"):
             ax.set_yscale("log")
         ax.legend(fontsize=7)
     fig.tight_layout()

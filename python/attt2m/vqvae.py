@@ -229,24 +229,6 @@ class VQVAE(nn.Module):
         d = (x[:, 1:, self.end_dims] - x[:, :-1, self.end_dims]).unflatten(-1, (-1, 3))
         return torch.sqrt(d.square().sum(-1) + 1e-8)
 
-    def end_pace(self, x_hat, x):                                    # -> scalar
-        """L1 between the sorted per-frame speeds of each chain end of x_hat and of x, in windows of
-        `pace_window` frames (at two offsets, half a window apart): a 1-D Wasserstein distance between
-        the speeds in each window, which does not care where in the window a movement falls. Under a
-        per-frame loss, a quick limb whose timing inside a code the code does not tell is best drawn
-        as a ramp spread over the whole code (the pointwise optimum under that uncertainty: the
-        median); this term asks for its real peak speed instead, wherever the decoder puts it."""
-        w = self.cfg.pace_window
-        s_hat, s = self.end_speeds(x_hat), self.end_speeds(x)         # (B, T-1, E)
-        out = []
-        for o in (0, w // 2):
-            n = (s.shape[1] - o) // w * w
-            if n == 0:
-                continue
-            a, b = (t[:, o:o + n].unflatten(1, (-1, w)).sort(dim=2).values for t in (s_hat, s))  # (B, n/w, w, E)
-            out.append(F.l1_loss(a, b))
-        return torch.stack(out).mean() if out else x.new_zeros(())
-
     def forward(self, x, quantise: bool = True):                     # x (B, T, D)
         """quantise=False (training warm-up only): the decoder reads F_st itself, no codebook."""
         F_st = self.features(x)
@@ -265,9 +247,7 @@ class VQVAE(nn.Module):
         # a blurred oscillation of a hand scores well on the terms above and badly on this one (off by
         # default: it did not bring back the pace at this budget, docs/models.md "Where the pace is lost")
         end_speed = F.l1_loss(self.end_speeds(x_hat), self.end_speeds(x))
-        end_pace = self.end_pace(x_hat, x)
         loss = (rec + self.cfg.alpha_vel * vel + self.cfg.alpha_pos_vel * pos_vel
-                + self.cfg.alpha_end_speed * end_speed + self.cfg.alpha_end_pace * end_pace
-                + self.cfg.beta_commit * commit)
+                + self.cfg.alpha_end_speed * end_speed + self.cfg.beta_commit * commit)
         return x_hat, {"loss": loss, "rec": rec, "vel": vel, "pos_vel": pos_vel, "end_speed": end_speed,
-                       "end_pace": end_pace, "commit": commit, "perplexity": perplexity}
+                       "commit": commit, "perplexity": perplexity}

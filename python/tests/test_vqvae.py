@@ -1,6 +1,5 @@
 import pytest
 import torch
-import torch.nn.functional as F
 
 from attt2m.config import VQConfig, preset
 from attt2m.vqvae import VQVAE
@@ -19,7 +18,7 @@ def test_shapes(name, D, bpst):
     x = torch.randn(3, 32, D)
     x_hat, losses = m(x)
     assert x_hat.shape == x.shape
-    assert set(losses) == {"loss", "rec", "vel", "pos_vel", "end_speed", "end_pace", "commit", "perplexity"}
+    assert set(losses) == {"loss", "rec", "vel", "pos_vel", "end_speed", "commit", "perplexity"}
     losses["loss"].backward()
     assert all(p.grad is not None for n, p in m.named_parameters()), "every parameter gets a gradient"
     m.eval()
@@ -51,25 +50,6 @@ def test_end_speeds_read_the_chain_ends_only():
     assert s[..., :4].max() < 1e-3
     _, losses = m(x)
     assert losses["end_speed"] > 0
-
-
-def test_end_pace_ignores_where_in_the_window_a_movement_falls():
-    import dataclasses
-
-    m = VQVAE(dataclasses.replace(TINY, pace_window=8), skel=skeleton("t2m"))
-    wrist = 4 + 3 * 19                                      # left wrist x
-    def step_at(t0: int, frames: int) -> torch.Tensor:     # the wrist goes 0 -> 1 over `frames` frames from t0
-        x = torch.zeros(1, 32, 263)
-        x[0, :, wrist] = ((torch.arange(32.0) - t0 + 1) / frames).clamp(0, 1)
-        return x
-    quick = step_at(10, 2)
-    assert m.end_pace(quick, quick) == 0
-    assert m.end_pace(step_at(11, 2), quick) < 0.2 * F.l1_loss(m.end_speeds(step_at(11, 2)), m.end_speeds(quick))
-    # the same frames a frame later cost nothing at one offset (both inside the window 8-15) ...
-    a, b = (m.end_speeds(step_at(t, 2))[:, 8:16] for t in (10, 11))
-    assert torch.equal(a.sort(dim=1).values, b.sort(dim=1).values)
-    # ... and a slow ramp in place of a quick one costs more than the quick one a frame off
-    assert m.end_pace(step_at(8, 8), quick) > 5 * m.end_pace(step_at(11, 2), quick)
 
 
 def test_dead_codes_are_reset_to_encoder_outputs():

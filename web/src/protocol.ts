@@ -31,6 +31,7 @@ export interface PhaseTimings {
 }
 
 export type FromWorker =
+  | { type: "manifest"; manifest: Manifest } // read and checked, before the files: the page builds the player meanwhile
   | { type: "progress"; loaded: number; total: number }
   | { type: "ready"; manifest: Manifest; fromCache: boolean; loadMs: number; filesMs: number } // filesMs: manifest + downloads + sha256 (the rest of loadMs opens the sessions)
   | { type: "step"; id: number; prompt: number; step: number }

@@ -60,6 +60,7 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
     if (e instanceof ManifestError) throw new LoadError(e.message, "The manifest does not match what this app reads (docs/contract.md): re-run the ONNX export.");
     throw new LoadError(`models/manifest.json is not valid JSON: ${(e as Error).message}`, "Re-run the ONNX export.");
   }
+  post({ type: "manifest", manifest });
   const keys = FILE_KEYS.filter((k) => k !== "golden");
   const total = keys.reduce((s, k) => s + manifest.files[k].bytes, 0);
   const loaded: Record<string, number> = {};
