@@ -132,14 +132,13 @@ async function open(context, threads) {
  * players have stopped redrawing (bench/still.mjs; headless Chromium renders with SwiftShader on
  * the same 2 cores; docs/bench.md). */
 let notStill = 0; // generations started while the page still redrew (after 3 s of waiting)
-async function generate(page, prompt, seed) {
+async function generate(page, prompt, seed, waitStill = true) {
   await page.evaluate(() => {
     window.__attt2m.last = null;
     const play = document.querySelector('[data-testid="play"]');
     if (play?.getAttribute("aria-label") === "Pause") play.click();
   });
-  const { still } = await untilStill(page);
-  if (!still) notStill++;
+  if (waitStill && !(await untilStill(page)).still) notStill++;
   await page.fill('[data-testid="prompt"]', prompt);
   await page.fill('[data-testid="seed"]', String(seed));
   await page.click('[data-testid="generate"]');
@@ -200,7 +199,7 @@ for (const threads of [1, 2]) {
     const start = await memory(page, cdp);
     const wasmTrace = [];
     for (let k = 0; k < memoryRuns; k++) {
-      await generate(page, `${prompts[k % prompts.length]} ${k}`, k);
+      await generate(page, `${prompts[k % prompts.length]} ${k}`, k, false); // memory only: no need to wait for a still page
       if (k % 20 === 19) wasmTrace.push(await page.evaluate(() => window.__attt2m.wasmBytes));
     }
     const end = await memory(page, cdp);

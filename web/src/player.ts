@@ -187,8 +187,10 @@ export class Player {
       const o = this.frame * this.J * 3;
       const ex = m.joints[o] - this.controls.target.x;
       const ez = m.joints[o + 2] - this.controls.target.z;
-      if (Math.abs(ex) + Math.abs(ez) > 0) {
-        const k = Math.abs(ex) + Math.abs(ez) < 1e-3 ? 1 : 1 - Math.exp(-dt / FOLLOW_TAU);
+      const gap = Math.abs(ex) + Math.abs(ez);
+      if (gap > 1e-6) {   // OrbitControls.update re-normalises the target: a few ulps of gap stay
+        const snap = gap < 1e-3;
+        const k = snap ? 1 : 1 - Math.exp(-dt / FOLLOW_TAU);
         this.controls.target.x += ex * k;
         this.controls.target.z += ez * k;
         this.camera.position.x += ex * k;
