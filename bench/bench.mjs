@@ -128,10 +128,10 @@ async function open(context, threads) {
   return { page, errors, interactiveMs, ...info };
 }
 
+let notStill = 0; // generations started while the page still redrew (after 3 s of waiting)
 /** One generation with the page otherwise idle: the previous motion's playback is paused and the
  * players have stopped redrawing (bench/still.mjs; headless Chromium renders with SwiftShader on
  * the same 2 cores; docs/bench.md). */
-let notStill = 0; // generations started while the page still redrew (after 3 s of waiting)
 async function generate(page, prompt, seed, waitStill = true) {
   await page.evaluate(() => {
     window.__attt2m.last = null;
