@@ -151,7 +151,8 @@ function onWorker(m: FromWorker): void {
     case "manifest":
       // the three.js player (WebGL context, scene, skeleton) is built while the worker loads the
       // files and opens the sessions, on the other core; a still scene is not redrawn, so it
-      // costs nothing after that (docs/bench.md "Opening the app")
+      // costs nothing after that (docs/bench.md "Opening the app"). The worker posts this before
+      // any "ready", so onReady finds the player built.
       mainPlayer ??= new Player(ui.canvas, m.manifest.skeleton);
       break;
     case "ready":
@@ -195,7 +196,6 @@ function onReady(mf: Manifest, fromCache: boolean, ms: number): void {
   progress(null);
   ui.modelInfo.textContent = `model ${mf.model_version} · ${mf.skeleton.name} ${mf.skeleton.n_joints} joints @ ${mf.skeleton.fps} fps`;
   ui.modelInfo.title = `trained on: ${mf.training_data}`;
-  mainPlayer ??= new Player(ui.canvas, mf.skeleton);
   stageMessage("Type a prompt and press Generate", "or pick one of the examples");
   fillSelect(ui.hmLayer, mf.generator.n_layer_local, "layer");
   fillSelect(ui.hmHead, mf.generator.n_head, "head");
