@@ -29,7 +29,7 @@ def time_backend(b, prompts: list[str], seed: int, codes: int, warmup: int) -> d
         t1 = time.perf_counter()
         tokens, _ = b.sample(text, seed, min_codes=codes)
         t2 = time.perf_counter()
-        feats = b.decode(tokens)
+        feats = b.decode(tokens, text.sentence)
         t3 = time.perf_counter()
         if len(tokens) != codes or feats.shape[0] != 4 * codes:
             raise SystemExit(f"py_bench: {p!r} gave {len(tokens)} codes / {feats.shape[0]} frames, expected {codes} / {4 * codes}")

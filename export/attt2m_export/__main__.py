@@ -27,7 +27,7 @@ from . import manifest as manifest_mod
 from . import text_encoder as te
 from .generator_step import export_generator_step, export_word_kv
 from .quantize import BLOCK, MATMUL_MODES, round_weights_fp16, store_fp16
-from .vq_decoder import DecoderGraph, export_vq_decoder
+from .vq_decoder import DecoderGraph, decoder_inputs, export_vq_decoder
 
 MAX_BYTES = 40_000_000
 PARITY_ATOL = 1e-4
@@ -68,9 +68,12 @@ def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARIT
         code = int(torch.randint(0, cfg.codebook_size, (1,), generator=g))
     dec = ort.InferenceSession(str(out / FILES["vq_decoder"]), providers=["CPUExecutionProvider"])
     codes = torch.randint(0, cfg.codebook_size, (1, 7), generator=g)
+    feeds = {"codes": codes.numpy()}
+    if graph.vq.reads_sentence:
+        feeds["sentence"] = sentence.numpy()
     with torch.no_grad():
-        ref = graph(codes).numpy()
-    worst["features"] = float(np.abs(dec.run(None, {"codes": codes.numpy()})[0] - ref).max())
+        ref = graph(codes, sentence if graph.vq.reads_sentence else None).numpy()
+    worst["features"] = float(np.abs(dec.run(None, feeds)[0] - ref).max())
     bad = {k: v for k, v in worst.items() if atol is not None and not v <= atol}
     if bad:
         raise RuntimeError(f"export parity check failed (max |onnx - torch| > {atol}): {bad}")
@@ -147,6 +150,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
                    "n_head": cfg.n_head, "head_dim": cfg.head_dim, "d_model": cfg.d_model},
         sampling={"rng": "mulberry32", "temperature": float(temperature), "top_k": int(top_k),
                   "min_codes": int(min_codes)},
+        decoder={"inputs": decoder_inputs(vq_model), "reads_sentence": vq_model.reads_sentence},
         model_version=model_version, training_data=training_data, evaluation=evaluation_dict,
         precision={"text_encoder": f"int8 weights (blocks of {BLOCK}), fp32 compute" if text_matmul == "folded"
                    else f"int8 weights (blocks of {BLOCK}, MatMulNBits 8-bit), fp32 compute",

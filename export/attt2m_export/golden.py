@@ -47,7 +47,7 @@ def build_golden(backend, skel, prompts=PROMPTS) -> dict:
 
     cases = [golden_case(backend, skel, t, s) for t, s in prompts]
     # recovery fixture: the decoded features of the first case that has frames
-    feats = next((backend.decode(c["tokens"]) for c in cases if c["tokens"]), None)
+    feats = next((backend.decode(c["tokens"], backend.text(c["text"]).sentence) for c in cases if c["tokens"]), None)
     if feats is None:
         raise ValueError("golden: every golden prompt ended at once (no codes), no recovery fixture")
     feats = feats[:RECOVERY_FRAMES]

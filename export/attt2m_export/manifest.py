@@ -21,7 +21,7 @@ def file_entry(out: Path, name: str) -> dict:
 
 
 def build_manifest(*, out: Path, files: dict[str, str], skel, mean: np.ndarray, std: np.ndarray,
-                   text: dict, generator: dict, sampling: dict, model_version: str,
+                   text: dict, generator: dict, decoder: dict, sampling: dict, model_version: str,
                    training_data: str, evaluation: dict | None, precision: dict) -> dict:
     """`files`: manifest key -> file name in `out` (each is hashed here)."""
     return {
@@ -32,6 +32,7 @@ def build_manifest(*, out: Path, files: dict[str, str], skel, mean: np.ndarray, 
                           "applied_in_decoder": True},
         "text": text,
         "generator": generator,
+        "decoder": decoder,
         "sampling": sampling,
         "files": {key: file_entry(out, name) for key, name in files.items()},
         "training_data": training_data,

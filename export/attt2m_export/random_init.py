@@ -18,7 +18,8 @@ import torch
 
 
 def write_random_checkpoints(out: str | Path, preset_name: str = "tiny", seed: int = 0,
-                             max_codes: int | None = None) -> tuple[Path, Path]:
+                             max_codes: int | None = None, decoder_text_dim: int = 0) -> tuple[Path, Path]:
+    """decoder_text_dim > 0: a VQ decoder that reads the caption, its FiLM layers random too."""
     from attt2m.config import preset, to_dict
     from attt2m.gla import GLATransformer
     from attt2m.skeleton import get_skeleton
@@ -31,11 +32,15 @@ def write_random_checkpoints(out: str | Path, preset_name: str = "tiny", seed: i
     gpt_cfg.model.codebook_size = vq_cfg.model.codebook_size
     if max_codes is not None:
         gpt_cfg.model.max_codes = max_codes
+    vq_cfg.model.decoder_text_dim = decoder_text_dim
     skel = get_skeleton(vq_cfg.model.skeleton)
     vq = VQVAE(vq_cfg.model, skel)
     with torch.no_grad():
         vq.quantizer.codebook.normal_()
         vq.quantizer.initted.fill_(True)
+        if vq.reads_sentence:                     # zero-initialised FiLM would not read the caption
+            for f in vq.decoder.film.out:
+                f.weight.normal_(std=0.1)
     rng = np.random.default_rng(seed)
     mean = np.zeros(skel.feature_dim, np.float32)
     std = (0.5 + rng.random(skel.feature_dim)).astype(np.float32)

@@ -165,3 +165,34 @@ def test_generator_without_word_attention_is_refused(tmp_path):
     cfg.local_attention = False
     with pytest.raises(ValueError, match=r"local_attention=False.*does not read \['word_key', 'word_mask', 'word_value'\]"):
         export_generator_step(GLATransformer(cfg), tmp_path / "g.onnx")
+
+
+def test_caption_reading_decoder_exports_with_its_sentence_input(tmp_path):
+    """A VQ decoder with FiLM (VQConfig.decoder_text_dim): vq_decoder.onnx takes the prompt's
+    sentence feature, the manifest says so, and the backend's decoded joints match torch for it."""
+    from attt2m.onnx_backend import OnnxBackend
+    from attt2m.train import load_vq
+    from attt2m_export.__main__ import export
+    from attt2m_export.random_init import write_random_checkpoints
+
+    vq_run, gpt_run = write_random_checkpoints(tmp_path / "runs", "tiny", seed=0, max_codes=20, decoder_text_dim=384)
+    out = tmp_path / "models"
+    export(vq_run, gpt_run, out, min_codes=2)
+    b = OnnxBackend(out)
+    assert b.manifest["decoder"] == {"inputs": ["codes", "sentence"], "reads_sentence": True}
+    assert [i.name for i in b.sessions["vq_decoder"].get_inputs()] == ["codes", "sentence"]
+    vq, meta = load_vq(vq_run)
+    codes = [3, 1, 4, 1, 5]
+    feats = {}
+    for prompt in ("a person waves with the left hand", "a person quickly runs forward"):
+        s = b.text(prompt).sentence
+        feats[prompt] = b.decode(codes, s)
+        with torch.no_grad():
+            ref = vq.decode(torch.tensor([codes]), torch.from_numpy(s)[None])[0].numpy() * meta["std"] + meta["mean"]
+        np.testing.assert_allclose(feats[prompt], ref, atol=ATOL, rtol=0)
+    a, c = feats.values()
+    assert np.abs(a - c).max() > 1e-3                       # the caption changes the motion
+    with pytest.raises(ValueError, match="sentence feature"):
+        b.decode(codes)
+    g = b.generate("a person waves with the left hand", 1)  # generate() hands the prompt's sentence on
+    np.testing.assert_allclose(g.features, b.decode(g.codes, g.text.sentence), atol=0, rtol=0)

@@ -30,6 +30,11 @@ class VQConfig:
     alpha_vel: float = 0.5
     alpha_pos_vel: float = 0.0    # smooth-L1 (beta POS_VEL_BETA) on the frame-to-frame change of the ric positions
     alpha_end_speed: float = 0.0  # L1 on the per-frame speed of the chain ends (hands, feet, head; vqvae.py)
+    alpha_end_peak: float = 0.0   # L1 on each 8-frame window's peak speed of the chain ends (vqvae.py)
+    # The decoder may also read the caption (not in the paper): FiLM from the sentence feature after
+    # its first ReLU and after each upsampling (vqvae.py). 0 = codes only (the paper); 384 = MiniLM.
+    decoder_text_dim: int = 0
+    film_rank: int = 64           # the sentence feature's shared projection before the per-site FiLM layers
     beta_commit: float = 0.02
 
 

@@ -119,9 +119,11 @@ class TorchGenerator:
 
         motions = []
         for a in range(0, len(captions), self.s.gen_batch):
-            for c in self.codes(captions[a:a + self.s.gen_batch], seeds[a:a + self.s.gen_batch]):
+            batch = captions[a:a + self.s.gen_batch]
+            for cap, c in zip(batch, self.codes(batch, seeds[a:a + self.s.gen_batch])):
+                s = torch.from_numpy(self.cache[cap][1])[None] if self.vq.reads_sentence else None   # (1, 384)
                 with torch.no_grad():
-                    x = self.vq.decode(torch.tensor([c], dtype=torch.long))[0].numpy()  # (4M, D)
+                    x = self.vq.decode(torch.tensor([c], dtype=torch.long), s)[0].numpy()  # (4M, D)
                 motions.append(x * self.std + self.mean)
         return motions
 

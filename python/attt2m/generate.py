@@ -75,12 +75,15 @@ class TorchBackend:
                                      defaults=s, temperature=temperature, top_k=top_k, min_codes=min_codes)
         return codes, np.stack(step.attention)
 
-    def decode(self, codes: list[int]) -> np.ndarray:
-        """codes (M,) -> de-normalised features (4M, D)."""
+    def decode(self, codes: list[int], sentence: np.ndarray | None = None) -> np.ndarray:
+        """codes (M,) [+ the prompt's sentence feature (S,), for a decoder that reads it] ->
+        de-normalised features (4M, D)."""
         if not codes:
             return np.zeros((0, len(self.mean)), np.float32)
-        with self._torch.no_grad():
-            x = self.vq.decode(self._torch.tensor([codes], dtype=self._torch.long))[0].numpy()
+        torch = self._torch
+        s = None if sentence is None or not self.vq.reads_sentence else torch.as_tensor(np.asarray(sentence, np.float32))[None]
+        with torch.no_grad():
+            x = self.vq.decode(torch.tensor([codes], dtype=torch.long), s)[0].numpy()
         return (x * self.std + self.mean).astype(np.float32)
 
 
@@ -112,7 +115,7 @@ def run(backend, prompt: str, seed: int, outs: list[str], **sampling) -> dict:
     codes, attention = backend.sample(text, seed, **sampling)
     if not codes:
         raise ValueError(f"generate: the model ended at once for {prompt!r} (seed {seed}); use --min-codes > 0")
-    features = backend.decode(codes)
+    features = backend.decode(codes, text.sentence)
     joints = motion_joints(features, skel)                                       # (T, J, 3)
     result = {"text": prompt, "seed": int(seed), "fps": float(skel.fps), "tokens": [int(c) for c in codes],
               "frames": int(len(joints)), "skeleton": skel.name, "backend": getattr(backend, "name", "?"),

@@ -27,6 +27,7 @@ REQUIRED = {
     "text": ("max_tokens", "dim", "cls_id", "sep_id"),
     "generator": ("codebook_size", "end_id", "max_codes", "frames_per_code", "n_layer_global",
                   "n_head", "head_dim"),
+    "decoder": ("inputs", "reads_sentence"),
     "sampling": ("rng", "temperature", "top_k", "min_codes"),
     "files": GRAPHS + ("tokenizer",),
 }
@@ -168,17 +169,27 @@ class OnnxBackend:
                                      temperature=temperature, top_k=top_k, min_codes=min_codes)
         return codes, np.stack(step.attention)
 
-    def decode(self, codes: list[int]) -> np.ndarray:
-        """codes (M,) -> de-normalised features (4M, D); M = 0 gives (0, D)."""
+    @property
+    def reads_sentence(self) -> bool:                  # the decoder also reads the caption (FiLM)
+        return bool(self.manifest["decoder"]["reads_sentence"])
+
+    def decode(self, codes: list[int], sentence: np.ndarray | None = None) -> np.ndarray:
+        """codes (M,) [+ the prompt's sentence feature (S,), for a decoder that reads it] ->
+        de-normalised features (4M, D); M = 0 gives (0, D)."""
         if not codes:
             return np.zeros((0, self.feature_dim), np.float32)
         K = int(self.gen["codebook_size"])
         if min(codes) < 0 or max(codes) >= K:
             raise ValueError(f"decode: codes must lie in [0, {K}), got min {min(codes)} max {max(codes)}")
-        (features,) = self.sessions["vq_decoder"].run(None, {"codes": np.array([codes], np.int64)})
+        feeds = {"codes": np.array([codes], np.int64)}
+        if self.reads_sentence:
+            if sentence is None:
+                raise ValueError("decode: this model's decoder reads the caption: pass the prompt's sentence feature")
+            feeds["sentence"] = np.asarray(sentence, np.float32).reshape(1, -1)
+        (features,) = self.sessions["vq_decoder"].run(None, feeds)
         return features[0]                                                      # (4M, D)
 
     def generate(self, prompt: str, seed: int, **sampling) -> Generation:
         text = self.text(prompt)
         codes, attention = self.sample(text, seed, **sampling)
-        return Generation(text=text, seed=seed, codes=codes, attention=attention, features=self.decode(codes))
+        return Generation(text=text, seed=seed, codes=codes, attention=attention, features=self.decode(codes, text.sentence))

@@ -36,7 +36,7 @@ import torch
 import torch.distributed as dist
 import torch.nn.functional as F
 
-from attt2m.config import TrainGPTConfig, TrainVQConfig, from_dict, preset, to_dict
+from attt2m.config import TrainGPTConfig, TrainVQConfig, VQConfig, from_dict, preset, to_dict
 
 CKPT = "ckpt.pt"
 
@@ -163,23 +163,34 @@ def load_split(root, split, skel):
 
 
 class VQData:
-    """Normalised training windows; the batch of a step is a function of (seed, step)."""
+    """Normalised training windows and, for a decoder that reads the caption (`text` given), one
+    random caption's sentence feature per window; the batch of a step is a function of (seed, step)."""
 
-    def __init__(self, root, split, skel, window: int, mean, std):
-        entries = load_split(root, split, skel)
-        self.motions = [((e.features - mean) / std).astype(np.float32) for e in entries if len(e.features) >= window]
-        if not self.motions:
+    def __init__(self, root, split, skel, window: int, mean, std, text=None):
+        entries = [e for e in load_split(root, split, skel) if len(e.features) >= window]
+        if not entries:
             raise ValueError(f"{root}: no {split} motion has >= {window} frames (window)")
+        self.motions = [((e.features - mean) / std).astype(np.float32) for e in entries]
+        self.sentences = None
+        if text is not None:
+            bare = [e.name for e in entries if not e.captions]
+            if bare:
+                raise ValueError(f"{root}: {split} motion(s) {bare[:5]} have no caption, and the decoder reads one")
+            self.sentences = [np.stack([text[c.text][1] for c in e.captions]) for e in entries]   # (n_caps, S)
         self.window = window
 
-    def batch(self, gen: torch.Generator, B: int) -> torch.Tensor:
+    def batch(self, gen: torch.Generator, B: int):
         idx = torch.randint(0, len(self.motions), (B,), generator=gen).tolist()
-        out = []
+        out, sents = [], []
         for i in idx:
             m = self.motions[i]
             s = int(torch.randint(0, len(m) - self.window + 1, (1,), generator=gen))
             out.append(m[s:s + self.window])
-        return torch.from_numpy(np.stack(out))                          # (B, window, D)
+            if self.sentences is not None:
+                caps = self.sentences[i]
+                sents.append(caps[int(torch.randint(0, len(caps), (1,), generator=gen))])
+        x = torch.from_numpy(np.stack(out))                               # (B, window, D)
+        return x if self.sentences is None else (x, torch.from_numpy(np.stack(sents)))   # + (B, S)
 
 
 class GPTData:
@@ -280,8 +291,19 @@ class Trainer:
             from attt2m.vqvae import VQVAE
 
             self.model = VQVAE(cfg.model, self.skel).to(self.device)
-            self.train_data = VQData(self.data_dir, "train", self.skel, cfg.window, self.mean, self.std)
-            self.val_data = self._maybe(lambda: VQData(self.data_dir, "val", self.skel, cfg.window, self.mean, self.std))
+            if getattr(args, "init", None):
+                self.init_from(args.init)
+            text = None
+            if cfg.model.decoder_text_dim:                        # the decoder reads each window's caption
+                from attt2m.text import ensure_cache
+
+                text = ensure_cache(self.data_dir) if self.rank == 0 else None
+                if self.world > 1:
+                    dist.barrier()
+                    text = text or ensure_cache(self.data_dir)
+            self.train_data = VQData(self.data_dir, "train", self.skel, cfg.window, self.mean, self.std, text)
+            self.val_data = self._maybe(lambda: VQData(self.data_dir, "val", self.skel, cfg.window, self.mean,
+                                                       self.std, text))
         else:
             from attt2m.gla import GLATransformer
             from attt2m.text import ensure_cache
@@ -307,6 +329,25 @@ class Trainer:
                                      weight_decay=cfg.weight_decay)
         self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, lr_lambda(cfg))
         self.step = 0
+
+    def init_from(self, path):
+        """A new VQ run starting from a trained one's weights (`--init`): every tensor must be there,
+        but for the FiLM layers of a decoder that now reads the caption (they start at zero)."""
+        p, ck = open_checkpoint(path, "vq")
+        if not (np.allclose(ck["mean"], self.mean) and np.allclose(ck["std"], self.std)):
+            raise ValueError(f"--init {p}: its Mean/Std differ from {self.data_dir}'s (another dataset?)")
+        mine = self.model.state_dict()
+        shapes = [f"{k} {tuple(v.shape)} != {tuple(mine[k].shape)}" for k, v in ck["model"].items()
+                  if k in mine and v.shape != mine[k].shape]
+        if shapes:
+            raise ValueError(f"--init {p}: its model does not match this config: {shapes[:4]}")
+        missing, unexpected = self.model.load_state_dict(ck["model"], strict=False)
+        bad = [k for k in missing if not k.startswith("decoder.film.")] + list(unexpected)
+        if bad:
+            raise ValueError(f"--init {p}: its model does not match this config: {bad[:6]}")
+        if self.rank == 0:
+            print(f"[train] initialised from {p} (step {ck['step']})" + (f"; new: {len(missing)} FiLM tensors"
+                  if missing else ""), file=sys.stderr)
 
     def wrap(self):
         """self.net: the model, under DistributedDataParallel when there are several processes (DDP
@@ -348,9 +389,10 @@ class Trainer:
     # ---- one step
     def loss(self, batch, gen_eval: bool = False):
         if self.stage == "vq":
-            x = batch.to(self.device)
-            quantise = self.step >= self.cfg.ae_warmup                               # warm-up: no codebook yet
-            _, L = self.net(x, quantise=quantise)
+            x, sentence = (batch, None) if isinstance(batch, torch.Tensor) else batch
+            quantise = self.model.codes_frozen or self.step >= self.cfg.ae_warmup      # warm-up: no codebook yet
+            _, L = self.net(x.to(self.device), quantise=quantise,
+                            sentence=None if sentence is None else sentence.to(self.device))
             return L["loss"], {k: float(v.detach()) for k, v in L.items()}
         target, sent, words, mask = (t.to(self.device) for t in batch)
         inp = target[:, :-1]
@@ -544,6 +586,8 @@ def build_parser():
     ap.add_argument("--data", required=True, help="dataset folder in the HumanML3D layout")
     ap.add_argument("--out", required=True, help="run folder (resumed when it holds ckpt.pt)")
     ap.add_argument("--vq", help="gpt only: the VQ run folder or its ckpt.pt")
+    ap.add_argument("--init", help="vq only: start a new run from this VQ run's weights and model config "
+                    "(--set on top; e.g. a decoder that reads the caption: FiLM layers start at zero)")
     ap.add_argument("--preset", default="cpu", help="cpu (default, the shipped model) | paper | tiny")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config field, e.g. --set steps=3000 --set d_model=128")
@@ -566,10 +610,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ck_path = Path(a.out) / CKPT
         cls = TrainVQConfig if a.stage == "vq" else TrainGPTConfig
+        if a.init and a.stage != "vq":
+            raise SystemExit("attt2m train: --init is for the vq stage")
         if ck_path.exists():                               # resume: the run's own config (+ --set steps=...)
             cfg = from_dict(cls, read_checkpoint(ck_path)["config"])
+            a.init = None                                  # the run's own checkpoint wins
         else:
             cfg = preset(a.stage, a.preset)
+            if a.init:                                     # the model the weights belong to
+                cfg.model = from_dict(VQConfig, open_checkpoint(a.init, "vq")[1]["config"]["model"])
         apply_overrides(cfg, a.set)
         if a.no_bpst:
             cfg.model.bpst = False

@@ -16,6 +16,13 @@ every error pulls equally, so the few large errors of a raised arm lose to the m
 elsewhere (measured, docs/models.md: an arm moves 0.09 of its real amount after 200 autoencoder
 steps with L1, 0.42 with smooth-L1). L_emb is
 carried out by the EMA codebook update (as T2M-GPT / the paper's [47] do) rather than by a gradient.
+
+Departure from the paper (`VQConfig.decoder_text_dim`, used by the shipped model): the decoder may
+also read the caption's sentence feature through FiLM layers. Measured on the built-in corpus, the
+codes carry where a limb is but not how fast it gets there ("quickly" and "slowly" clips share
+codes), so a codes-only decoder draws every movement at one mean pace; with the caption and a loss
+on each window's peak speed (`alpha_end_peak`) it draws the pace the caption asks for
+(docs/models.md, "Where the pace is lost").
 """
 from __future__ import annotations
 
@@ -65,10 +72,29 @@ class TCNEncoder(nn.Module):
         return self.net(x)
 
 
-class TCNDecoder(nn.Module):
-    """(B, D_C, M) -> (B, D, M * 2^down_t)."""
+class FiLM(nn.Module):
+    """Feature-wise modulation by the caption: h * (1 + gamma(s)) + beta(s) at each of `sites`
+    decoder layers. s (B, S) -> a shared rank-r projection -> per-site (gamma, beta) of `width`
+    channels; the per-site layers start at zero, so a fresh FiLM leaves the decoder as it was."""
 
-    def __init__(self, code_dim: int, width: int, c_out: int, depth: int, down_t: int):
+    def __init__(self, text_dim: int, rank: int, width: int, sites: int):
+        super().__init__()
+        self.proj = nn.Linear(text_dim, rank)
+        self.out = nn.ModuleList(nn.Linear(rank, 2 * width) for _ in range(sites))
+        for f in self.out:
+            nn.init.zeros_(f.weight)
+            nn.init.zeros_(f.bias)
+
+    def forward(self, s):                                            # s (B, S) -> [(gamma, beta) (B, W, 1)]
+        r = self.proj(s)                                             # (B, r)
+        return [f(r).unsqueeze(-1).chunk(2, 1) for f in self.out]
+
+
+class TCNDecoder(nn.Module):
+    """(B, D_C, M) [+ sentence (B, S)] -> (B, D, M * 2^down_t)."""
+
+    def __init__(self, code_dim: int, width: int, c_out: int, depth: int, down_t: int,
+                 text_dim: int = 0, film_rank: int = 64):
         super().__init__()
         layers = [nn.Conv1d(code_dim, width, 3, padding=1), nn.ReLU()]
         for _ in range(down_t):
@@ -76,9 +102,22 @@ class TCNDecoder(nn.Module):
                        nn.Conv1d(width, width, 3, padding=1)]
         layers += [nn.Conv1d(width, width, 3, padding=1), nn.ReLU(), nn.Conv1d(width, c_out, 3, padding=1)]
         self.net = nn.Sequential(*layers)
+        # FiLM sites: after the first ReLU and after each upsampling's conv (net indices 1, 4, 7, ...)
+        self.sites = [1 + 3 * i for i in range(down_t + 1)] if text_dim else []
+        self.film = FiLM(text_dim, film_rank, width, len(self.sites)) if text_dim else None
 
-    def forward(self, x):
-        return self.net(x)
+    def forward(self, x, s=None):                                    # x (B, D_C, M), s (B, S)
+        if self.film is None:
+            return self.net(x)
+        if s is None:
+            raise ValueError("this VQ decoder reads the caption: pass the sentence feature (B, S)")
+        mods = dict(zip(self.sites, self.film(s)))
+        for i, layer in enumerate(self.net):
+            x = layer(x)
+            if i in mods:
+                gamma, beta = mods[i]
+                x = x * (1 + gamma) + beta
+        return x
 
 
 class QuantizeEMAReset(nn.Module):
@@ -156,6 +195,7 @@ class QuantizeEMAReset(nn.Module):
 
 
 POS_VEL_BETA = 0.05  # normalised units; a frame-to-frame change of the ric dims is ~0.06 on average
+PEAK_WINDOW = 8      # frames of a window of VQVAE.end_peak
 
 
 class VQVAE(nn.Module):
@@ -171,6 +211,11 @@ class VQVAE(nn.Module):
         ends = [c[-1] for c in skel.kinematic_chain]
         self.register_buffer("end_dims", torch.tensor(
             [self.ric_slice.start + 3 * (j - 1) + k for j in ends for k in range(3)]), persistent=False)
+        # the ends whose peak speed `end_peak` asks for: hands and head, not the feet (on the feet it
+        # lifts walking feet off the floor together: "flight", measured in docs/models.md)
+        feet = set(skel.feet_left) | set(skel.feet_right)
+        self.register_buffer("peak_ends", torch.tensor([i for i, j in enumerate(ends) if j not in feet]),
+                             persistent=False)
         self.frames_per_code = 2 ** cfg.down_t
         if cfg.bpst:
             self.spatial = BPST(skel, cfg.spatial_width, cfg.spatial_layers, cfg.spatial_heads,
@@ -181,7 +226,8 @@ class VQVAE(nn.Module):
             c_in = D
         self.encoder = TCNEncoder(c_in, cfg.width, cfg.code_dim, cfg.depth, cfg.down_t)
         self.quantizer = QuantizeEMAReset(cfg.codebook_size, cfg.code_dim, cfg.ema_decay, cfg.reset_share)
-        self.decoder = TCNDecoder(cfg.code_dim, cfg.width, D, cfg.depth, cfg.down_t)
+        self.decoder = TCNDecoder(cfg.code_dim, cfg.width, D, cfg.depth, cfg.down_t,
+                                  cfg.decoder_text_dim, cfg.film_rank)
         self.codes_frozen = False
 
     def freeze_codes(self):
@@ -219,9 +265,13 @@ class VQVAE(nn.Module):
         B, M, _ = F_st.shape
         return self.quantizer.quantize(F_st.reshape(B * M, -1)).view(B, M)
 
-    def decode(self, codes):                                         # codes (B, M) -> x_norm (B, 4M, D)
+    @property
+    def reads_sentence(self) -> bool:                                # the decoder's FiLM (VQConfig.decoder_text_dim)
+        return self.decoder.film is not None
+
+    def decode(self, codes, sentence=None):                          # codes (B, M) [, s (B, S)] -> x_norm (B, 4M, D)
         z = self.quantizer.dequantize(codes)                         # (B, M, D_C)
-        return self.decoder(z.transpose(1, 2)).transpose(1, 2)
+        return self.decoder(z.transpose(1, 2), sentence).transpose(1, 2)
 
     def end_speeds(self, x):                                         # x (B, T, D) -> (B, T-1, E)
         """|p_t+1 - p_t| of each chain end (hands, feet, head) in the ric dims: the pace that the
@@ -229,15 +279,28 @@ class VQVAE(nn.Module):
         d = (x[:, 1:, self.end_dims] - x[:, :-1, self.end_dims]).unflatten(-1, (-1, 3))
         return torch.sqrt(d.square().sum(-1) + 1e-8)
 
-    def forward(self, x, quantise: bool = True):                     # x (B, T, D)
-        """quantise=False (training warm-up only): the decoder reads F_st itself, no codebook."""
+    def end_peak(self, x_hat, x):
+        """Mean |peak decoded speed - peak true speed| of the hands and head in 8-frame windows (two
+        offsets, half a window apart): a quick arm must reach its speed somewhere in the window;
+        where exactly is left to the other terms. (B, T, D) x2 -> ()."""
+        a, b = (self.end_speeds(t)[..., self.peak_ends] for t in (x_hat, x))   # (B, T-1, E')
+        out = []
+        for o in (0, PEAK_WINDOW // 2):
+            n = (a.shape[1] - o) // PEAK_WINDOW * PEAK_WINDOW
+            wa, wb = (t[:, o:o + n].unflatten(1, (-1, PEAK_WINDOW)) for t in (a, b))   # (B, n/W, W, E)
+            out.append((wa.amax(2) - wb.amax(2)).abs().mean())
+        return torch.stack(out).mean()
+
+    def forward(self, x, quantise: bool = True, sentence=None):      # x (B, T, D), sentence (B, S)
+        """quantise=False (training warm-up only): the decoder reads F_st itself, no codebook.
+        `sentence`: the caption's sentence feature, for a decoder with FiLM (VQConfig.decoder_text_dim)."""
         F_st = self.features(x)
         B, M, C = F_st.shape
         if quantise:
             z, codes, commit, perplexity = self.quantizer(F_st.reshape(B * M, C))
         else:
             z, commit, perplexity = F_st, F_st.new_zeros(()), F_st.new_zeros(())
-        x_hat = self.decoder(z.reshape(B, M, C).transpose(1, 2)).transpose(1, 2)  # (B, T, D)
+        x_hat = self.decoder(z.reshape(B, M, C).transpose(1, 2), sentence).transpose(1, 2)  # (B, T, D)
         rec = F.smooth_l1_loss(x_hat, x)
         vel = F.smooth_l1_loss(x_hat[..., self.vel_slice], x[..., self.vel_slice])
         # the velocity dims above are separate outputs that the joint recovery never reads; this
@@ -247,7 +310,10 @@ class VQVAE(nn.Module):
         # a blurred oscillation of a hand scores well on the terms above and badly on this one (off by
         # default: it did not bring back the pace at this budget, docs/models.md "Where the pace is lost")
         end_speed = F.l1_loss(self.end_speeds(x_hat), self.end_speeds(x))
+        # the peak speed of each window: with the caption (FiLM) this brings back "quickly" (docs/models.md)
+        end_peak = self.end_peak(x_hat, x)
         loss = (rec + self.cfg.alpha_vel * vel + self.cfg.alpha_pos_vel * pos_vel
-                + self.cfg.alpha_end_speed * end_speed + self.cfg.beta_commit * commit)
+                + self.cfg.alpha_end_speed * end_speed + self.cfg.alpha_end_peak * end_peak
+                + self.cfg.beta_commit * commit)
         return x_hat, {"loss": loss, "rec": rec, "vel": vel, "pos_vel": pos_vel, "end_speed": end_speed,
-                       "commit": commit, "perplexity": perplexity}
+                       "end_peak": end_peak, "commit": commit, "perplexity": perplexity}

@@ -23,6 +23,7 @@ import torch
 
 from attt2m.corpus.checks import SIDE, SPEED_RATIO, SPEED_REF, Motion, check_motion
 from attt2m.features import ground_feet, motion_joints, recover_joints
+from attt2m.text import TextCache
 from attt2m.train import load_vq
 
 
@@ -55,6 +56,7 @@ def main() -> None:
     mean, std = meta["mean"], meta["std"]
     root = Path(a.data)
     names = [l.strip() for l in open(root / f"{a.split}.txt") if l.strip()][:a.n]
+    cache = TextCache(root / "cache" / "text_minilm.npz") if vq.reads_sentence else None   # decoded with the first caption
     rates: dict[str, list[bool]] = {}
     moves: dict[str, list[float]] = {}
     speeds: dict[str, list[list[float]]] = {}
@@ -65,9 +67,10 @@ def main() -> None:
         x = np.load(root / "new_joint_vecs" / f"{n}.npy")
         T = len(x) // vq.frames_per_code * vq.frames_per_code            # whole codes
         x_norm = torch.tensor((x[:T] - mean) / std, dtype=torch.float32)[None]
+        s = torch.from_numpy(cache[labels["captions"][0]][1])[None] if cache else None
         with torch.no_grad():
-            y = vq.decode(vq.encode(x_norm))[0].numpy() * std + mean
-            y_cont = vq(x_norm, quantise=False)[0][0].numpy() * std + mean   # the decoder on F_st itself
+            y = vq.decode(vq.encode(x_norm), s)[0].numpy() * std + mean
+            y_cont = vq(x_norm, quantise=False, sentence=s)[0][0].numpy() * std + mean   # the decoder on F_st itself
         y_raw = recover_joints(y)
         joints = {"original": motion_joints(x[:T]), "reconstruction": ground_feet(y_raw, y)}
         checks = {tag: check_motion(j, labels) for tag, j in (*joints.items(), ("reconstr. ungrounded", y_raw))}

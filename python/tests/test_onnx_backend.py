@@ -208,16 +208,19 @@ def test_fp16_export_of_rounded_checkpoints_gives_the_checkpoints_tokens(tmp_pat
     from attt2m.generate import TorchBackend
     from attt2m.onnx_backend import OnnxBackend
 
-    vq, gpt = write_random_checkpoints(tmp_path / "runs", "tiny", seed=3)
+    # with a decoder that reads the caption, as the shipped one does
+    vq, gpt = write_random_checkpoints(tmp_path / "runs", "tiny", seed=3, decoder_text_dim=384)
     assert round_checkpoint(vq) > 0 and round_checkpoint(gpt) > 0
     assert round_checkpoint(gpt) == 0                      # idempotent: already fp16 values
     export(vq, gpt, tmp_path / "models", training_data="random init (test)", graph_weights="fp16")
     t, o = TorchBackend(gpt, vq), OnnxBackend(tmp_path / "models")
+    assert o.reads_sentence and t.vq.reads_sentence
     for i, prompt in enumerate(PROMPTS):
-        codes, _ = o.sample(o.text(prompt), 100 + i)
-        ref, _ = t.sample(t.text(prompt), 100 + i)
+        ot, tt = o.text(prompt), t.text(prompt)
+        codes, _ = o.sample(ot, 100 + i)
+        ref, _ = t.sample(tt, 100 + i)
         assert codes == ref, prompt
-        np.testing.assert_allclose(o.decode(codes), t.decode(ref), atol=1e-4, rtol=0)
+        np.testing.assert_allclose(o.decode(codes, ot.sentence), t.decode(ref, tt.sentence), atol=1e-4, rtol=0)
 
 
 def test_shipped_models_verify_and_reproduce_their_golden_file():

@@ -112,6 +112,28 @@ def test_vq_decoder_steps_train_the_decoder_alone_on_fixed_codes(data, vq_run, t
     assert losses(c) == losses(a)
 
 
+def test_init_starts_a_caption_reading_decoder_from_a_trained_vq(data, vq_run, tmp_path):
+    """--init: a new run from a trained VQ's weights and model config; with --set steps=0 it trains
+    the decoder alone from step 0, and a decoder that now reads the caption (decoder_text_dim)
+    gets zero-initialised FiLM layers that learn from each window's caption; the codes stay."""
+    out = tmp_path / "film"
+    assert train.main(["vq", "--data", str(data), "--out", str(out), "--init", str(vq_run), "--threads", "1",
+                       "--set", "steps=0", "--set", "decoder_steps=4", "--set", "decoder_text_dim=384",
+                       "--set", "film_rank=8", "--set", "alpha_end_peak=1", "--set", "log_every=1"]) == 0
+    ck = torch.load(out / "ckpt.pt", weights_only=False)
+    assert ck["step"] == 4 and ck["config"]["model"]["codebook_size"] == 32      # the tiny model's config
+    s0, s1 = torch.load(vq_run / "ckpt.pt", weights_only=False)["model"], ck["model"]
+    assert all(torch.equal(s0[k], s1[k]) for k in s0 if not k.startswith("decoder."))
+    film = [k for k in s1 if k.startswith("decoder.film.out.")]
+    assert film and any(s1[k].abs().sum() > 0 for k in film)                      # learnt from zero
+    assert all(m["end_peak"] >= 0 for m in train.read_jsonl(out / "metrics.jsonl") if m["split"] == "train")
+    vq, _ = train.load_vq(out)
+    assert vq.reads_sentence
+    with pytest.raises(ValueError, match="does not match this config"):
+        train.main(["vq", "--data", str(data), "--out", str(tmp_path / "bad"), "--init", str(vq_run),
+                    "--set", "width=16"])
+
+
 def test_bad_override_and_missing_vq(data, tmp_path):
     with pytest.raises(ValueError, match="no_such_field"):
         train.main(["vq", "--data", str(data), "--out", str(tmp_path / "x"), "--preset", "tiny", "--set", "no_such_field=1"])

@@ -18,7 +18,7 @@ def test_shapes(name, D, bpst):
     x = torch.randn(3, 32, D)
     x_hat, losses = m(x)
     assert x_hat.shape == x.shape
-    assert set(losses) == {"loss", "rec", "vel", "pos_vel", "end_speed", "commit", "perplexity"}
+    assert set(losses) == {"loss", "rec", "vel", "pos_vel", "end_speed", "end_peak", "commit", "perplexity"}
     losses["loss"].backward()
     assert all(p.grad is not None for n, p in m.named_parameters()), "every parameter gets a gradient"
     m.eval()
@@ -109,3 +109,50 @@ def test_loss_decreases_when_fitting_a_batch():
         opt.step()
         first = first if first is not None else float(L["rec"].detach())
     assert float(L["rec"].detach()) < 0.7 * first
+
+
+FILM = VQConfig(**{**TINY.__dict__, "decoder_text_dim": 384, "film_rank": 8})
+
+
+def test_film_decoder_starts_as_the_codes_only_decoder_and_then_reads_the_caption():
+    torch.manual_seed(0)
+    plain, film = VQVAE(TINY, skel=skeleton("t2m")).eval(), VQVAE(FILM, skel=skeleton("t2m")).eval()
+    missing, unexpected = film.load_state_dict(plain.state_dict(), strict=False)
+    assert not unexpected and missing and all(k.startswith("decoder.film.") for k in missing)
+    assert film.reads_sentence and not plain.reads_sentence
+    assert film.decoder.sites == [1, 4, 7]                      # after the first ReLU, after each upsampling conv
+    codes = torch.randint(0, TINY.codebook_size, (2, 5))
+    s = torch.randn(2, 384)
+    with torch.no_grad():
+        assert torch.equal(film.decode(codes, s), plain.decode(codes))   # zero-initialised FiLM: no change
+        for f in film.decoder.film.out:
+            torch.nn.init.normal_(f.weight, std=0.1)
+        a, b = film.decode(codes, s), film.decode(codes, s.flip(0))
+        one = film.decode(codes[:1], s[:1])[0]
+    assert not torch.allclose(a, b, atol=1e-4)                  # the caption now changes the motion
+    assert torch.allclose(a[0], one, atol=1e-6)                 # per motion: no mixing across the batch
+    with pytest.raises(ValueError, match="sentence feature"):
+        film.decode(codes)
+    x_hat, L = film(torch.randn(2, 32, 263), sentence=s)
+    L["loss"].backward()
+    assert all(f.weight.grad is not None and f.weight.grad.abs().sum() > 0 for f in film.decoder.film.out)
+
+
+def test_end_peak_is_the_windows_peak_speed_error():
+    m = VQVAE(TINY, skel=skeleton("t2m"))
+    T = 33
+    x = torch.zeros(1, T, 263)
+    assert m.peak_ends.tolist() == [2, 3, 4]                    # head, right wrist, left wrist: not the feet
+    d = int(m.end_dims[3 * 3])                                  # x of the right wrist
+    x[0, :, d] = torch.arange(T, dtype=torch.float32) * 0.1     # moves 0.1 a frame
+    slow = x.clone()
+    slow[0, :, d] = x[0, :, d] * 0.5
+    assert float(m.end_peak(x, x)) == 0.0
+    peak = float(m.end_peak(slow, x))
+    assert abs(peak - 0.05 / 3) < 1e-4                          # 0.05 a frame slower, in one of 3 ends
+    foot = x.clone()
+    foot[0, :, int(m.end_dims[0])] = torch.arange(T, dtype=torch.float32)
+    assert float(m.end_peak(foot, x)) == 0.0                    # a foot's pace is not this term's
+    shuffled = x.clone()                                        # the same speeds elsewhere in each window
+    shuffled[0, :9, d] = torch.tensor([0, .1, .1, .1, .1, .1, .1, .1, .8])
+    assert float(m.end_peak(shuffled, x)) > peak                 # a 0.7 jump is a wrong peak

@@ -50,6 +50,8 @@ export interface Manifest {
     head_dim: number;
     d_model: number;
   };
+  /** vq_decoder.onnx's inputs: codes, and the prompt's sentence feature when the decoder reads it. */
+  decoder: { inputs: string[]; reads_sentence: boolean };
   sampling: { rng: "mulberry32"; temperature: number; top_k: number; min_codes: number };
   files: Record<FileKey, FileEntry>;
   training_data: string;
@@ -164,6 +166,13 @@ export function parseManifest(m: Json): Manifest {
   int(m, "generator.max_codes", 1);
   int(m, "generator.frames_per_code", 1);
   for (const k of ["n_layer_global", "n_layer_local", "n_head", "head_dim"]) int(m, `generator.${k}`, 1);
+  const reads = at(m, "decoder.reads_sentence");
+  if (typeof reads !== "boolean") throw new ManifestError(`manifest.json: "decoder.reads_sentence" must be true or false`);
+  const inputs = at(m, "decoder.inputs");
+  const want = reads ? ["codes", "sentence"] : ["codes"];
+  if (JSON.stringify(inputs) !== JSON.stringify(want)) {
+    throw new ManifestError(`manifest.json: "decoder.inputs" must be ${JSON.stringify(want)}, got ${JSON.stringify(inputs)}`);
+  }
   if (at(m, "sampling.rng") !== "mulberry32") {
     throw new ManifestError(`manifest.json: "sampling.rng" must be "mulberry32", got ${JSON.stringify(at(m, "sampling.rng"))}`);
   }

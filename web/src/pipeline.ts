@@ -196,7 +196,10 @@ export class MotionGenerator {
     const N = e.pieces.length;
     const M = tokens.length;
     const t2 = performance.now();
-    const dec = await this.s.vqDecoder.run({ codes: new ort.Tensor("int64", BigInt64Array.from(tokens, BigInt), [1, M]) });
+    const feeds: Record<string, Tensor> = { codes: new ort.Tensor("int64", BigInt64Array.from(tokens, BigInt), [1, M]) };
+    // a decoder that reads the caption (FiLM) gets the prompt's sentence feature
+    if (mf.decoder.reads_sentence) feeds.sentence = new ort.Tensor("float32", e.sentence, [1, e.sentence.length]);
+    const dec = await this.s.vqDecoder.run(feeds);
     const feats = f32(dec.features); // (1, 4M, D), de-normalised in the graph
     const D = mf.skeleton.feature_dim;
     const T = feats.length / D;

@@ -57,6 +57,8 @@ describe("manifest validation", () => {
     expect(bad((m) => (m.skeleton.grounding.foot_joints[2] = 22))).toThrow(/grounding.foot_joints/);
     expect(bad((m) => m.skeleton.grounding.foot_joints.pop())).toThrow(/grounding.foot_joints" has 3 entries/);
     expect(bad((m) => (m.skeleton.grounding.floor_quantile = 2))).toThrow(/floor_quantile/);
+    expect(bad((m) => delete m.decoder)).toThrow(/"decoder.reads_sentence"/);
+    expect(bad((m) => (m.decoder.reads_sentence = !m.decoder.reads_sentence))).toThrow(/"decoder.inputs" must be/);
   });
 });
 

@@ -1,0 +1,33 @@
+"""attt2m_export.from_onnx: the exported graphs give back the PyTorch models they came from."""
+import json
+
+import pytest
+import torch
+
+from attt2m.train import load_gpt, load_vq
+from attt2m_export.from_onnx import gpt_from_graphs, rebuild, vq_from_graph
+from attt2m_export.random_init import write_random_checkpoints
+
+
+def test_graphs_give_back_every_weight(exported, tmp_path):
+    gen = json.loads((exported.out / "manifest.json").read_text())["generator"]
+    gpt0, _ = load_gpt(exported.gpt)
+    torch.manual_seed(123)                                  # the rebuild must not depend on the RNG
+    gpt = gpt_from_graphs(exported.out, gen)
+    sd0, sd = gpt0.state_dict(), gpt.state_dict()
+    assert sd0.keys() == sd.keys() and all(torch.equal(sd0[k], sd[k]) for k in sd0)
+    vq0, _ = load_vq(exported.vq)
+    vq, _ = vq_from_graph(exported.out, exported.vq)
+    sd0, sd = vq0.state_dict(), vq.state_dict()
+    assert all(torch.equal(sd0[k], sd[k]) for k in sd0)
+    r = rebuild(exported.out, exported.vq, tmp_path)        # + the export's parity check
+    assert r["parity_max_abs"]["logits"] <= 1e-4
+    gpt2, meta = load_gpt(tmp_path / "gpt")
+    assert meta["vq"] and load_vq(meta["vq"])[0].cfg == vq0.cfg
+    assert all(torch.equal(gpt2.state_dict()[k], v) for k, v in gpt0.state_dict().items())
+
+
+def test_an_encoder_with_other_codes_is_refused(exported, tmp_path):
+    other, _ = write_random_checkpoints(tmp_path, "tiny", seed=1, max_codes=20)
+    with pytest.raises(ValueError, match="codebook is not the one"):
+        vq_from_graph(exported.out, other)
