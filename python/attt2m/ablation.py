@@ -73,15 +73,21 @@ def vq_errors(vq_run: Path, data: Path, split: str) -> dict:
 
     skel = get_skeleton(meta["config"]["model"]["skeleton"])
     entries = load_dataset(data, split, skel=skel)
+    text = None
+    if vq.reads_sentence:                           # a caption-reading decoder: the clip's first caption
+        from attt2m.text import ensure_cache
+
+        text = ensure_cache(data)
     fpc = vq.frames_per_code
     rec = commit = frames = 0.0
     with torch.no_grad():
         for e in entries:
             n = len(e.features) // fpc * fpc
-            if n == 0:
+            if n == 0 or (text is not None and not e.captions):
                 continue
             x = torch.from_numpy(((e.features[:n] - meta["mean"]) / meta["std"]).astype(np.float32))[None]
-            x_hat, L = vq(x)
+            s = None if text is None else torch.from_numpy(text[e.captions[0].text][1])[None]
+            x_hat, L = vq(x, sentence=s)
             rec += float((x_hat - x).abs().mean()) * n                 # L1 (the training loss is smooth-L1)
             commit += float(L["commit"]) * n
             frames += n
