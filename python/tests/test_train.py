@@ -129,6 +129,10 @@ def test_init_starts_a_caption_reading_decoder_from_a_trained_vq(data, vq_run, t
     assert all(m["end_peak"] >= 0 for m in train.read_jsonl(out / "metrics.jsonl") if m["split"] == "train")
     vq, _ = train.load_vq(out)
     assert vq.reads_sentence
+    from attt2m.ablation import vq_errors                                        # reads each clip's first caption
+
+    err = vq_errors(out, data, "val")
+    assert err["frames"] > 0 and 0 < err["rec"] < 10
     with pytest.raises(ValueError, match="does not match this config"):
         train.main(["vq", "--data", str(data), "--out", str(tmp_path / "bad"), "--init", str(vq_run),
                     "--set", "width=16"])
