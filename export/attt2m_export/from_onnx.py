@@ -113,7 +113,8 @@ def gpt_from_graphs(models: Path, gen: dict, **cfg_fields) -> GLATransformer:
 
 def vq_from_graph(models: Path, encoder_run) -> tuple[VQVAE, dict]:
     """The VQ-VAE of `models`: BPST + encoder of `encoder_run`, codebook and decoder of
-    vq_decoder.onnx. -> (model, the encoder run's checkpoint dict)."""
+    vq_decoder.onnx (a caption-reading one when the graph has FiLM weights). -> (model, the encoder
+    run's checkpoint dict with the rebuilt model's config)."""
     p, ck = open_checkpoint(encoder_run, "vq")
     w = graph_weights(models / "vq_decoder.onnx")
     sd = dict(ck["model"])
@@ -126,18 +127,21 @@ def vq_from_graph(models: Path, encoder_run) -> tuple[VQVAE, dict]:
     for k in (("mean", ck["mean"]), ("std", ck["std"])):
         if not np.allclose(w[k[0]], np.asarray(k[1], np.float32)):
             raise ValueError(f"{p}: its {k[0]} differs from the graph's (another dataset?)")
-    dec = {k.removeprefix("vq."): v for k, v in w.items() if k.startswith("vq.decoder.")}
-    stale = [k for k in sd if k.startswith("decoder.") and k not in dec]
-    if stale:
-        raise ValueError(f"{models}/vq_decoder.onnx lacks the decoder's {stale[:6]}")
-    sd.update({k: torch.from_numpy(v) for k, v in dec.items()})
-    sd["quantizer.codebook"] = torch.from_numpy(cb)
+    dec = {k.removeprefix("vq."): torch.from_numpy(v) for k, v in w.items() if k.startswith("vq.decoder.")}
     from attt2m.config import TrainVQConfig
 
-    cfg = from_dict(TrainVQConfig, ck["config"])
+    cfg = from_dict(TrainVQConfig, ck["config"])               # the encoder run's, the decoder as in the graph
+    proj = dec.get("decoder.film.proj.weight")                 # (film_rank, S): a decoder that reads the caption
+    cfg.model.decoder_text_dim, cfg.model.film_rank = ((proj.shape[1], proj.shape[0]) if proj is not None
+                                                       else (0, cfg.model.film_rank))
+    sd = {**{k: v for k, v in sd.items() if not k.startswith("decoder.")}, **dec}
+    sd["quantizer.codebook"] = torch.from_numpy(cb)
     vq = VQVAE(cfg.model)
-    vq.load_state_dict(sd)
-    return vq.eval(), ck
+    try:
+        vq.load_state_dict(sd)
+    except RuntimeError as e:
+        raise ValueError(f"{models}/vq_decoder.onnx does not fit the decoder of {p}'s config: {e}") from None
+    return vq.eval(), {**ck, "config": to_dict(cfg)}
 
 
 def rebuild(models: Path, encoder_run, out: Path) -> dict:
@@ -170,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     try:
         print(json.dumps(rebuild(Path(a.models), a.encoder, Path(a.out))))
-    except (FileNotFoundError, ValueError) as e:
+    except (FileNotFoundError, ValueError, RuntimeError) as e:   # RuntimeError: the parity check failed
         print(f"from_onnx: {e}", file=sys.stderr)
         return 2
     return 0

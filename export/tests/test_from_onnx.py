@@ -31,3 +31,22 @@ def test_an_encoder_with_other_codes_is_refused(exported, tmp_path):
     other, _ = write_random_checkpoints(tmp_path, "tiny", seed=1, max_codes=20)
     with pytest.raises(ValueError, match="codebook is not the one"):
         vq_from_graph(exported.out, other)
+
+
+def test_a_caption_reading_decoder_comes_back_with_its_config(tmp_path):
+    """The encoder run may have the codes-only config (the shipped recipe's runs/repro/vq): the
+    rebuilt VQ takes FiLM's size from the graph and holds every weight of the exported one."""
+    from attt2m_export.__main__ import export
+
+    vq_run, gpt_run = write_random_checkpoints(tmp_path / "runs", "tiny", seed=0, max_codes=20, decoder_text_dim=384)
+    export(vq_run, gpt_run, tmp_path / "models", min_codes=2)
+    ck = torch.load(vq_run / "ckpt.pt", weights_only=False)
+    ck["config"]["model"]["decoder_text_dim"] = 0                 # as a codes-only run of the same encoder
+    ck["model"] = {k: v for k, v in ck["model"].items() if not k.startswith("decoder.film.")}
+    (tmp_path / "enc").mkdir()
+    torch.save(ck, tmp_path / "enc" / "ckpt.pt")
+    vq, meta = vq_from_graph(tmp_path / "models", tmp_path / "enc")
+    assert vq.reads_sentence and meta["config"]["model"]["decoder_text_dim"] == 384
+    ref = load_vq(vq_run)[0].state_dict()
+    assert ref.keys() == vq.state_dict().keys()
+    assert all(torch.equal(ref[k], v) for k, v in vq.state_dict().items())
