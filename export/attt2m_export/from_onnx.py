@@ -39,12 +39,16 @@ GPT_GRAPHS = ("word_kv", "generator_step")
 
 def graph_weights(path: Path) -> dict[str, np.ndarray]:
     """Float initializers of a graph, by the name the graph computes with (fp16-stored ones: the
-    name their Cast writes, values as fp32)."""
+    name their Cast writes, values as fp32; deduplicated ones: the name their Identity writes)."""
+    g = onnx.load(str(path)).graph
     out = {}
-    for t in onnx.load(str(path)).graph.initializer:
+    for t in g.initializer:
         a = numpy_helper.to_array(t)
         if a.dtype in (np.float16, np.float32):
             out[t.name.removesuffix("_fp16")] = a.astype(np.float32)
+    for n in g.node:            # identical weights the exporter stored once: Identity copies by name
+        if n.op_type == "Identity" and n.input[0] in out:
+            out[n.output[0]] = out[n.input[0]]
     return out
 
 
