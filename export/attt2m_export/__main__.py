@@ -83,7 +83,8 @@ def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARIT
 def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluation: str | Path | None = None,
            training_data: str | None = None, model_version: str | None = None,
            temperature: float = DEFAULT_SAMPLING["temperature"], top_k: int = DEFAULT_SAMPLING["top_k"],
-           min_codes: int = DEFAULT_SAMPLING["min_codes"], max_bytes: int = MAX_BYTES,
+           min_codes: int = DEFAULT_SAMPLING["min_codes"], guidance: float | None = None,
+           max_bytes: int = MAX_BYTES,
            graph_weights: str = "fp32", text_matmul: str = "folded", prompts=golden_mod.PROMPTS) -> dict:
     import copy
 
@@ -108,6 +109,12 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     mean, std = vq_meta["mean"], vq_meta["std"]
     skel = get_skeleton(vq_model.skel_name)
     cfg = gpt_model.cfg
+    cond_drop = float(gpt_meta["config"].get("cond_drop", 0.0))
+    if guidance is None:                 # the default needs the empty caption that cond_drop trains
+        guidance = DEFAULT_SAMPLING["guidance"] if cond_drop else 1.0
+    if guidance != 1 and not cond_drop:
+        raise ValueError(f"--guidance {guidance}: the generator {gpt_meta['path']} was trained without cond_drop, "
+                         "so it has not learnt the empty caption that guidance compares with (use 1)")
     if vq_model.cfg.codebook_size != cfg.codebook_size:
         raise ValueError(f"{vq_meta['path']}: codebook_size {vq_model.cfg.codebook_size} != "
                          f"{gpt_meta['path']}: {cfg.codebook_size}")
@@ -147,9 +154,10 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
                    "max_codes": cfg.max_codes, "frames_per_code": vq_model.frames_per_code,
                    "n_layer_global": cfg.n_layer_global,
                    "n_layer_local": cfg.n_layer_local if cfg.local_attention else 0,
-                   "n_head": cfg.n_head, "head_dim": cfg.head_dim, "d_model": cfg.d_model},
+                   "n_head": cfg.n_head, "head_dim": cfg.head_dim, "d_model": cfg.d_model,
+                   "cond_drop": cond_drop},
         sampling={"rng": "mulberry32", "temperature": float(temperature), "top_k": int(top_k),
-                  "min_codes": int(min_codes)},
+                  "min_codes": int(min_codes), "guidance": float(guidance)},
         decoder={"inputs": decoder_inputs(vq_model), "reads_sentence": vq_model.reads_sentence},
         model_version=model_version, training_data=training_data, evaluation=evaluation_dict,
         precision={"text_encoder": f"int8 weights (blocks of {BLOCK}), fp32 compute" if text_matmul == "folded"
@@ -190,6 +198,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--top-k", type=int, default=DEFAULT_SAMPLING["top_k"], help="sampling default for the web (0 = full softmax)")
     ap.add_argument("--min-codes", type=int, default=DEFAULT_SAMPLING["min_codes"],
                     help="sampling default: end is blocked before this many codes (1: never an empty motion)")
+    ap.add_argument("--guidance", type=float, default=None,
+                    help="sampling default: classifier-free guidance scale (1 = none; != 1 needs a generator "
+                         "trained with cond_drop; default: %s for such a generator, else 1)" % DEFAULT_SAMPLING["guidance"])
     ap.add_argument("--max-bytes", type=int, default=MAX_BYTES, help="fail when the files total more (default 40 MB)")
     ap.add_argument("--graph-weights", choices=("fp32", "fp16"), default="fp32",
                     help="storage of the generator/decoder weights (fp16: half the bytes, fp32 compute on "
@@ -210,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     transformers.logging.set_verbosity_error()
     report = export(a.vq, a.gpt, a.out, evaluation=a.eval, training_data=a.training_data,
                     model_version=a.model_version, temperature=a.temperature, top_k=a.top_k,
-                    min_codes=a.min_codes, max_bytes=a.max_bytes, graph_weights=a.graph_weights,
+                    min_codes=a.min_codes, guidance=a.guidance, max_bytes=a.max_bytes, graph_weights=a.graph_weights,
                     text_matmul=a.text_matmul)
     print(json.dumps(report, indent=1))
     return 0

@@ -163,7 +163,7 @@ def rebuild(models: Path, encoder_run, out: Path) -> dict:
     # weights only: no optimizer / scheduler state, so `attt2m train` can start from them (--init), not resume
     atomic_save({"stage": "vq", "config": vq_ck["config"], "model": vq.state_dict(), "step": vq_ck["step"],
                  "mean": mean, "std": std, "skeleton": vq_ck.get("skeleton"), "imported": source}, out / "vq" / CKPT)
-    gcfg = TrainGPTConfig(model=gpt.cfg)
+    gcfg = TrainGPTConfig(model=gpt.cfg, cond_drop=float(manifest["generator"].get("cond_drop", 0.0)))
     atomic_save({"stage": "gpt", "config": to_dict(gcfg), "model": gpt.state_dict(), "step": 0,
                  "vq": str((out / "vq").resolve()), "mean": mean, "std": std, "imported": source},
                 out / "gpt" / CKPT)

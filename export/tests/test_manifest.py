@@ -40,8 +40,9 @@ def test_manifest_fields(manifest, exported, torch_models):
     assert manifest["generator"] == {
         "codebook_size": c.codebook_size, "end_id": c.codebook_size, "pad_id": c.codebook_size + 1,
         "max_codes": 20, "frames_per_code": 4, "n_layer_global": c.n_layer_global, "n_layer_local": c.n_layer_local,
-        "n_head": c.n_head, "head_dim": c.d_model // c.n_head, "d_model": c.d_model}
-    assert manifest["sampling"] == {"rng": "mulberry32", "temperature": DEFAULT_SAMPLING["temperature"], "top_k": 0, "min_codes": 2}
+        "n_head": c.n_head, "head_dim": c.d_model // c.n_head, "d_model": c.d_model, "cond_drop": 0.0}
+    assert manifest["sampling"] == {"rng": "mulberry32", "temperature": DEFAULT_SAMPLING["temperature"], "top_k": 0,
+                                    "min_codes": 2, "guidance": 1.0}    # trained without cond_drop: unguided
     assert manifest["training_data"] == "random init (test)"
     assert manifest["evaluation"] == exported.evaluation
     assert manifest["created"].endswith("+00:00")
@@ -131,3 +132,24 @@ def test_export_refuses_a_gpt_of_another_codebook(tmp_path):
     torch.save(ck, gpt / "ckpt.pt")
     with pytest.raises(ValueError, match="codebook_size 32 != .*ckpt.pt: 16"):
         export(vq, gpt, tmp_path / "out")
+
+
+def test_export_refuses_guidance_for_a_gpt_without_cond_drop(tmp_path):
+    """guidance != 1 compares with the empty caption, which only a generator trained with cond_drop
+    has learnt; the manifest records the run's cond_drop (from_onnx reads it back)."""
+    import json
+
+    import torch
+
+    from attt2m_export.__main__ import export
+    from attt2m_export.random_init import write_random_checkpoints
+
+    vq, gpt = write_random_checkpoints(tmp_path / "a", "tiny")
+    with pytest.raises(ValueError, match="--guidance 2.0: .* trained without cond_drop"):
+        export(vq, gpt, tmp_path / "out", guidance=2.0)
+    ck = torch.load(gpt / "ckpt.pt", weights_only=False)
+    ck["config"]["cond_drop"] = 0.1
+    torch.save(ck, gpt / "ckpt.pt")
+    export(vq, gpt, tmp_path / "out")                                  # the default guidance for it
+    m = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert m["sampling"]["guidance"] == DEFAULT_SAMPLING["guidance"] != 1 and m["generator"]["cond_drop"] == 0.1

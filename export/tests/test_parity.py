@@ -23,7 +23,7 @@ PROMPTS20 = [
 
 
 def torch_codes(gpt, text, seed, **s):
-    step = TorchStepper(gpt, text.words, text.sentence)
+    step = TorchStepper(gpt, text.words, text.sentence, guided=s.get("guidance", 1.0) != 1)
     return sample_tokens(step, seed=seed, end_id=gpt.cfg.end_id, max_codes=gpt.cfg.max_codes, **s), step
 
 
@@ -79,10 +79,12 @@ def test_step_batch_with_padded_words(backend, torch_models):
         past = ref[1], ref[2]
 
 
-@pytest.mark.parametrize("sampling", [{}, {"temperature": 0.7, "top_k": 5, "min_codes": 4}])
+@pytest.mark.parametrize("sampling", [{}, {"temperature": 0.7, "top_k": 5, "min_codes": 4}, {"guidance": 2.5}])
 def test_identical_tokens_for_20_seeded_prompts(backend, torch_models, sampling):
+    """also with classifier-free guidance: both backends step the caption and the empty caption as
+    one batch of two rows"""
     gpt = torch_models[0]
-    s = {"temperature": 1.0, "top_k": 0, "min_codes": backend.sampling["min_codes"], **sampling}
+    s = {"temperature": 1.0, "top_k": 0, "min_codes": backend.sampling["min_codes"], "guidance": 1.0, **sampling}
     all_codes = []
     for prompt, seed in PROMPTS20:
         text = backend.text(prompt)
@@ -94,6 +96,9 @@ def test_identical_tokens_for_20_seeded_prompts(backend, torch_models, sampling)
         all_codes.append(tuple(onnx_codes))
     assert all_codes[0] != all_codes[1]  # same prompt, other seed
     assert len(set(all_codes)) > len(all_codes) // 2
+    if s["guidance"] != 1:                # guidance changes what is sampled
+        plain = [tuple(backend.sample(backend.text(p), seed, **{**s, "guidance": 1.0})[0]) for p, seed in PROMPTS20]
+        assert plain != all_codes
 
 
 def test_decoded_joints_match_torch(backend, torch_models):

@@ -99,6 +99,8 @@ class TrainGPTConfig:
     weight_decay: float = 1e-6
     betas: tuple = (0.5, 0.9)
     phases: int = 2               # frame offsets at which motions are tokenised (1-4; 4 = every 4-frame phase)
+    cond_drop: float = 0.0        # classifier-free guidance: a caption is replaced by the empty condition
+                                  # (gla.empty_condition) with this probability; not in the paper
     seed: int = 0
     log_every: int = 10
     eval_every: int = 250

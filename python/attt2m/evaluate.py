@@ -47,6 +47,7 @@ class Settings:
     seed: int = 0
     temperature: float = 1.0      # sampler settings for generation (the paper: full softmax)
     top_k: int = 0
+    guidance: float = 1.0         # classifier-free guidance scale (1 = none, the paper)
     min_codes: int = 1            # the evaluator needs at least one 4-frame step
     gen_batch: int = 64           # sequences decoded together
 
@@ -80,6 +81,7 @@ class TorchGenerator:
         import torch
 
         from attt2m.evaluator import pad
+        from attt2m.gla import empty_condition
         from attt2m.sample import Mulberry32, choose
 
         cfg = self.gpt.cfg
@@ -88,11 +90,16 @@ class TorchGenerator:
         word_mask = (torch.arange(words.shape[1])[None] < wl[:, None]).float()  # (B, N)
         sentence = torch.from_numpy(np.stack([f[1] for f in feats]))          # (B, 384)
         B = len(captions)
+        guided = self.s.guidance != 1
+        if guided:                                       # rows B..2B-1: the empty caption of row b - B
+            e_sent, e_words = empty_condition(sentence, words)
+            sentence, words = torch.cat([sentence, e_sent]), torch.cat([words, e_words])
+            word_mask = torch.cat([word_mask, word_mask])
         rngs = [Mulberry32(s) for s in seeds]
         out: list[list[int]] = [[] for _ in range(B)]
         done = [False] * B
-        prev = torch.zeros(B, 1, dtype=torch.long)
-        past = self.gpt.empty_cache(B)
+        prev = torch.zeros(sentence.shape[0], 1, dtype=torch.long)
+        past = self.gpt.empty_cache(sentence.shape[0])
         with torch.no_grad():
             for i in range(cfg.max_codes + 1):
                 us = [r.random() for r in rngs]          # one draw per step, first, always
@@ -104,13 +111,16 @@ class TorchGenerator:
                 for b in range(B):
                     if done[b]:
                         continue
-                    j = choose(logits[b], us[b], end_id=cfg.end_id, allow_end=i >= self.s.min_codes,
-                               temperature=self.s.temperature, top_k=self.s.top_k)
+                    j = choose(logits[[b, B + b]] if guided else logits[b], us[b], end_id=cfg.end_id,
+                               allow_end=i >= self.s.min_codes, temperature=self.s.temperature,
+                               top_k=self.s.top_k, guidance=self.s.guidance)
                     if j == cfg.end_id:
                         done[b] = True
                     else:
                         out[b].append(j)
                         prev[b, 0] = j
+                        if guided:
+                            prev[B + b, 0] = j
         return out
 
     def __call__(self, captions: list[str], seeds: list[int]) -> list[np.ndarray]:
@@ -292,7 +302,8 @@ def markdown(results: dict) -> str:
                  f"R-precision batches of {meta['settings']['batch']}; Diversity {meta['settings']['diversity_pairs']} pairs; "
                  f"MultiModality {meta['settings']['mm_texts']} texts × {meta['settings']['mm_samples']} samples, "
                  f"{meta['settings']['mm_pairs']} pairs; sampler temperature {meta['settings']['temperature']}, "
-                 f"top_k {meta['settings']['top_k']}, min_codes {meta['settings']['min_codes']}.")
+                 f"top_k {meta['settings']['top_k']}, guidance {meta['settings'].get('guidance', 1.0)}, "
+                 f"min_codes {meta['settings']['min_codes']}.")
     lines.append("")
     for split, res in results["splits"].items():
         lines += [f"## {split} ({res['n_items']} motions)", ""]
@@ -406,6 +417,8 @@ def _main(argv: list[str] | None) -> int:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--temperature", type=float, default=1.0)
     r.add_argument("--top-k", type=int, default=0)
+    r.add_argument("--guidance", type=float, default=1.0,
+                   help="classifier-free guidance scale (1 = none; a generator trained with cond_drop)")
     r.add_argument("--min-codes", type=int, default=1)
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     for p in (t, r):
@@ -428,7 +441,7 @@ def _main(argv: list[str] | None) -> int:
 
     s = Settings(reps=a.reps, mm_texts=a.mm_texts, mm_samples=a.mm_samples,
                  diversity_pairs=a.diversity_pairs, seed=a.seed, temperature=a.temperature,
-                 top_k=a.top_k, min_codes=a.min_codes)
+                 top_k=a.top_k, guidance=a.guidance, min_codes=a.min_codes)
     if s.reps < 1:
         ap.error(f"--reps must be >= 1, got {s.reps}")
     if s.mm_texts > 0 and s.mm_samples < s.mm_pairs:

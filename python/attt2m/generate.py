@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from attt2m.sample import DEFAULT_SAMPLING, sample_with_defaults
+from attt2m.sample import DEFAULT_SAMPLING, sample_tokens, settings
 
 
 @dataclass
@@ -58,6 +58,9 @@ class TorchBackend:
         self.skel = get_skeleton(vmeta["config"]["model"]["skeleton"])
         self.encoder = TextEncoder(int8=True)      # the shipped text encoder's weights: same features, same tokens
         self.sampling = dict(DEFAULT_SAMPLING)
+        self.cond_drop = float(gmeta["config"].get("cond_drop", 0.0))
+        if not self.cond_drop:                     # no empty caption learnt: no guidance by default
+            self.sampling["guidance"] = 1.0
         self.name = "torch"
         self._torch = torch
 
@@ -66,13 +69,15 @@ class TorchBackend:
         words, sentence = self.encoder.encode([prompt])
         return Text(ids=list(enc.ids), pieces=list(enc.tokens[1:-1]), words=words[0], sentence=sentence[0])
 
-    def sample(self, text: Text, seed: int, temperature=None, top_k=None, min_codes=None):
+    def sample(self, text: Text, seed: int, temperature=None, top_k=None, min_codes=None, guidance=None):
         from attt2m.gla import TorchStepper
 
-        s = self.sampling
-        step = TorchStepper(self.gpt, text.words, text.sentence, kv_cache=True)
-        codes = sample_with_defaults(step, seed=seed, end_id=self.gpt.cfg.end_id, max_codes=self.gpt.cfg.max_codes,
-                                     defaults=s, temperature=temperature, top_k=top_k, min_codes=min_codes)
+        s = settings(self.sampling, temperature, top_k, min_codes, guidance)
+        if s["guidance"] != 1 and not self.cond_drop:
+            raise ValueError(f"guidance {s['guidance']}: this generator was trained without cond_drop, so it has "
+                             "not learnt the empty caption that guidance compares with (use 1)")
+        step = TorchStepper(self.gpt, text.words, text.sentence, kv_cache=True, guided=s["guidance"] != 1)
+        codes = sample_tokens(step, seed=seed, end_id=self.gpt.cfg.end_id, max_codes=self.gpt.cfg.max_codes, **s)
         return codes, np.stack(step.attention)
 
     def decode(self, codes: list[int], sentence: np.ndarray | None = None) -> np.ndarray:
@@ -150,9 +155,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--temperature", type=float)
     ap.add_argument("--top-k", type=int)
     ap.add_argument("--min-codes", type=int)
+    ap.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: the model's; 1 = none)")
     a = ap.parse_args(argv)
     backend = make_backend(a)
-    r = run(backend, a.prompt, a.seed, a.out, temperature=a.temperature, top_k=a.top_k, min_codes=a.min_codes)
+    r = run(backend, a.prompt, a.seed, a.out, temperature=a.temperature, top_k=a.top_k, min_codes=a.min_codes,
+            guidance=a.guidance)
     print(json.dumps({"text": r["text"], "seed": r["seed"], "codes": len(r["tokens"]), "frames": r["frames"],
                       "backend": r["backend"], "out": a.out}))
     return 0

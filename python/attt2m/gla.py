@@ -36,7 +36,15 @@ import torch.nn.functional as F
 
 from attt2m.config import GLAConfig
 
-__all__ = ["GLAConfig", "GLATransformer", "TorchStepper"]
+__all__ = ["GLAConfig", "GLATransformer", "TorchStepper", "empty_condition"]
+
+
+def empty_condition(sentence, words):
+    """The empty caption of classifier-free guidance (not in the paper): zero sentence and word
+    features, the same shapes (a row keeps its word count N and mask). Every word then has the same
+    key and value, so what the cross-attention reads does not depend on N.
+    sentence (B, 384), words (B, N, 384) -> the same shapes, zeros."""
+    return torch.zeros_like(sentence), torch.zeros_like(words)
 
 
 def ffn(d: int, mult: int, dropout: float) -> nn.Sequential:
@@ -234,25 +242,30 @@ class TorchStepper:
     """A step function for `attt2m.sample.sample_tokens`: `stepper(prev_code, position) -> logits (K+1,)`.
     `kv_cache=False` recomputes the whole prefix with `forward` every step (the reference behaviour)."""
 
-    def __init__(self, model: GLATransformer, words, sentence, kv_cache: bool = True):
-        self.model, self.kv_cache = model.eval(), kv_cache
+    def __init__(self, model: GLATransformer, words, sentence, kv_cache: bool = True, guided: bool = False):
+        self.model, self.kv_cache, self.guided = model.eval(), kv_cache, guided
         self.sentence = torch.as_tensor(sentence, dtype=torch.float32).reshape(1, -1)   # (1, 384)
         self.words = torch.as_tensor(words, dtype=torch.float32).unsqueeze(0)           # (1, N, 384)
-        self.word_mask = torch.ones(1, self.words.shape[1])
-        self.past = model.empty_cache(1)
+        if guided:                                                 # row 1: the empty caption
+            e_sent, e_words = empty_condition(self.sentence, self.words)
+            self.sentence, self.words = torch.cat([self.sentence, e_sent]), torch.cat([self.words, e_words])
+        self.B = self.sentence.shape[0]
+        self.word_mask = torch.ones(self.B, self.words.shape[1])
+        self.past = model.empty_cache(self.B)
         self.codes: list[int] = []
         self.attention: list = []                                  # per step (n_layer_local, H, N)
 
     @torch.no_grad()
     def __call__(self, prev_code: int, position: int):
+        """-> logits (K+1,), or (2, K+1) (the caption's row, the empty caption's) when guided."""
         if position > 0:
             self.codes.append(int(prev_code))
         if self.kv_cache:
-            logits, k, v, att = self.model.step(torch.tensor([[max(int(prev_code), 0)]]), torch.tensor([position]),
+            logits, k, v, att = self.model.step(torch.full((self.B, 1), max(int(prev_code), 0)), torch.tensor([position]),
                                                 self.sentence, self.words, self.word_mask, *self.past)
             self.past = (k, v)
             self.attention.append(att[:, 0].numpy())
-            return logits[0].numpy()
-        codes = torch.tensor([self.codes], dtype=torch.long).reshape(1, -1)
-        logits = self.model(codes, self.sentence, self.words, self.word_mask)
-        return logits[0, -1].numpy()
+        else:
+            codes = torch.tensor([self.codes] * self.B, dtype=torch.long).reshape(self.B, -1)
+            logits = self.model(codes, self.sentence, self.words, self.word_mask)[:, -1]
+        return logits.numpy() if self.guided else logits[0].numpy()

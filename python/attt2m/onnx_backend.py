@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from attt2m.sample import sample_with_defaults
+from attt2m.sample import sample_tokens, settings
 
 DEFAULT_MODELS = Path(__file__).resolve().parents[2] / "public" / "models"
 FORMAT, VERSION = "attt2m-manifest", 1
@@ -28,7 +28,7 @@ REQUIRED = {
     "generator": ("codebook_size", "end_id", "max_codes", "frames_per_code", "n_layer_global",
                   "n_head", "head_dim"),
     "decoder": ("inputs", "reads_sentence"),
-    "sampling": ("rng", "temperature", "top_k", "min_codes"),
+    "sampling": ("rng", "temperature", "top_k", "min_codes", "guidance"),
     "files": GRAPHS + ("tokenizer",),
 }
 
@@ -104,26 +104,31 @@ class Generation:
 
 class OnnxStepper:
     """`step(prev_code, position) -> logits (K+1,)` over generator_step.onnx with its KV cache; the
-    words' cross-attention keys / values come from word_kv.onnx once per prompt."""
+    words' cross-attention keys / values come from word_kv.onnx once per prompt. `guided`: a batch
+    of two rows, the caption and the empty caption (zero features, the same N), -> logits (2, K+1)."""
 
-    def __init__(self, session, gen: dict, text: Text, word_kv):
+    def __init__(self, session, gen: dict, text: Text, word_kv, guided: bool = False):
         self.session = session
-        word_key, word_value = word_kv.run(None, {"words": text.words[None].astype(np.float32)})  # (nL, 1, H, N, Dh)
-        self.feeds = {"sentence": text.sentence[None].astype(np.float32),      # (1, 384)
-                      "word_key": word_key, "word_value": word_value,
-                      "word_mask": np.ones((1, len(text.words)), np.float32)}  # (1, N)
-        shape = (gen["n_layer_global"], 1, gen["n_head"], 0, gen["head_dim"])
-        self.past_key = np.zeros(shape, np.float32)                            # (L, 1, H, 0, Dh)
+        words, sentence = text.words[None].astype(np.float32), text.sentence[None].astype(np.float32)
+        if guided:
+            words = np.concatenate([words, np.zeros_like(words)])              # (2, N, 384)
+            sentence = np.concatenate([sentence, np.zeros_like(sentence)])     # (2, 384)
+        self.B, self.guided = len(words), guided
+        word_key, word_value = word_kv.run(None, {"words": words})            # (nL, B, H, N, Dh)
+        self.feeds = {"sentence": sentence, "word_key": word_key, "word_value": word_value,
+                      "word_mask": np.ones(words.shape[:2], np.float32)}      # (B, N)
+        shape = (gen["n_layer_global"], self.B, gen["n_head"], 0, gen["head_dim"])
+        self.past_key = np.zeros(shape, np.float32)                            # (L, B, H, 0, Dh)
         self.past_value = np.zeros(shape, np.float32)
         self.attention: list[np.ndarray] = []                                  # per step (L_local, H, N)
 
     def __call__(self, prev_code: int, position: int) -> np.ndarray:
         logits, self.past_key, self.past_value, cross = self.session.run(None, {
-            "code": np.array([[max(int(prev_code), 0)]], np.int64),
+            "code": np.full((self.B, 1), max(int(prev_code), 0), np.int64),
             "position": np.array([position], np.int64),
             "past_key": self.past_key, "past_value": self.past_value, **self.feeds})
-        self.attention.append(cross[:, 0])
-        return logits[0]
+        self.attention.append(cross[:, 0])                                     # the caption's row
+        return logits if self.guided else logits[0]
 
 
 class OnnxBackend:
@@ -156,17 +161,15 @@ class OnnxBackend:
         return Text(ids=list(enc.ids), pieces=list(enc.tokens[1:-1]),
                     words=words[0, 1:-1], sentence=sentence[0])                # (N, 384), (384,)
 
-    def stepper(self, text: Text) -> OnnxStepper:
-        return OnnxStepper(self.sessions["generator_step"], self.gen, text, self.sessions["word_kv"])
+    def stepper(self, text: Text, guided: bool = False) -> OnnxStepper:
+        return OnnxStepper(self.sessions["generator_step"], self.gen, text, self.sessions["word_kv"], guided)
 
     def sample(self, text: Text, seed: int, temperature: float | None = None, top_k: int | None = None,
-               min_codes: int | None = None) -> tuple[list[int], np.ndarray]:
+               min_codes: int | None = None, guidance: float | None = None) -> tuple[list[int], np.ndarray]:
         """Manifest sampling settings unless given. -> codes, attention (steps, L_local, H, N)."""
-        s = self.sampling
-        step = self.stepper(text)
-        codes = sample_with_defaults(step, seed=seed, end_id=int(self.gen["end_id"]),
-                                     max_codes=int(self.gen["max_codes"]), defaults=s,
-                                     temperature=temperature, top_k=top_k, min_codes=min_codes)
+        s = settings(self.sampling, temperature, top_k, min_codes, guidance)
+        step = self.stepper(text, guided=s["guidance"] != 1)
+        codes = sample_tokens(step, seed=seed, end_id=int(self.gen["end_id"]), max_codes=int(self.gen["max_codes"]), **s)
         return codes, np.stack(step.attention)
 
     @property

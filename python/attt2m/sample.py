@@ -14,6 +14,8 @@ Step i (0-based, i = number of codes generated so far):
     1. draw u (always, first, even when the outcome is forced);
     2. if i == max_codes: the result is end -> stop;
     3. logits = step(prev_code, i) (K+1 float32) -> float64 x;  prev_code = -1 at i = 0;
+       with classifier-free guidance (guidance g != 1) the step gives two rows (2, K+1): the
+       caption's x_c and the empty caption's x_u (gla.empty_condition); x = x_u + g * (x_c - x_u);
     4. if i < min_codes: x[end] = -inf;
     5. if temperature != 1: x = x / temperature;
     6. if top_k > 0: thr = the top_k-th largest x; every x_j < thr -> -inf;
@@ -50,9 +52,17 @@ class Mulberry32:
         return self.next_uint32() / 2 ** 32
 
 
-def choose(logits, u: float, *, end_id: int, allow_end: bool, temperature: float = 1.0, top_k: int = 0) -> int:
-    """Steps 4-7 of the algorithm for one logits vector (K+1,) and one uniform u."""
-    x = np.asarray(logits, dtype=np.float32).astype(np.float64).copy()
+def choose(logits, u: float, *, end_id: int, allow_end: bool, temperature: float = 1.0, top_k: int = 0,
+           guidance: float = 1.0) -> int:
+    """Steps 3-7 of the algorithm for one logits vector (K+1,) (with guidance != 1: the rows (2, K+1)
+    of the caption and of the empty caption) and one uniform u."""
+    x = np.asarray(logits, dtype=np.float32).astype(np.float64)
+    if guidance != 1:
+        if x.ndim != 2 or x.shape[0] != 2:
+            raise ValueError(f"sampler: guidance {guidance} needs logits (2, K+1) (caption, empty caption), "
+                             f"got shape {x.shape}")
+        x = x[1] + guidance * (x[0] - x[1])
+    x = x.copy()
     if x.ndim != 1 or not (0 <= end_id < x.shape[0]):
         raise ValueError(f"sampler: logits must be 1-D with end_id {end_id} inside, got shape {x.shape}")
     if not allow_end:
@@ -74,8 +84,9 @@ def choose(logits, u: float, *, end_id: int, allow_end: bool, temperature: float
 
 
 def sample_tokens(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id: int, max_codes: int = 49,
-                  min_codes: int = 0, temperature: float = 1.0, top_k: int = 0) -> list[int]:
-    """Drive `step(prev_code, position) -> logits (K+1,)` until end or max_codes codes."""
+                  min_codes: int = 0, temperature: float = 1.0, top_k: int = 0, guidance: float = 1.0) -> list[int]:
+    """Drive `step(prev_code, position) -> logits (K+1,)` (with guidance != 1: (2, K+1), the caption's
+    row and the empty caption's) until end or max_codes codes."""
     if min_codes > max_codes:
         raise ValueError(f"sampler: min_codes {min_codes} > max_codes {max_codes}")
     rng = Mulberry32(seed)
@@ -86,7 +97,7 @@ def sample_tokens(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id
         if i == max_codes:
             break
         j = choose(step(prev, i), u, end_id=end_id, allow_end=i >= min_codes,
-                   temperature=temperature, top_k=top_k)
+                   temperature=temperature, top_k=top_k, guidance=guidance)
         if j == end_id:
             break
         codes.append(j)
@@ -95,18 +106,16 @@ def sample_tokens(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id
 
 
 # What the app and `attt2m generate` sample with unless told otherwise (the export writes it into the
-# manifest). Temperature 0.7 was chosen on the `val` split (docs/models.md "Sampling"); the
-# evaluation protocol keeps the paper's plain softmax (`attt2m evaluate run --temperature 1`).
-DEFAULT_SAMPLING = {"temperature": 0.7, "top_k": 0, "min_codes": 1}
+# manifest). Temperature 0.7 and guidance 1.5 were chosen on the `val` split (docs/models.md
+# "Sampling"); guidance applies only to a generator trained with cond_drop (else 1: none). The
+# evaluation protocol keeps the paper's plain softmax, unguided (`attt2m evaluate run` defaults).
+DEFAULT_SAMPLING = {"temperature": 0.7, "top_k": 0, "min_codes": 1, "guidance": 1.5}
 
 
-def sample_with_defaults(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id: int, max_codes: int,
-                         defaults: dict, temperature: float | None = None, top_k: int | None = None,
-                         min_codes: int | None = None) -> list[int]:
-    """`sample_tokens` with each setting taken from `defaults` (a manifest's `sampling` block:
-    temperature, top_k, min_codes) unless given; what both generate backends call."""
-    return sample_tokens(
-        step, seed=seed, end_id=end_id, max_codes=max_codes,
-        min_codes=int(defaults["min_codes"] if min_codes is None else min_codes),
-        temperature=float(defaults["temperature"] if temperature is None else temperature),
-        top_k=int(defaults["top_k"] if top_k is None else top_k))
+def settings(defaults: dict, temperature: float | None = None, top_k: int | None = None,
+             min_codes: int | None = None, guidance: float | None = None) -> dict:
+    """Each sampler setting from `defaults` (a manifest's `sampling` block: temperature, top_k,
+    min_codes, guidance) unless given; what both generate backends sample with."""
+    pick = lambda k, v, t: t(defaults[k] if v is None else v)
+    return {"temperature": pick("temperature", temperature, float), "top_k": pick("top_k", top_k, int),
+            "min_codes": pick("min_codes", min_codes, int), "guidance": pick("guidance", guidance, float)}

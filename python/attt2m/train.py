@@ -36,7 +36,7 @@ import torch
 import torch.distributed as dist
 import torch.nn.functional as F
 
-from attt2m.config import TrainGPTConfig, TrainVQConfig, VQConfig, from_dict, preset, to_dict
+from attt2m.config import GLAConfig, TrainGPTConfig, TrainVQConfig, VQConfig, from_dict, preset, to_dict
 
 CKPT = "ckpt.pt"
 
@@ -322,6 +322,8 @@ class Trainer:
                 text = text or ensure_cache(self.data_dir)
             torch.manual_seed(cfg.seed)
             self.model = GLATransformer(cfg.model).to(self.device)
+            if getattr(args, "init", None):
+                self.init_from(args.init)
             self.train_data = GPTData(self.codes("train", vq_meta), text, cfg.model)
             self.val_data = self._maybe(lambda: GPTData(self.codes("val", vq_meta), text, cfg.model))
         self.wrap()
@@ -331,10 +333,10 @@ class Trainer:
         self.step = 0
 
     def init_from(self, path):
-        """A new VQ run starting from a trained one's weights (`--init`): every tensor must be there,
-        but for the FiLM layers of a decoder that now reads the caption (they start at zero)."""
-        p, ck = open_checkpoint(path, "vq")
-        if not (np.allclose(ck["mean"], self.mean) and np.allclose(ck["std"], self.std)):
+        """A new run starting from a trained one's weights (`--init`): every tensor must be there,
+        but for the FiLM layers of a VQ decoder that now reads the caption (they start at zero)."""
+        p, ck = open_checkpoint(path, self.stage)
+        if self.stage == "vq" and not (np.allclose(ck["mean"], self.mean) and np.allclose(ck["std"], self.std)):
             raise ValueError(f"--init {p}: its Mean/Std differ from {self.data_dir}'s (another dataset?)")
         mine = self.model.state_dict()
         shapes = [f"{k} {tuple(v.shape)} != {tuple(mine[k].shape)}" for k, v in ck["model"].items()
@@ -342,7 +344,7 @@ class Trainer:
         if shapes:
             raise ValueError(f"--init {p}: its model does not match this config: {shapes[:4]}")
         missing, unexpected = self.model.load_state_dict(ck["model"], strict=False)
-        bad = [k for k in missing if not k.startswith("decoder.film.")] + list(unexpected)
+        bad = [k for k in missing if not (self.stage == "vq" and k.startswith("decoder.film."))] + list(unexpected)
         if bad:
             raise ValueError(f"--init {p}: its model does not match this config: {bad[:6]}")
         if self.rank == 0:
@@ -388,6 +390,8 @@ class Trainer:
 
     # ---- one step
     def loss(self, batch, gen_eval: bool = False):
+        from attt2m.gla import empty_condition
+
         if self.stage == "vq":
             x, sentence = (batch, None) if isinstance(batch, torch.Tensor) else batch
             quantise = self.model.codes_frozen or self.step >= self.cfg.ae_warmup      # warm-up: no codebook yet
@@ -398,6 +402,11 @@ class Trainer:
         inp = target[:, :-1]
         if self.model.training:
             inp = self.model.corrupt(inp)
+            if self.cfg.cond_drop:                                           # classifier-free guidance
+                drop = torch.rand(sent.shape[0], device=sent.device) < self.cfg.cond_drop   # (B,)
+                e_sent, e_words = empty_condition(sent, words)
+                sent = torch.where(drop[:, None], e_sent, sent)
+                words = torch.where(drop[:, None, None], e_words, words)
         logits = self.net(inp, sent, words, mask)                            # (B, M+1, K+1)
         ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), target.reshape(-1),
                              ignore_index=self.cfg.model.pad_id)
@@ -586,8 +595,9 @@ def build_parser():
     ap.add_argument("--data", required=True, help="dataset folder in the HumanML3D layout")
     ap.add_argument("--out", required=True, help="run folder (resumed when it holds ckpt.pt)")
     ap.add_argument("--vq", help="gpt only: the VQ run folder or its ckpt.pt")
-    ap.add_argument("--init", help="vq only: start a new run from this VQ run's weights and model config "
-                    "(--set on top; e.g. a decoder that reads the caption: FiLM layers start at zero)")
+    ap.add_argument("--init", help="start a new run (step 0, fresh optimiser and lr schedule) from this run's "
+                    "weights and model config (--set on top; e.g. a VQ decoder that reads the caption: FiLM layers "
+                    "start at zero; a generator trained longer: pass another --set seed for other batches)")
     ap.add_argument("--preset", default="cpu", help="cpu (default, the shipped model) | paper | tiny")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="override a config field, e.g. --set steps=3000 --set d_model=128")
@@ -610,15 +620,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ck_path = Path(a.out) / CKPT
         cls = TrainVQConfig if a.stage == "vq" else TrainGPTConfig
-        if a.init and a.stage != "vq":
-            raise SystemExit("attt2m train: --init is for the vq stage")
         if ck_path.exists():                               # resume: the run's own config (+ --set steps=...)
             cfg = from_dict(cls, read_checkpoint(ck_path)["config"])
             a.init = None                                  # the run's own checkpoint wins
         else:
             cfg = preset(a.stage, a.preset)
             if a.init:                                     # the model the weights belong to
-                cfg.model = from_dict(VQConfig, open_checkpoint(a.init, "vq")[1]["config"]["model"])
+                cfg.model = from_dict(VQConfig if a.stage == "vq" else GLAConfig,
+                                      open_checkpoint(a.init, a.stage)[1]["config"]["model"])
         apply_overrides(cfg, a.set)
         if a.no_bpst:
             cfg.model.bpst = False

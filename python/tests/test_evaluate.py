@@ -99,9 +99,11 @@ def tiny_gla():
     return GLATransformer(cfg).eval()
 
 
-def test_batched_generator_matches_the_reference_sampler():
+@pytest.mark.parametrize("guidance", [1.0, 3.0])
+def test_batched_generator_matches_the_reference_sampler(guidance):
     """TorchGenerator decodes many sequences at once; every sequence must get exactly the codes
-    that attt2m.sample.sample_tokens gives for it alone (same seed, same logits rule)."""
+    that attt2m.sample.sample_tokens gives for it alone (same seed, same logits rule), also with
+    classifier-free guidance (the batch gets every caption's empty caption as a second row)."""
     from attt2m.evaluate import Settings, TorchGenerator
     from attt2m.gla import TorchStepper
     from attt2m.sample import sample_tokens
@@ -112,16 +114,22 @@ def test_batched_generator_matches_the_reference_sampler():
     rng = np.random.default_rng(3)
     cache = {f"c{i}": (rng.normal(size=(n, 384)).astype(np.float32), rng.normal(size=384).astype(np.float32))
              for i, n in enumerate([3, 7, 1, 5, 2])}
-    s = Settings(min_codes=2, temperature=0.9, top_k=8)
+    s = Settings(min_codes=2, temperature=0.9, top_k=8, guidance=guidance)
     gen = TorchGenerator(gpt, torch.nn.Identity(), np.zeros(D), np.ones(D), cache, s)  # codes only: no decoder
     caps, seeds = list(cache), [11, 2 ** 32 + 5, 7, 123456789, 0]
     got = gen.codes(caps, seeds)
+    differs = False
     for c, seed, codes in zip(caps, seeds, got):
         w, sent = cache[c]
-        want = sample_tokens(TorchStepper(gpt, w, sent), seed=seed, end_id=gpt.cfg.end_id,
-                             max_codes=gpt.cfg.max_codes, min_codes=2, temperature=0.9, top_k=8)
+        want = sample_tokens(TorchStepper(gpt, w, sent, guided=guidance != 1), seed=seed, end_id=gpt.cfg.end_id,
+                             max_codes=gpt.cfg.max_codes, min_codes=2, temperature=0.9, top_k=8, guidance=guidance)
         assert codes == want
+        if guidance != 1:
+            plain = sample_tokens(TorchStepper(gpt, w, sent), seed=seed, end_id=gpt.cfg.end_id,
+                                  max_codes=gpt.cfg.max_codes, min_codes=2, temperature=0.9, top_k=8)
+            differs |= plain != codes
     assert any(len(c) != len(got[0]) for c in got), "sequences of different lengths should occur"
+    assert guidance == 1 or differs, "guidance should change some sequence"
 
 
 # ----------------------------------------------------------------------------- smoke test

@@ -54,6 +54,22 @@ def test_seeded_and_backend_calls_agree(run):
     np.testing.assert_allclose(np.round(motion_joints(feats), 5), np.array(a["joints"]), atol=1e-5)
 
 
+def test_guidance_needs_a_generator_trained_with_cond_drop(run, tmp_path):
+    """A generator trained without cond_drop samples unguided by default and refuses --guidance;
+    one trained with it takes the guidance (two rows a step) and samples other codes with it."""
+    be = generate.TorchBackend(run / "gpt")
+    assert be.sampling["guidance"] == 1.0
+    with pytest.raises(ValueError, match="without cond_drop"):
+        generate.run(be, "a man jumps", 3, [], guidance=2.0)
+    data = write_dataset(tmp_path / "ds")
+    assert train.main(["gpt", "--data", str(data), "--vq", str(run / "vq"), "--out", str(tmp_path / "gpt"),
+                       "--preset", "tiny", "--set", "steps=2", "--set", "cond_drop=0.2"]) == 0
+    g = generate.TorchBackend(tmp_path / "gpt")
+    plain = [generate.run(g, "a man jumps", s, [], min_codes=2, guidance=1.0)["tokens"] for s in range(6)]
+    guided = [generate.run(g, "a man jumps", s, [], min_codes=2, guidance=4.0)["tokens"] for s in range(6)]
+    assert plain != guided
+
+
 def test_bad_extension(run, tmp_path):
     with pytest.raises(ValueError, match="unknown extension"):
         generate.main(["walk", "--checkpoint", str(run), "--min-codes", "1", "--out", str(tmp_path / "m.txt")])

@@ -49,6 +49,22 @@ def test_top_k_keeps_ties():
     assert choose(logits, 0.99, end_id=3, allow_end=True, top_k=1) == 2
 
 
+def test_guidance_mixes_the_caption_and_the_empty_caption_rows():
+    """x = x_u + g * (x_c - x_u) in float64 from the float32 rows (contract step 3)."""
+    xc = np.array([0.0, 1.0, 0.5, -1.0], np.float32)       # the caption prefers code 1
+    xu = np.array([0.0, 1.5, 0.0, -1.0], np.float32)       # the empty caption prefers it more
+    rows = np.stack([xc, xu])
+    for g in (0.5, 2.0, 3.0):
+        mixed = xu.astype(np.float64) + g * (xc.astype(np.float64) - xu.astype(np.float64))
+        for u in (0.0, 0.2, 0.5, 0.8, 0.999):
+            assert choose(rows, u, end_id=3, allow_end=True, guidance=g) == choose(mixed, u, end_id=3, allow_end=True)
+    # g = 3 moves the mass from code 1 (preferred without the caption) to code 2 (what the caption adds)
+    p = lambda g: np.mean([choose(rows, u, end_id=3, allow_end=True, guidance=g) == 2 for u in np.linspace(0, 0.999, 400)])
+    assert p(3.0) > p(1.5) > 0.1
+    with pytest.raises(ValueError, match="guidance"):
+        choose(xc, 0.5, end_id=3, allow_end=True, guidance=2.0)          # one row only
+
+
 class Scripted:
     """A fake step function: fixed logits per position; records the calls."""
 

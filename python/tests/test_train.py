@@ -138,6 +138,48 @@ def test_init_starts_a_caption_reading_decoder_from_a_trained_vq(data, vq_run, t
                     "--set", "width=16"])
 
 
+def test_init_continues_a_generator_as_a_new_run(data, vq_run, tmp_path):
+    """--init for the generator: a new run (step 0, fresh optimiser) from a trained one's weights and
+    model config; the first step's weights differ from the source only by that step's update."""
+    src = tmp_path / "gpt"
+    assert train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(src), "--preset", "tiny",
+                       "--set", "d_model=16"]) == 0
+    out = tmp_path / "gpt_more"
+    assert train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(out), "--init", str(src),
+                       "--preset", "tiny", "--set", "steps=2", "--set", "seed=1"]) == 0
+    ck = torch.load(out / "ckpt.pt", weights_only=False)
+    assert ck["step"] == 2 and ck["config"]["model"]["d_model"] == 16 and ck["config"]["seed"] == 1
+    s0, s1 = torch.load(src / "ckpt.pt", weights_only=False)["model"], ck["model"]
+    assert s0.keys() == s1.keys() and any(not torch.equal(s0[k], s1[k]) for k in s0)
+    assert max(float((s0[k] - s1[k]).abs().max()) for k in s0) < 0.05           # two small steps, not a new model
+    with pytest.raises(ValueError, match="not a GPT checkpoint"):
+        train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(tmp_path / "bad"),
+                    "--init", str(vq_run), "--preset", "tiny"])
+
+
+def test_cond_drop_trains_the_empty_caption(data, vq_run, tmp_path):
+    """cond_drop: each caption is replaced by the empty condition (zero features) with that
+    probability. At 1 the text projections get no gradient (zero inputs): only the tiny weight decay
+    moves their weights; at 0 they learn."""
+    def run(p, name):
+        out = tmp_path / name
+        assert train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(out), "--preset", "tiny",
+                           "--set", "d_model=16", "--set", f"cond_drop={p}"]) == 0
+        return torch.load(out / "ckpt.pt", weights_only=False)
+
+    from dataclasses import replace
+
+    from attt2m.gla import GLATransformer
+
+    torch.manual_seed(0)                                   # the trainer's initial weights (seed 0)
+    init = GLATransformer(replace(train.preset("gpt", "tiny").model, d_model=16)).state_dict()
+    for p, moved in ((1.0, False), (0.0, True)):
+        ck = run(p, f"drop{p}")
+        assert ck["config"]["cond_drop"] == p
+        for k in ("sent_proj.weight", "word_proj.weight"):
+            assert torch.allclose(ck["model"][k], init[k], rtol=1e-4, atol=0) != moved, (p, k)
+
+
 def test_bad_override_and_missing_vq(data, tmp_path):
     with pytest.raises(ValueError, match="no_such_field"):
         train.main(["vq", "--data", str(data), "--out", str(tmp_path / "x"), "--preset", "tiny", "--set", "no_such_field=1"])

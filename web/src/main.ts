@@ -477,7 +477,7 @@ ui.json.addEventListener("click", () => {
   const m = current();
   if (!m || !manifest) return;
   const codes = motionCodes;
-  const sampling = { temperature: manifest.sampling.temperature, top_k: manifest.sampling.top_k, min_codes: codes ?? manifest.sampling.min_codes, max_codes: codes ?? manifest.generator.max_codes };
+  const sampling = { temperature: manifest.sampling.temperature, top_k: manifest.sampling.top_k, min_codes: codes ?? manifest.sampling.min_codes, max_codes: codes ?? manifest.generator.max_codes, guidance: manifest.sampling.guidance };
   download(`${fileStem(m.text, m.seed)}.json`, motionJson(m, { fps: manifest.skeleton.fps, J: manifest.skeleton.n_joints, skeleton: manifest.skeleton.name, sampling }), "application/json");
 });
 const speeds = [...ui.speed.options].map((o) => Number(o.value));

@@ -52,7 +52,7 @@ export interface Manifest {
   };
   /** vq_decoder.onnx's inputs: codes, and the prompt's sentence feature when the decoder reads it. */
   decoder: { inputs: string[]; reads_sentence: boolean };
-  sampling: { rng: "mulberry32"; temperature: number; top_k: number; min_codes: number };
+  sampling: { rng: "mulberry32"; temperature: number; top_k: number; min_codes: number; guidance: number };
   files: Record<FileKey, FileEntry>;
   training_data: string;
   evaluation?: Record<string, unknown>;
@@ -179,6 +179,7 @@ export function parseManifest(m: Json): Manifest {
   if (num(m, "sampling.temperature") <= 0) throw new ManifestError(`manifest.json: "sampling.temperature" must be > 0`);
   int(m, "sampling.top_k");
   int(m, "sampling.min_codes");
+  if (num(m, "sampling.guidance") < 0) throw new ManifestError(`manifest.json: "sampling.guidance" must be >= 0 (1 = no guidance)`);
   for (const key of FILE_KEYS) {
     if (key === "golden") continue; // optional at run time: only the tests read it
     str(m, `files.${key}.path`);

@@ -102,7 +102,9 @@ export class MotionGenerator {
   /**
    * The KV-cache step loop for B prompts of the same word-piece count N at once: word_kv once,
    * then one generator_step run per position for all rows, each row driven by its own sampler
-   * (the same seed). A row that has ended is fed a dummy code until the others end.
+   * (the same seed). A row that has ended is fed a dummy code until the others end. With
+   * classifier-free guidance (the manifest's sampling.guidance != 1) the batch has B more rows, the
+   * empty caption (zero features, the same N) of each prompt, stepped with that prompt's codes.
    * -> per row the codes and the cross-attention rows (code k over the pieces, (nL, H, N) each).
    */
   private async sampleBatch(items: Encoded[], seed: number, codes: number | null, stop: () => boolean, onStep: (step: number) => void): Promise<{ tokens: number[]; rows: Float32Array[] }[] | null> {
@@ -110,6 +112,8 @@ export class MotionGenerator {
     const g = mf.generator;
     const E = mf.text.dim;
     const B = items.length;
+    const guided = mf.sampling.guidance !== 1;
+    const R = guided ? 2 * B : B; // rows B..2B-1: the empty captions
     const N = items[0].words.length / E;
     const [nG, nL, H, Dh, K1] = [g.n_layer_global, g.n_layer_local, g.n_head, g.head_dim, g.end_id + 1];
     const cat = (xs: Float32Array[]): Float32Array => {
@@ -117,20 +121,21 @@ export class MotionGenerator {
       xs.reduce((at, x) => (o.set(x, at), at + x.length), 0);
       return o;
     };
-    const sentence = new ort.Tensor("float32", cat(items.map((e) => e.sentence)), [B, E]);
-    const words = new ort.Tensor("float32", cat(items.map((e) => e.words)), [B, N, E]);
-    const wordMask = new ort.Tensor("float32", new Float32Array(B * N).fill(1), [B, N]);
-    const { word_key: wordKey, word_value: wordValue } = await this.s.wordKv.run({ words }); // (nL, B, H, N, Dh), the same at every step
-    let pastKey: Tensor = new ort.Tensor("float32", new Float32Array(0), [nG, B, H, 0, Dh]);
-    let pastValue: Tensor = new ort.Tensor("float32", new Float32Array(0), [nG, B, H, 0, Dh]);
+    const empty = (n: number): Float32Array[] => (guided ? [new Float32Array(B * n)] : []);
+    const sentence = new ort.Tensor("float32", cat([...items.map((e) => e.sentence), ...empty(E)]), [R, E]);
+    const words = new ort.Tensor("float32", cat([...items.map((e) => e.words), ...empty(N * E)]), [R, N, E]);
+    const wordMask = new ort.Tensor("float32", new Float32Array(R * N).fill(1), [R, N]);
+    const { word_key: wordKey, word_value: wordValue } = await this.s.wordKv.run({ words }); // (nL, R, H, N, Dh), the same at every step
+    let pastKey: Tensor = new ort.Tensor("float32", new Float32Array(0), [nG, R, H, 0, Dh]);
+    let pastValue: Tensor = new ort.Tensor("float32", new Float32Array(0), [nG, R, H, 0, Dh]);
     const rows: Float32Array[][] = items.map(() => []);
-    const code = new BigInt64Array(B);
+    const code = new BigInt64Array(R);
 
     // one batched run for the codes in `prev` (null: a row that is not stepping, fed code 0)
     const run = async (i: number, prev: (readonly number[] | null)[]): Promise<Float32Array> => {
-      prev.forEach((c, b) => (code[b] = BigInt(c && i > 0 ? c[i - 1] : 0)));
+      prev.forEach((c, b) => (code[b] = code[guided ? B + b : b] = BigInt(c && i > 0 ? c[i - 1] : 0)));
       const out = await this.s.generatorStep.run({
-        code: new ort.Tensor("int64", code.slice(), [B, 1]),
+        code: new ort.Tensor("int64", code.slice(), [R, 1]),
         position: new ort.Tensor("int64", BigInt64Array.of(BigInt(i)), [1]),
         sentence,
         word_key: wordKey,
@@ -141,19 +146,27 @@ export class MotionGenerator {
       });
       pastKey.dispose();
       pastValue.dispose();
-      pastKey = out.present_key; // (nG, B, H, i+1, Dh)
+      pastKey = out.present_key; // (nG, R, H, i+1, Dh)
       pastValue = out.present_value;
       if (i > 0) {
-        const ca = f32(out.cross_attention); // (nL, B, H, N)
+        const ca = f32(out.cross_attention); // (nL, R, H, N)
         prev.forEach((c, b) => {
           if (!c) return;
           const r = new Float32Array(nL * H * N);
-          for (let l = 0; l < nL; l++) r.set(ca.subarray((l * B + b) * H * N, (l * B + b + 1) * H * N), l * H * N);
+          for (let l = 0; l < nL; l++) r.set(ca.subarray((l * R + b) * H * N, (l * R + b + 1) * H * N), l * H * N);
           rows[b].push(r);
         });
       }
       onStep(i);
-      return f32(out.logits); // (B, K+1)
+      return f32(out.logits); // (R, K+1)
+    };
+    // row b's logits for the sampler: (K+1), or guided its caption row then its empty caption's
+    const rowLogits = (logits: Float32Array, b: number): Float32Array => {
+      if (!guided) return logits.subarray(b * K1, (b + 1) * K1);
+      const x = new Float32Array(2 * K1);
+      x.set(logits.subarray(b * K1, (b + 1) * K1));
+      x.set(logits.subarray((B + b) * K1, (B + b + 1) * K1), K1);
+      return x;
     };
 
     // the samplers call step(i) in lockstep: the batch runs once every active row is waiting
@@ -165,11 +178,11 @@ export class MotionGenerator {
       waiting.fill(null);
       const i = calls.find((c) => c)!.i;
       run(i, calls.map((c) => c && c.prev)).then(
-        (logits) => calls.forEach((c, b) => c?.resolve(logits.subarray(b * K1, (b + 1) * K1))),
+        (logits) => calls.forEach((c, b) => c?.resolve(rowLogits(logits, b))),
         (e: unknown) => calls.forEach((c) => c?.reject(e)),
       );
     };
-    const opts = { endId: g.end_id, minCodes: codes ?? mf.sampling.min_codes, maxCodes: codes ?? g.max_codes, temperature: mf.sampling.temperature, topK: mf.sampling.top_k };
+    const opts = { endId: g.end_id, minCodes: codes ?? mf.sampling.min_codes, maxCodes: codes ?? g.max_codes, temperature: mf.sampling.temperature, topK: mf.sampling.top_k, guidance: mf.sampling.guidance };
     const tokens = await Promise.all(
       items.map((_, b) =>
         sampleTokens(seed, (i, prev) => new Promise<Float32Array>((resolve, reject) => ((waiting[b] = { i, prev, resolve, reject }), flush())), opts, stop).finally(() => {

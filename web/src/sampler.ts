@@ -29,14 +29,22 @@ export interface SamplingOptions {
   maxCodes: number;
   temperature: number;
   topK: number; // 0 = off
+  guidance: number; // classifier-free guidance scale, 1 = off
 }
 
-/** One sampling decision for step i, given that step's u and logits (K+1). Returns a code or endId. */
+/**
+ * One sampling decision for step i, given that step's u and logits (K+1), or with guidance != 1
+ * two rows (2 (K+1)): the caption's x_c then the empty caption's x_u, mixed as x_u + g (x_c - x_u)
+ * in float64. Returns a code or endId.
+ */
 export function sampleStep(i: number, u: number, logits: ArrayLike<number>, o: SamplingOptions): number {
   if (i === o.maxCodes) return o.endId;
-  const n = logits.length;
+  const guided = o.guidance !== 1;
+  const n = guided ? logits.length / 2 : logits.length;
+  if (!Number.isInteger(n)) throw new Error(`sampler: guidance ${o.guidance} needs two rows of logits, got ${logits.length} values`);
   const x = new Float64Array(n);
-  for (let j = 0; j < n; j++) x[j] = logits[j];
+  if (guided) for (let j = 0; j < n; j++) x[j] = logits[n + j] + o.guidance * (logits[j] - logits[n + j]);
+  else for (let j = 0; j < n; j++) x[j] = logits[j];
   if (i < o.minCodes) x[o.endId] = -Infinity;
   if (o.temperature !== 1) for (let j = 0; j < n; j++) x[j] = x[j] / o.temperature;
   if (o.topK > 0) {
@@ -60,7 +68,7 @@ export function sampleStep(i: number, u: number, logits: ArrayLike<number>, o: S
   return lastPositive;
 }
 
-/** Logits of step i (K+1 values) given the codes so far; async so it can call onnxruntime. */
+/** Logits of step i (K+1 values; 2 (K+1) when guided) given the codes so far; async so it can call onnxruntime. */
 export type StepFn = (i: number, codes: readonly number[]) => Promise<ArrayLike<number>>;
 
 /**

@@ -38,6 +38,17 @@ for k in range(40):
     opts = dict(end_id=K1 - 1, allow_end=bool(k % 3), temperature=[1.0, 0.7, 1.3][k % 3], top_k=[0, 1, 5, 100][k % 4])
     choose_cases.append(dict(logits=logits.tolist(), u=u, **opts, result=choose(logits, u, **opts)))
 
+# classifier-free guidance: two rows (caption, empty caption) mixed as x_u + g * (x_c - x_u)
+g2 = np.random.default_rng(2)
+guided_cases = []
+for k in range(30):
+    K1 = int(g2.integers(3, 40))
+    rows = (g2.normal(size=(2, K1)) * g2.uniform(0.5, 4)).astype(np.float32)
+    u = float(g2.uniform())
+    opts = dict(end_id=K1 - 1, allow_end=bool(k % 2), temperature=[1.0, 0.7][k % 2], top_k=[0, 5][k % 3 == 0],
+                guidance=[2.0, 3.5, 0.5, 1.7][k % 4])
+    guided_cases.append(dict(logits=rows.reshape(-1).tolist(), u=u, **opts, result=choose(rows, u, **opts)))
+
 # a whole sampling run over a fixed pseudo-model: logits depend on (prev, position)
 K = 11
 table = np.random.default_rng(1).normal(size=(K + 1, 50, K + 1)).astype(np.float32) * 2
@@ -78,7 +89,7 @@ grounded = ground_feet(joints, feats, T2M)
 
 OUT.parent.mkdir(exist_ok=True)
 OUT.write_text(json.dumps(dict(
-    draws=draws, choose=choose_cases, runs=dict(K=K, table=table.tolist(), cases=runs),
+    draws=draws, choose=choose_cases, choose_guided=guided_cases, runs=dict(K=K, table=table.tolist(), cases=runs),
     tokens=tokens, recovery=dict(features=feats.tolist(), joints=joints.tolist(), grounded=grounded.tolist(),
                   grounding=T2M.grounding()),
 )))

@@ -32,13 +32,26 @@ describe("sampleStep", () => {
         maxCodes: 1000,
         temperature: c.temperature,
         topK: c.top_k,
+        guidance: 1,
       });
       expect(got, JSON.stringify({ u: c.u, t: c.temperature, k: c.top_k })).toBe(c.result);
     }
   });
+  it("makes Python's choice with classifier-free guidance (caption row, empty-caption row)", () => {
+    expect(py.choose_guided.length).toBeGreaterThan(0);
+    for (const c of py.choose_guided) {
+      const o = { endId: c.end_id as number, minCodes: c.allow_end ? 0 : 1, maxCodes: 1000, temperature: c.temperature, topK: c.top_k, guidance: c.guidance };
+      expect(sampleStep(0, c.u, c.logits, o), JSON.stringify({ u: c.u, g: c.guidance })).toBe(c.result);
+    }
+    // the mix is not the caption's row alone: some case decides otherwise than sampling row 0 unguided
+    const differs = py.choose_guided.some((c: { logits: number[]; end_id: number; allow_end: boolean; temperature: number; top_k: number; u: number; result: number }) =>
+      sampleStep(0, c.u, c.logits.slice(0, c.logits.length / 2), { endId: c.end_id, minCodes: c.allow_end ? 0 : 1, maxCodes: 1000, temperature: c.temperature, topK: c.top_k, guidance: 1 }) !== c.result);
+    expect(differs).toBe(true);
+    expect(() => sampleStep(0, 0.5, [0, 1, 2], { endId: 0, minCodes: 0, maxCodes: 9, temperature: 1, topK: 0, guidance: 2 })).toThrow(/two rows/);
+  });
   it("never samples end before min_codes and forces it at max_codes", () => {
     const logits = [0, 0, 50]; // end (2) dominates
-    const o = { endId: 2, minCodes: 3, maxCodes: 5, temperature: 1, topK: 0 };
+    const o = { endId: 2, minCodes: 3, maxCodes: 5, temperature: 1, topK: 0, guidance: 1 };
     for (let i = 0; i < 3; i++) expect(sampleStep(i, 0.5, logits, o)).not.toBe(2);
     expect(sampleStep(3, 0.5, logits, o)).toBe(2);
     expect(sampleStep(5, 0.0, [50, 0, -50], o)).toBe(2);
@@ -55,6 +68,7 @@ describe("sampleTokens", () => {
         maxCodes: c.max_codes,
         temperature: 1,
         topK: c.top_k,
+        guidance: 1,
       });
       // Python passes prev = -1 at position 0, i.e. table[-1] = the last row (K)
       expect(got, JSON.stringify(c)).toEqual(c.tokens);
@@ -62,7 +76,7 @@ describe("sampleTokens", () => {
   });
   it("stops when superseded", async () => {
     let calls = 0;
-    const got = await sampleTokens(1, async () => (calls++, [0, 0, -100]), { endId: 2, minCodes: 0, maxCodes: 49, temperature: 1, topK: 0 }, () => calls >= 3);
+    const got = await sampleTokens(1, async () => (calls++, [0, 0, -100]), { endId: 2, minCodes: 0, maxCodes: 49, temperature: 1, topK: 0, guidance: 1 }, () => calls >= 3);
     expect(got).toBeNull();
     expect(calls).toBe(3);
   });

@@ -53,6 +53,8 @@ describe("manifest validation", () => {
     expect(bad((m) => (m.files.vq_decoder.sha256 = "abc"))).toThrow(/files.vq_decoder.sha256/);
     expect(bad((m) => (m.skeleton.parents[3] = 7))).toThrow(/parents\[3\]/);
     expect(bad((m) => (m.sampling.rng = "xorshift"))).toThrow(/sampling.rng/);
+    expect(bad((m) => delete m.sampling.guidance)).toThrow(/"sampling.guidance"/);
+    expect(bad((m) => (m.sampling.guidance = -1))).toThrow(/"sampling.guidance" must be >= 0/);
     expect(bad((m) => delete m.skeleton.grounding)).toThrow(/missing field "skeleton.grounding.contact_dims"/);
     expect(bad((m) => (m.skeleton.grounding.foot_joints[2] = 22))).toThrow(/grounding.foot_joints/);
     expect(bad((m) => m.skeleton.grounding.foot_joints.pop())).toThrow(/grounding.foot_joints" has 3 entries/);
