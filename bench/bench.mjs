@@ -187,6 +187,21 @@ for (const threads of [1, 2]) {
     t.total.push(m.encode_ms + m.generate_ms + m.decode_ms);
   }
   browserResults[`threads${threads}`] = { load_ms: loadMs, load_files_ms: filesMs, load_sessions_ms: loadMs - filesMs, dom_content_loaded_ms: domMs, interactive_ms: interactiveMs, encode_ms: pct(t.encode), generate_ms: pct(t.generate), decode_ms: pct(t.decode), total_ms: pct(t.total) };
+  if (threads === 1 && manifest.sampling.guidance !== 1) {
+    // the same prompts with the app's "Guided" switch off: one batch row per step instead of two
+    await page.uncheck('[data-testid="guidance"]');
+    const u = { encode: [], generate: [], decode: [], total: [] };
+    for (let k = 0; k < WARMUP + prompts.length; k++) {
+      const m = await generate(page, k < WARMUP ? prompts[k] : prompts[k - WARMUP], SEED);
+      if (k < WARMUP) continue;
+      u.encode.push(m.encode_ms);
+      u.generate.push(m.generate_ms);
+      u.decode.push(m.decode_ms);
+      u.total.push(m.encode_ms + m.generate_ms + m.decode_ms);
+    }
+    browserResults.threads1_unguided = { guidance: 1, encode_ms: pct(u.encode), generate_ms: pct(u.generate), decode_ms: pct(u.decode), total_ms: pct(u.total) };
+    await page.check('[data-testid="guidance"]');
+  }
   if (threads === 1) {
     // a second visit in the same context reads the model from the Cache API
     const again = await open(context, 1);
@@ -216,6 +231,7 @@ const results = {
   machine: { cpus: os.cpus().length, cpu_model: os.cpus()[0]?.model ?? "unknown", platform: `${os.platform()} ${os.release()}`, node: process.version, chromium: chromiumVersion, date: new Date().toISOString(), model_version: manifest.model_version, codes: CODES, frames: 4 * CODES, prompts: nPrompts, warmup: WARMUP, seed: SEED, loadavg_1m_at_start: loadAtStart, loadavg_1m_at_end: os.loadavg()[0] },
   browser: browserResults,
   onnxruntime: python.onnxruntime,
+  ...(python.onnxruntime_unguided ? { onnxruntime_unguided: python.onnxruntime_unguided } : {}),
   torch: python.torch,
   ratios: { browser_over_onnxruntime: b1 / python.onnxruntime.total_ms.p50, browser_over_torch: b1 / python.torch.total_ms.p50 },
   memory: memoryResult,
@@ -236,7 +252,10 @@ const table = [
   row("browser, ORT wasm, 2 threads", browserResults.threads2),
   row("Python onnxruntime, 1 thread", python.onnxruntime),
   row("PyTorch (KV cache), 1 thread", python.torch),
+  ...(browserResults.threads1_unguided ? [row("browser, 1 thread, guidance off", browserResults.threads1_unguided)] : []),
+  ...(python.onnxruntime_unguided ? [row("Python onnxruntime, 1 thread, guidance off", python.onnxruntime_unguided)] : []),
   "",
+  `Guidance ${manifest.sampling.guidance} (the manifest's) runs two batch rows per generator step (the caption and the empty caption); the rows "guidance off" are the app's "Guided" switch off (one row).`,
   `Ratios (total p50, browser 1 thread): browser / onnxruntime = **${results.ratios.browser_over_onnxruntime.toFixed(2)}**, browser / PyTorch = **${results.ratios.browser_over_torch.toFixed(2)}**.`,
   `Opening the app (1 thread): the page is usable (DOMContentLoaded) after ${r1(browserResults.threads1.dom_content_loaded_ms)} ms; the model is ready (Generate enabled) after ${browserResults.threads1.interactive_ms} ms on a first visit (files ${r1(browserResults.threads1.load_files_ms)} ms, sessions ${r1(browserResults.threads1.load_sessions_ms)} ms) and ${cachedInteractiveMs} ms from the browser cache (files ${r1(browserResults.threads1.load_cached_files_ms)} ms).`,
   `Memory over ${memoryRuns} generations in one page (after GC): page JS heap ${mib(memoryResult.start.page_js_heap_bytes)} → ${mib(memoryResult.end.page_js_heap_bytes)} MiB, worker JS heap ${mib(memoryResult.start.worker_js_heap_bytes)} → ${mib(memoryResult.end.worker_js_heap_bytes)} MiB, WASM memory ${mib(memoryResult.start.wasm_bytes)} → ${mib(memoryResult.end.wasm_bytes)} MiB.`,

@@ -20,14 +20,15 @@ def percentiles(xs: list[float]) -> dict:
     return {"p50": float(np.percentile(xs, 50)), "p95": float(np.percentile(xs, 95))}
 
 
-def time_backend(b, prompts: list[str], seed: int, codes: int, warmup: int) -> dict:
-    """Per prompt: text features, the step loop, decoding (ms). Checks every motion has `codes` codes."""
+def time_backend(b, prompts: list[str], seed: int, codes: int, warmup: int, guidance: float | None = None) -> dict:
+    """Per prompt: text features, the step loop, decoding (ms). Checks every motion has `codes` codes.
+    guidance None: the backend's default (the manifest's; 1 = one batch row)."""
     enc, gen, dec, tot = [], [], [], []
     for k, p in enumerate(prompts[:warmup] + prompts):
         t0 = time.perf_counter()
         text = b.text(p)
         t1 = time.perf_counter()
-        tokens, _ = b.sample(text, seed, min_codes=codes)
+        tokens, _ = b.sample(text, seed, min_codes=codes, guidance=guidance)
         t2 = time.perf_counter()
         feats = b.decode(tokens, text.sentence)
         t3 = time.perf_counter()
@@ -72,6 +73,9 @@ def main(argv: list[str] | None = None) -> int:
         out = {"onnxruntime": {"load_ms": onnx_load, "threads": a.threads, **time_backend(onnx, prompts, a.seed, a.codes, a.warmup)},
                "torch": {"load_ms": torch_load, "threads": a.threads, "checkpoint": str(ckpt),
                          **time_backend(tb, prompts, a.seed, a.codes, a.warmup)}}
+        if onnx.sampling["guidance"] != 1:     # the same graphs unguided (the app's "Guided" off)
+            out["onnxruntime_unguided"] = {"threads": a.threads, "guidance": 1.0,
+                                           **time_backend(onnx, prompts, a.seed, a.codes, a.warmup, guidance=1.0)}
     print(json.dumps(out))
     return 0
 

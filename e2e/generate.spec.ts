@@ -166,3 +166,26 @@ test("new sample changes the seed; playback controls and keyboard work", async (
   await expect(page.getByTestId("time")).toContainText("0.25");
   expect(w.errors).toEqual([]);
 });
+
+test("guidance off: one batch row, Python's unguided tokens; the URL keeps the choice", async ({ page }) => {
+  const w = watch(page);
+  await openReady(page);
+  const g = await golden(page);
+  const guided = g.cases[0].guidance;
+  const off = g.cases.find((c) => c.guidance === 1);
+  test.skip(guided === 1 || !off, "the shipped model samples without guidance: no switch to test");
+  await expect(page.getByTestId("guidance")).toBeChecked();
+  const on = await generate(page, off!.text, off!.seed);
+  expect(on.guidance).toBe(guided);
+  await page.getByTestId("guidance").uncheck();
+  const r = await generate(page, off!.text, off!.seed);
+  expect(r.guidance).toBe(1);
+  expect(r.tokens, "unguided tokens = golden.json's unguided case").toEqual(off!.tokens);
+  expect(r.tokens).not.toEqual(on.tokens);
+  expect(page.url()).toContain("guide=0");
+  await openReady(page, new URL(page.url()).pathname + new URL(page.url()).search); // a shared link
+  await page.waitForFunction(() => window.__attt2m.last !== null);
+  await expect(page.getByTestId("guidance")).not.toBeChecked();
+  expect((await page.evaluate(() => window.__attt2m.last!)).tokens).toEqual(off!.tokens);
+  expect(w.errors).toEqual([]);
+});

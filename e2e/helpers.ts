@@ -3,6 +3,7 @@ import { expect, type Page } from "@playwright/test";
 export interface Last {
   text: string;
   seed: number;
+  guidance: number;
   tokens: number[];
   joints: number[][][];
 }
@@ -41,7 +42,7 @@ export async function generate(page: Page, prompt: string, seed?: number): Promi
   return last;
 }
 
-export async function golden(page: Page): Promise<{ cases: { text: string; seed: number; tokens: number[]; frames: number; joints_sample: { frames: number[]; values: number[][][] } }[] }> {
+export async function golden(page: Page): Promise<{ cases: { text: string; seed: number; guidance: number; tokens: number[]; frames: number; joints_sample: { frames: number[]; values: number[][][] } }[] }> {
   const res = await page.request.get("/models/golden.json");
   expect(res.ok(), "public/models/golden.json is missing: run the export").toBe(true);
   return res.json();

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Rebuilds the shipped default model (public/models/) from nothing, on this 2-core CPU:
 # corpus (~4 min), text cache (~1 min), VQ-VAE (2,400 steps + 4,800 + 4,800 + 4,800 of the decoder alone), GLA generator
-# (3,000 steps + 1,500), the caption-reading decoder (2,500 steps of the decoder alone, from the VQ-VAE),
+# (3,000 steps + 1,500, then 1,500 with cond_drop for guidance), the caption-reading decoder (2,500 steps of the decoder alone, from the VQ-VAE),
 # evaluator, evaluation, export. The README records the wall times of the run that made the
 # committed files. Every stage resumes where it stopped when run again (checkpoints).
 # Run it in the background:  nohup bash scripts/train_shipped.sh > runs/shipped.log 2>&1 &
@@ -29,6 +29,12 @@ $A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt" --threads "$T" --set
 # generator + decoder weights stored as fp16 (compute fp32) to stay under the 40 MB budget; the
 # checkpoints are rounded the same way first, so the evaluation, `attt2m generate --checkpoint RUN` and the shipped files are one model
 PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq" "$RUN/gpt"
+# the shipped generator samples with classifier-free guidance (not in the paper; docs/models.md
+# "Classifier-free guidance"): a new run from the finished generator, 1,500 steps in which 10 % of
+# the captions are replaced by the empty caption (zero features), other batches (seed 1)
+$A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt_cfg" --init "$RUN/gpt" --threads "$T" \
+   --set steps=1500 --set cond_drop=0.1 --set seed=1
+PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/gpt_cfg"
 # the shipped decoder reads the caption too (not in the paper; docs/models.md "Where the pace is
 # lost"): a new run from the finished VQ-VAE, 2,500 steps of the decoder alone (same codes) with
 # FiLM layers from the sentence feature and the window-peak speed loss; the generator is unchanged
@@ -39,9 +45,10 @@ PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq_film"
 # reduced protocol (5 repetitions, 20 MultiModality texts x 10): the full one is ~70 min per row here;
 # at the app's sampling temperature (attt2m.sample.DEFAULT_SAMPLING, chosen on val: docs/models.md)
 TEMP=$(.venv/bin/python -c 'from attt2m.sample import DEFAULT_SAMPLING; print(DEFAULT_SAMPLING["temperature"])')
-$A evaluate run --data "$DATA" --evaluator "$RUN/evaluator/evaluator.pt" --gpt "shipped=$RUN/gpt" --vq "$RUN/vq_film" \
-   --out "$RUN/eval" --reps 5 --mm-texts 20 --mm-samples 10 --threads "$T" --temperature "$TEMP"
-$A export --vq "$RUN/vq_film" --gpt "$RUN/gpt" --out public/models --graph-weights fp16 \
+GUIDE=$(.venv/bin/python -c 'from attt2m.sample import DEFAULT_SAMPLING; print(DEFAULT_SAMPLING["guidance"])')
+$A evaluate run --data "$DATA" --evaluator "$RUN/evaluator/evaluator.pt" --gpt "shipped=$RUN/gpt_cfg" --vq "$RUN/vq_film" \
+   --out "$RUN/eval" --reps 5 --mm-texts 20 --mm-samples 10 --threads "$T" --temperature "$TEMP" --guidance "$GUIDE"
+$A export --vq "$RUN/vq_film" --gpt "$RUN/gpt_cfg" --out public/models --graph-weights fp16 \
    --eval "$RUN/eval/results.json" \
    --training-data "$(python3 -c 'import json, sys
 c = json.load(open(sys.argv[1]))

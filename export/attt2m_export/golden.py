@@ -24,6 +24,8 @@ PROMPTS = [
      "above the head, claps three times, turns around in a full circle, crouches down low to the "
      "ground, jumps up high, lands softly on both feet, and finally walks back to where they started, "
      "sits down on a wooden chair and rests there quietly for a while", 5),
+    # unguided (guidance 1: one batch row), whatever the manifest's guidance: the app's "Guided" off
+    ("a person waves with the left hand", 1, 1.0),
 ]
 RECOVERY_FRAMES = 24
 
@@ -32,20 +34,22 @@ def sample_frames(T: int) -> list[int]:
     return sorted({0, T // 2, T - 1}) if T else []
 
 
-def golden_case(backend, skel, text: str, seed: int) -> dict:
+def golden_case(backend, skel, text: str, seed: int, guidance: float | None = None) -> dict:
+    """guidance None: the manifest's."""
     from attt2m.features import motion_joints
 
-    g = backend.generate(text, seed)
+    guidance = float(backend.sampling["guidance"] if guidance is None else guidance)
+    g = backend.generate(text, seed, guidance=guidance)
     joints = motion_joints(g.features, skel) if len(g.features) else np.zeros((0, skel.n_joints, 3))
     frames = sample_frames(len(joints))
-    return {"text": text, "seed": seed, "ids": g.text.ids, "tokens": g.codes, "frames": len(g.features),
+    return {"text": text, "seed": seed, "guidance": guidance, "ids": g.text.ids, "tokens": g.codes, "frames": len(g.features),
             "joints_sample": {"frames": frames, "values": joints[frames].astype(float).tolist()}}
 
 
 def build_golden(backend, skel, prompts=PROMPTS) -> dict:
     from attt2m.features import ground_feet, recover_joints
 
-    cases = [golden_case(backend, skel, t, s) for t, s in prompts]
+    cases = [golden_case(backend, skel, *p) for p in prompts]
     # recovery fixture: the decoded features of the first case that has frames
     feats = next((backend.decode(c["tokens"], backend.text(c["text"]).sentence) for c in cases if c["tokens"]), None)
     if feats is None:

@@ -81,7 +81,7 @@ def test_golden_reproduces_from_the_exported_files(exported, backend, manifest):
     assert len(golden["cases"]) >= 8
     assert max(len(c["ids"]) for c in golden["cases"]) == 64  # one prompt is truncated
     for case in golden["cases"]:
-        g = backend.generate(case["text"], case["seed"])
+        g = backend.generate(case["text"], case["seed"], guidance=case["guidance"])
         assert g.codes == case["tokens"] and g.text.ids == case["ids"], case["text"]
         assert case["frames"] == 4 * len(case["tokens"]) and len(case["tokens"]) >= 2
         joints = motion_joints(g.features, T2M)

@@ -232,7 +232,7 @@ def test_shipped_models_verify_and_reproduce_their_golden_file():
     b = OnnxBackend()
     golden = json.loads((DEFAULT_MODELS / "golden.json").read_text())
     assert golden["model_version"] == b.manifest["model_version"]
-    for case in golden["cases"][:3]:
-        g = b.generate(case["text"], case["seed"])
+    for case in golden["cases"][:3] + golden["cases"][-1:]:       # the last one unguided
+        g = b.generate(case["text"], case["seed"], guidance=case["guidance"])
         assert g.codes == case["tokens"], case["text"]
         assert len(g.features) == case["frames"]

@@ -29,6 +29,8 @@ const ui = {
   newSample: $<HTMLButtonElement>("new-sample"),
   seed: $<HTMLInputElement>("seed"),
   length: $<HTMLSelectElement>("length"),
+  guidance: $<HTMLInputElement>("guidance"),
+  guidancePick: $("guidance-pick"),
   swaps: $("swaps"),
   comparePrompts: $("compare-prompts"),
   variants: $("variants"),
@@ -75,6 +77,7 @@ const EXAMPLES = [
 interface LastResult {
   text: string;
   seed: number;
+  guidance: number;
   tokens: number[];
   joints: number[][][];
   timings: PhaseTimings;
@@ -199,6 +202,8 @@ function onReady(mf: Manifest, fromCache: boolean, ms: number): void {
   stageMessage("Type a prompt and press Generate", "or pick one of the examples");
   fillSelect(ui.hmLayer, mf.generator.n_layer_local, "layer");
   fillSelect(ui.hmHead, mf.generator.n_head, "head");
+  ui.guidancePick.hidden = mf.sampling.guidance === 1; // a model without guidance has nothing to switch
+  ui.guidancePick.title = ui.guidancePick.title.replace("Classifier-free guidance", `Classifier-free guidance (scale ${mf.sampling.guidance})`);
   for (const b of [ui.generate, ui.newSample]) b.disabled = false;
   window.__attt2m.ready = true;
   setStatus(`Model ready (${fromCache ? "from the browser cache" : "downloaded"}, ${(ms / 1000).toFixed(1)} s). Type a prompt and press Generate.`, "ok");
@@ -208,6 +213,7 @@ function onReady(mf: Manifest, fromCache: boolean, ms: number): void {
     variants = s.prompts.slice(1);
     if (s.seed !== undefined) ui.seed.value = String(s.seed);
     if (s.length) ui.length.value = [...ui.length.options].some((o) => o.value === s.length) ? s.length : "auto";
+    if (s.guided !== undefined) ui.guidance.checked = s.guided;
     setView(s.view ?? (variants.length ? "compare" : "single"));
     generate();
   } else {
@@ -259,9 +265,10 @@ function generate(): void {
   requestId += 1;
   requestCodes = lengthCodes();
   requestPrompts = ps.length;
-  send({ type: "generate", id: requestId, prompts: ps.map((p) => p.slice(0, MAX_PROMPT_CHARS)), seed, codes: requestCodes });
+  const guided = ui.guidancePick.hidden || ui.guidance.checked;
+  send({ type: "generate", id: requestId, prompts: ps.map((p) => p.slice(0, MAX_PROMPT_CHARS)), seed, codes: requestCodes, guidance: guided ? null : 1 });
   setStatus("Generating…", "busy");
-  history.replaceState(null, "", writeShare({ prompts: ps, seed, length: ui.length.value, view }));
+  history.replaceState(null, "", writeShare({ prompts: ps, seed, length: ui.length.value, view, guided }));
 }
 
 function toNested(m: Motion, J: number): number[][][] {
@@ -273,7 +280,7 @@ function onResult(ms: Motion[], elapsed: number): void {
   motions = ms;
   motionCodes = requestCodes;
   const J = manifest.skeleton.n_joints;
-  const results = ms.map((m) => ({ text: m.text, seed: m.seed, tokens: m.tokens, joints: toNested(m, J), timings: m.timings }));
+  const results = ms.map((m) => ({ text: m.text, seed: m.seed, guidance: m.guidance, tokens: m.tokens, joints: toNested(m, J), timings: m.timings }));
   window.__attt2m.results = results;
   window.__attt2m.last = results[0];
   const notes: string[] = [];
@@ -477,7 +484,7 @@ ui.json.addEventListener("click", () => {
   const m = current();
   if (!m || !manifest) return;
   const codes = motionCodes;
-  const sampling = { temperature: manifest.sampling.temperature, top_k: manifest.sampling.top_k, min_codes: codes ?? manifest.sampling.min_codes, max_codes: codes ?? manifest.generator.max_codes, guidance: manifest.sampling.guidance };
+  const sampling = { temperature: manifest.sampling.temperature, top_k: manifest.sampling.top_k, min_codes: codes ?? manifest.sampling.min_codes, max_codes: codes ?? manifest.generator.max_codes, guidance: m.guidance };
   download(`${fileStem(m.text, m.seed)}.json`, motionJson(m, { fps: manifest.skeleton.fps, J: manifest.skeleton.n_joints, skeleton: manifest.skeleton.name, sampling }), "application/json");
 });
 const speeds = [...ui.speed.options].map((o) => Number(o.value));

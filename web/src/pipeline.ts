@@ -44,9 +44,10 @@ export class MotionGenerator {
     private readonly s: Sessions,
   ) {}
 
-  /** codes: a fixed number of codes (min = max), null = the manifest's min_codes..max_codes. */
-  async generate(text: string, seed: number, codes: number | null, hooks: RunHooks = {}): Promise<Motion | null> {
-    const r = await this.generateMany([text], seed, codes, hooks);
+  /** codes: a fixed number of codes (min = max), null = the manifest's min_codes..max_codes;
+   * guidance: the classifier-free guidance scale, null = the manifest's (1 = none). */
+  async generate(text: string, seed: number, codes: number | null, hooks: RunHooks = {}, guidance: number | null = null): Promise<Motion | null> {
+    const r = await this.generateMany([text], seed, codes, hooks, guidance);
     return r && r[0];
   }
 
@@ -56,7 +57,9 @@ export class MotionGenerator {
    * prompt run alone bit for bit: measured in onnxruntime-web, docs/bench.md); prompts of other
    * lengths run in their own batches, since padding the words changes the attention's rounding.
    */
-  async generateMany(texts: readonly string[], seed: number, codes: number | null, hooks: RunHooks = {}): Promise<Motion[] | null> {
+  async generateMany(texts: readonly string[], seed: number, codes: number | null, hooks: RunHooks = {}, guidance: number | null = null): Promise<Motion[] | null> {
+    const g = guidance ?? this.manifest.sampling.guidance;
+    if (!(g >= 0)) throw new Error(`guidance must be a number >= 0, got ${guidance}`);
     const stop = hooks.shouldStop ?? (() => false);
     const enc: Encoded[] = [];
     for (const t of texts) {
@@ -68,13 +71,13 @@ export class MotionGenerator {
     const out: Motion[] = new Array(texts.length);
     for (const idx of [...groups.values()].sort((a, b) => a[0] - b[0])) {
       const t1 = performance.now();
-      const res = await this.sampleBatch(idx.map((k) => enc[k]), seed, codes, stop, (step) => hooks.onStep?.(step, idx[0]));
+      const res = await this.sampleBatch(idx.map((k) => enc[k]), seed, codes, g, stop, (step) => hooks.onStep?.(step, idx[0]));
       if (res === null) return null;
       const generateMs = performance.now() - t1;
       for (let j = 0; j < idx.length; j++) {
         const e = enc[idx[j]];
         if (res[j].tokens.length === 0) throw new Error(`the model ended at once for this prompt (seed ${seed}): try another seed or set a length`);
-        out[idx[j]] = await this.finish(e, seed, res[j].tokens, res[j].rows, generateMs);
+        out[idx[j]] = await this.finish(e, seed, g, res[j].tokens, res[j].rows, generateMs);
         if (stop()) return null;
       }
     }
@@ -103,16 +106,16 @@ export class MotionGenerator {
    * The KV-cache step loop for B prompts of the same word-piece count N at once: word_kv once,
    * then one generator_step run per position for all rows, each row driven by its own sampler
    * (the same seed). A row that has ended is fed a dummy code until the others end. With
-   * classifier-free guidance (the manifest's sampling.guidance != 1) the batch has B more rows, the
+   * classifier-free guidance (guidance != 1) the batch has B more rows, the
    * empty caption (zero features, the same N) of each prompt, stepped with that prompt's codes.
    * -> per row the codes and the cross-attention rows (code k over the pieces, (nL, H, N) each).
    */
-  private async sampleBatch(items: Encoded[], seed: number, codes: number | null, stop: () => boolean, onStep: (step: number) => void): Promise<{ tokens: number[]; rows: Float32Array[] }[] | null> {
+  private async sampleBatch(items: Encoded[], seed: number, codes: number | null, guidance: number, stop: () => boolean, onStep: (step: number) => void): Promise<{ tokens: number[]; rows: Float32Array[] }[] | null> {
     const { ort, manifest: mf } = this;
     const g = mf.generator;
     const E = mf.text.dim;
     const B = items.length;
-    const guided = mf.sampling.guidance !== 1;
+    const guided = guidance !== 1;
     const R = guided ? 2 * B : B; // rows B..2B-1: the empty captions
     const N = items[0].words.length / E;
     const [nG, nL, H, Dh, K1] = [g.n_layer_global, g.n_layer_local, g.n_head, g.head_dim, g.end_id + 1];
@@ -182,7 +185,7 @@ export class MotionGenerator {
         (e: unknown) => calls.forEach((c) => c?.reject(e)),
       );
     };
-    const opts = { endId: g.end_id, minCodes: codes ?? mf.sampling.min_codes, maxCodes: codes ?? g.max_codes, temperature: mf.sampling.temperature, topK: mf.sampling.top_k, guidance: mf.sampling.guidance };
+    const opts = { endId: g.end_id, minCodes: codes ?? mf.sampling.min_codes, maxCodes: codes ?? g.max_codes, temperature: mf.sampling.temperature, topK: mf.sampling.top_k, guidance };
     const tokens = await Promise.all(
       items.map((_, b) =>
         sampleTokens(seed, (i, prev) => new Promise<Float32Array>((resolve, reject) => ((waiting[b] = { i, prev, resolve, reject }), flush())), opts, stop).finally(() => {
@@ -202,7 +205,7 @@ export class MotionGenerator {
   }
 
   /** VQ decoder, joint recovery and the attention layout of one motion. */
-  private async finish(e: Encoded, seed: number, tokens: number[], rows: Float32Array[], generateMs: number): Promise<Motion> {
+  private async finish(e: Encoded, seed: number, guidance: number, tokens: number[], rows: Float32Array[], generateMs: number): Promise<Motion> {
     const { ort, manifest: mf } = this;
     const g = mf.generator;
     const [nL, H] = [g.n_layer_local, g.n_head];
@@ -222,6 +225,6 @@ export class MotionGenerator {
       attention.set(rows[k].subarray((l * H + h) * N, (l * H + h + 1) * N), ((l * H + h) * M + k) * N);
     }
     const timings = { encode_ms: e.encodeMs, generate_ms: generateMs, decode_ms: performance.now() - t2 };
-    return { text: e.text, seed, tokens, frames: T, joints, pieces: e.pieces, truncated: e.truncated, attention, timings };
+    return { text: e.text, seed, guidance, tokens, frames: T, joints, pieces: e.pieces, truncated: e.truncated, attention, timings };
   }
 }

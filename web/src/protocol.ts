@@ -7,6 +7,7 @@ export interface GenerateRequest {
   prompts: string[]; // one per view (compare view: 2-4), all with the same seed
   seed: number;
   codes: number | null; // fixed number of codes (min = max), null = the model decides
+  guidance: number | null; // classifier-free guidance scale, null = the manifest's (1 = none: one batch row, faster)
 }
 
 export type ToWorker = { type: "init"; modelsUrl: string; threads: number } | GenerateRequest; // threads: ORT wasm numThreads
@@ -14,6 +15,7 @@ export type ToWorker = { type: "init"; modelsUrl: string; threads: number } | Ge
 export interface Motion {
   text: string;
   seed: number;
+  guidance: number; // the classifier-free guidance scale it was sampled with (1 = none)
   tokens: number[]; // generated codes (end excluded)
   frames: number; // = frames_per_code * tokens.length
   joints: Float32Array; // (frames, J, 3)

@@ -1,4 +1,5 @@
-// The page URL holds the prompt(s), seed, length and view: ?p=...&p=...&seed=7&len=4&view=compare
+// The page URL holds the prompt(s), seed, length, view and guidance: ?p=...&p=...&seed=7&len=4&view=compare
+// (&guide=0 when guidance is switched off)
 // Opening such a URL regenerates the same motion (same prompt + seed -> same tokens).
 
 export type View = "single" | "compare";
@@ -8,6 +9,7 @@ export interface ShareState {
   seed: number;
   length: string; // "auto" or seconds
   view: View;
+  guided?: boolean; // classifier-free guidance on (the manifest's scale) or off; absent = on
 }
 
 export const MAX_PROMPT_CHARS = 5000;
@@ -23,6 +25,8 @@ export function readShare(search: string): Partial<ShareState> {
   if (len !== null && (len === "auto" || /^\d+(\.\d+)?$/.test(len))) out.length = len;
   const view = q.get("view");
   if (view === "single" || view === "compare") out.view = view;
+  const guide = q.get("guide");
+  if (guide === "0" || guide === "1") out.guided = guide === "1";
   return out;
 }
 
@@ -33,5 +37,6 @@ export function writeShare(s: ShareState): string {
   q.set("seed", String(s.seed));
   if (s.length !== "auto") q.set("len", s.length);
   q.set("view", s.view);
+  if (s.guided === false) q.set("guide", "0");
   return `?${q.toString()}`;
 }

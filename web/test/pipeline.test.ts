@@ -29,7 +29,7 @@ describe.skipIf(!present)("MotionGenerator on public/models (skipped: no exporte
     const golden = JSON.parse(readFileSync(new URL("golden.json", models), "utf8"));
     const J = manifest.skeleton.n_joints;
     for (const c of golden.cases) {
-      const m = (await gen.generate(c.text, c.seed, null))!;
+      const m = (await gen.generate(c.text, c.seed, null, {}, c.guidance))!;
       expect(m.tokens, `${c.text} (seed ${c.seed})`).toEqual(c.tokens);
       expect(m.frames).toBe(c.frames);
       c.joints_sample.frames.forEach((f: number, k: number) => {

@@ -29,6 +29,13 @@ describe("share URL", () => {
     expect(readShare(writeShare(s))).toEqual(s);
     expect(readShare(writeShare({ ...s, view: "single" })).prompts).toEqual([s.prompts[0]]);
   });
+  it("keeps guidance off (guide=0) and leaves it out when on", () => {
+    const s = { prompts: ["a person jumps"], seed: 1, length: "auto", view: "single" as const };
+    expect(writeShare({ ...s, guided: false })).toContain("guide=0");
+    expect(readShare(writeShare({ ...s, guided: false }))).toEqual({ ...s, length: undefined, guided: false });
+    expect(writeShare({ ...s, guided: true })).not.toContain("guide");
+    expect(readShare("?guide=yes")).toEqual({});
+  });
   it("ignores malformed values", () => {
     expect(readShare("?seed=1e9&len=abc&view=evil")).toEqual({});
     expect(readShare("?p=a&p=b&p=c&p=d&p=e").prompts).toHaveLength(4);
