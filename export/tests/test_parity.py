@@ -86,9 +86,14 @@ def test_identical_tokens_for_20_seeded_prompts(backend, torch_models, sampling)
     gpt = torch_models[0]
     s = {"temperature": 1.0, "top_k": 0, "min_codes": backend.sampling["min_codes"], "guidance": 1.0, **sampling}
     all_codes = []
+    def onnx_sample(text, seed, **s):      # the stepper itself: this random model has no cond_drop,
+        step = backend.stepper(text, guided=s["guidance"] != 1)            # so sample() refuses guidance
+        codes = sample_tokens(step, seed=seed, end_id=backend.gen["end_id"], max_codes=backend.gen["max_codes"], **s)
+        return codes, np.stack(step.attention)
+
     for prompt, seed in PROMPTS20:
         text = backend.text(prompt)
-        onnx_codes, attention = backend.sample(text, seed, **s)
+        onnx_codes, attention = onnx_sample(text, seed, **s)
         ref, step = torch_codes(gpt, text, seed, **s)
         assert onnx_codes == ref, (prompt, seed)
         np.testing.assert_allclose(attention, np.stack(step.attention), atol=ATOL, rtol=0)
@@ -97,8 +102,10 @@ def test_identical_tokens_for_20_seeded_prompts(backend, torch_models, sampling)
     assert all_codes[0] != all_codes[1]  # same prompt, other seed
     assert len(set(all_codes)) > len(all_codes) // 2
     if s["guidance"] != 1:                # guidance changes what is sampled
-        plain = [tuple(backend.sample(backend.text(p), seed, **{**s, "guidance": 1.0})[0]) for p, seed in PROMPTS20]
+        plain = [tuple(onnx_sample(backend.text(p), seed, **{**s, "guidance": 1.0})[0]) for p, seed in PROMPTS20]
         assert plain != all_codes
+        with pytest.raises(ValueError, match="without cond_drop"):
+            backend.sample(backend.text("a person walks"), 0, guidance=s["guidance"])
 
 
 def test_decoded_joints_match_torch(backend, torch_models):

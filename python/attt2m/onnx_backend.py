@@ -168,6 +168,9 @@ class OnnxBackend:
                min_codes: int | None = None, guidance: float | None = None) -> tuple[list[int], np.ndarray]:
         """Manifest sampling settings unless given. -> codes, attention (steps, L_local, H, N)."""
         s = settings(self.sampling, temperature, top_k, min_codes, guidance)
+        if s["guidance"] != 1 and not self.gen.get("cond_drop"):
+            raise ValueError(f"guidance {s['guidance']}: this model's generator was trained without cond_drop, so it "
+                             "has not learnt the empty caption that guidance compares with (use 1)")
         step = self.stepper(text, guided=s["guidance"] != 1)
         codes = sample_tokens(step, seed=seed, end_id=int(self.gen["end_id"]), max_codes=int(self.gen["max_codes"]), **s)
         return codes, np.stack(step.attention)
