@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from attt2m.sample import DEFAULT_SAMPLING
+from attt2m.sample import DEFAULT_SAMPLING, check_guidance
 
 from . import golden as golden_mod
 from . import manifest as manifest_mod
@@ -112,9 +112,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     cond_drop = float(gpt_meta["config"].get("cond_drop", 0.0))
     if guidance is None:                 # the default needs the empty caption that cond_drop trains
         guidance = DEFAULT_SAMPLING["guidance"] if cond_drop else 1.0
-    if guidance != 1 and not cond_drop:
-        raise ValueError(f"--guidance {guidance}: the generator {gpt_meta['path']} was trained without cond_drop, "
-                         "so it has not learnt the empty caption that guidance compares with (use 1)")
+    check_guidance(guidance, cond_drop, f"the generator {gpt_meta['path']}", flag="--guidance")
     if vq_model.cfg.codebook_size != cfg.codebook_size:
         raise ValueError(f"{vq_meta['path']}: codebook_size {vq_model.cfg.codebook_size} != "
                          f"{gpt_meta['path']}: {cfg.codebook_size}")

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from attt2m.sample import DEFAULT_SAMPLING, sample_tokens, settings
+from attt2m.sample import DEFAULT_SAMPLING, check_guidance, sample_tokens, settings
 
 
 @dataclass
@@ -73,9 +73,7 @@ class TorchBackend:
         from attt2m.gla import TorchStepper
 
         s = settings(self.sampling, temperature, top_k, min_codes, guidance)
-        if s["guidance"] != 1 and not self.cond_drop:
-            raise ValueError(f"guidance {s['guidance']}: this generator was trained without cond_drop, so it has "
-                             "not learnt the empty caption that guidance compares with (use 1)")
+        check_guidance(s["guidance"], self.cond_drop, "this generator")
         step = TorchStepper(self.gpt, text.words, text.sentence, kv_cache=True, guided=s["guidance"] != 1)
         codes = sample_tokens(step, seed=seed, end_id=self.gpt.cfg.end_id, max_codes=self.gpt.cfg.max_codes, **s)
         return codes, np.stack(step.attention)

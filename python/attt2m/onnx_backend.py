@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from attt2m.sample import sample_tokens, settings
+from attt2m.sample import check_guidance, sample_tokens, settings
 
 DEFAULT_MODELS = Path(__file__).resolve().parents[2] / "public" / "models"
 FORMAT, VERSION = "attt2m-manifest", 1
@@ -168,9 +168,7 @@ class OnnxBackend:
                min_codes: int | None = None, guidance: float | None = None) -> tuple[list[int], np.ndarray]:
         """Manifest sampling settings unless given. -> codes, attention (steps, L_local, H, N)."""
         s = settings(self.sampling, temperature, top_k, min_codes, guidance)
-        if s["guidance"] != 1 and not self.gen.get("cond_drop"):
-            raise ValueError(f"guidance {s['guidance']}: this model's generator was trained without cond_drop, so it "
-                             "has not learnt the empty caption that guidance compares with (use 1)")
+        check_guidance(s["guidance"], self.gen.get("cond_drop", 0.0), f"the generator of {self.dir}")
         step = self.stepper(text, guided=s["guidance"] != 1)
         codes = sample_tokens(step, seed=seed, end_id=int(self.gen["end_id"]), max_codes=int(self.gen["max_codes"]), **s)
         return codes, np.stack(step.attention)

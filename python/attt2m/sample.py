@@ -112,6 +112,14 @@ def sample_tokens(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id
 DEFAULT_SAMPLING = {"temperature": 0.7, "top_k": 0, "min_codes": 1, "guidance": 1.5}
 
 
+def check_guidance(guidance: float, cond_drop: float, model: str, flag: str = "guidance") -> None:
+    """Guidance != 1 compares with the empty caption, which only a generator trained with cond_drop
+    has learnt: a clear error otherwise."""
+    if guidance != 1 and not cond_drop:
+        raise ValueError(f"{flag} {guidance}: {model} was trained without cond_drop, so it has not learnt the "
+                         "empty caption that guidance compares with (use 1)")
+
+
 def settings(defaults: dict, temperature: float | None = None, top_k: int | None = None,
              min_codes: int | None = None, guidance: float | None = None) -> dict:
     """Each sampler setting from `defaults` (a manifest's `sampling` block: temperature, top_k,
