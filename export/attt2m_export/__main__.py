@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from attt2m.sample import DEFAULT_SAMPLING, check_guidance
+from attt2m.sample import DEFAULT_SAMPLING, check_guidance, default_guidance
 
 from . import golden as golden_mod
 from . import manifest as manifest_mod
@@ -111,7 +111,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     cfg = gpt_model.cfg
     cond_drop = float(gpt_meta["config"].get("cond_drop", 0.0))
     if guidance is None:                 # the default needs the empty caption that cond_drop trains
-        guidance = DEFAULT_SAMPLING["guidance"] if cond_drop else 1.0
+        guidance = default_guidance(cond_drop)
     check_guidance(guidance, cond_drop, f"the generator {gpt_meta['path']}", flag="--guidance")
     if vq_model.cfg.codebook_size != cfg.codebook_size:
         raise ValueError(f"{vq_meta['path']}: codebook_size {vq_model.cfg.codebook_size} != "

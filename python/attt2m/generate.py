@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from attt2m.sample import DEFAULT_SAMPLING, check_guidance, sample_tokens, settings
+from attt2m.sample import DEFAULT_SAMPLING, check_guidance, default_guidance, sample_tokens, settings
 
 
 @dataclass
@@ -57,10 +57,8 @@ class TorchBackend:
         self.mean, self.std = vmeta["mean"], vmeta["std"]
         self.skel = get_skeleton(vmeta["config"]["model"]["skeleton"])
         self.encoder = TextEncoder(int8=True)      # the shipped text encoder's weights: same features, same tokens
-        self.sampling = dict(DEFAULT_SAMPLING)
         self.cond_drop = float(gmeta["config"].get("cond_drop", 0.0))
-        if not self.cond_drop:                     # no empty caption learnt: no guidance by default
-            self.sampling["guidance"] = 1.0
+        self.sampling = {**DEFAULT_SAMPLING, "guidance": default_guidance(self.cond_drop)}
         self.name = "torch"
         self._torch = torch
 

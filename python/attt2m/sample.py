@@ -112,6 +112,11 @@ def sample_tokens(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id
 DEFAULT_SAMPLING = {"temperature": 0.7, "top_k": 0, "min_codes": 1, "guidance": 1.5}
 
 
+def default_guidance(cond_drop: float) -> float:
+    """DEFAULT_SAMPLING's guidance for a generator trained with cond_drop, else 1 (none)."""
+    return float(DEFAULT_SAMPLING["guidance"]) if cond_drop else 1.0
+
+
 def check_guidance(guidance: float, cond_drop: float, model: str, flag: str = "guidance") -> None:
     """Guidance != 1 compares with the empty caption, which only a generator trained with cond_drop
     has learnt: a clear error otherwise."""
