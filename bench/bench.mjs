@@ -255,7 +255,9 @@ const table = [
   ...(browserResults.threads1_unguided ? [row("browser, 1 thread, guidance off", browserResults.threads1_unguided)] : []),
   ...(python.onnxruntime_unguided ? [row("Python onnxruntime, 1 thread, guidance off", python.onnxruntime_unguided)] : []),
   "",
-  `Guidance ${manifest.sampling.guidance} (the manifest's) runs two batch rows per generator step (the caption and the empty caption); the rows "guidance off" are the app's "Guided" switch off (one row).`,
+  manifest.sampling.guidance !== 1
+    ? `Guidance ${manifest.sampling.guidance} (the manifest's) runs two batch rows per generator step (the caption and the empty caption); the rows "guidance off" are the app's "Guided" switch off (one row).`
+    : "The manifest's guidance is 1: one batch row per generator step (a generator trained with cond_drop samples guided in two; a distilled one has the guidance in its weights).",
   `Ratios (total p50, browser 1 thread): browser / onnxruntime = **${results.ratios.browser_over_onnxruntime.toFixed(2)}**, browser / PyTorch = **${results.ratios.browser_over_torch.toFixed(2)}**.`,
   `Opening the app (1 thread): the page is usable (DOMContentLoaded) after ${r1(browserResults.threads1.dom_content_loaded_ms)} ms; the model is ready (Generate enabled) after ${browserResults.threads1.interactive_ms} ms on a first visit (files ${r1(browserResults.threads1.load_files_ms)} ms, sessions ${r1(browserResults.threads1.load_sessions_ms)} ms) and ${cachedInteractiveMs} ms from the browser cache (files ${r1(browserResults.threads1.load_cached_files_ms)} ms).`,
   `Memory over ${memoryRuns} generations in one page (after GC): page JS heap ${mib(memoryResult.start.page_js_heap_bytes)} → ${mib(memoryResult.end.page_js_heap_bytes)} MiB, worker JS heap ${mib(memoryResult.start.worker_js_heap_bytes)} → ${mib(memoryResult.end.worker_js_heap_bytes)} MiB, WASM memory ${mib(memoryResult.start.wasm_bytes)} → ${mib(memoryResult.end.wasm_bytes)} MiB.`,

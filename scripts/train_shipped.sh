@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Rebuilds the shipped default model (public/models/) from nothing, on this 2-core CPU:
 # corpus (~4 min), text cache (~1 min), VQ-VAE (2,400 steps + 4,800 + 4,800 + 4,800 of the decoder alone), GLA generator
-# (3,000 steps + 1,500, then 1,500 with cond_drop for guidance), the caption-reading decoder (2,500 steps of the decoder alone, from the VQ-VAE),
+# (3,000 steps + 1,500, then 1,500 with cond_drop for guidance, then 2,000 distilling the guided one into a
+# shallower generator that samples in one row), the caption-reading decoder (2,500 steps of the decoder alone, from the VQ-VAE),
 # evaluator, evaluation, export. The README records the wall times of the run that made the
 # committed files. Every stage resumes where it stopped when run again (checkpoints).
 # Run it in the background:  nohup bash scripts/train_shipped.sh > runs/shipped.log 2>&1 &
@@ -35,6 +36,13 @@ PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq" "$RUN/g
 $A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt_cfg" --init "$RUN/gpt" --threads "$T" \
    --set steps=1500 --set cond_drop=0.1 --set seed=1
 PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/gpt_cfg"
+# the shipped generator (docs/models.md "Guidance distilled into a shallower generator"): 2 of the 4
+# Trans_global blocks (the first and the last of the guided generator's), 2,000 steps learning the guided
+# generator's next-code distribution at guidance 1.5 (KL divergence): guided sampling in one batch row
+$A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt_distill" --init "$RUN/gpt_cfg" --threads "$T" \
+   --set steps=2000 --set cond_drop=0 --set teacher="$RUN/gpt_cfg" --set teacher_guidance=1.5 \
+   --set n_layer_global=2 --set init_global_layers=0,3 --set seed=2
+PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/gpt_distill"
 # the shipped decoder reads the caption too (not in the paper; docs/models.md "Where the pace is
 # lost"): a new run from the finished VQ-VAE, 2,500 steps of the decoder alone (same codes) with
 # FiLM layers from the sentence feature and the window-peak speed loss; the generator is unchanged
@@ -45,10 +53,11 @@ PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq_film"
 # reduced protocol (5 repetitions, 20 MultiModality texts x 10): the full one is ~70 min per row here;
 # at the app's sampling temperature (attt2m.sample.DEFAULT_SAMPLING, chosen on val: docs/models.md)
 TEMP=$(.venv/bin/python -c 'from attt2m.sample import DEFAULT_SAMPLING; print(DEFAULT_SAMPLING["temperature"])')
-GUIDE=$(.venv/bin/python -c 'from attt2m.sample import DEFAULT_SAMPLING; print(DEFAULT_SAMPLING["guidance"])')
-$A evaluate run --data "$DATA" --evaluator "$RUN/evaluator/evaluator.pt" --gpt "shipped=$RUN/gpt_cfg" --vq "$RUN/vq_film" \
-   --out "$RUN/eval" --reps 5 --mm-texts 20 --mm-samples 10 --threads "$T" --temperature "$TEMP" --guidance "$GUIDE"
-$A export --vq "$RUN/vq_film" --gpt "$RUN/gpt_cfg" --out public/models --graph-weights fp16 \
+# no --guidance: the distilled generator has the guidance in its weights and samples one row (guidance 1;
+# its export's default too, as it was trained without cond_drop)
+$A evaluate run --data "$DATA" --evaluator "$RUN/evaluator/evaluator.pt" --gpt "shipped=$RUN/gpt_distill" --vq "$RUN/vq_film" \
+   --out "$RUN/eval" --reps 5 --mm-texts 20 --mm-samples 10 --threads "$T" --temperature "$TEMP"
+$A export --vq "$RUN/vq_film" --gpt "$RUN/gpt_distill" --out public/models --graph-weights fp16 \
    --eval "$RUN/eval/results.json" \
    --training-data "$(python3 -c 'import json, sys
 c = json.load(open(sys.argv[1]))

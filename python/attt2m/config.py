@@ -101,6 +101,12 @@ class TrainGPTConfig:
     phases: int = 2               # frame offsets at which motions are tokenised (1-4; 4 = every 4-frame phase)
     cond_drop: float = 0.0        # classifier-free guidance: a caption is replaced by the empty condition
                                   # (gla.empty_condition) with this probability; not in the paper
+    teacher: str = ""             # guidance distillation (not in the paper): a generator run trained with
+                                  # cond_drop; the loss is then the KL divergence from its guided next-code
+                                  # distribution (scale teacher_guidance), so one row samples like two
+    teacher_guidance: float = 1.5
+    init_global_layers: str = ""  # with --init from a deeper generator: which of its Trans_global blocks
+                                  # this model's n_layer_global blocks start from, e.g. "0,3" ("" = all)
     seed: int = 0
     log_every: int = 10
     eval_every: int = 250

@@ -104,6 +104,25 @@ def apply_overrides(cfg, sets: list[str]):
     return cfg
 
 
+def take_global_layers(state: dict, keep: str, n_layer_global: int, source) -> dict:
+    """A generator state dict with only the Trans_global blocks listed in `keep` ("0,3"), renumbered
+    0, 1, ...: a shallower model's start from a deeper one (`--init RUN --set n_layer_global=2
+    --set init_global_layers=0,3`)."""
+    try:
+        idx = [int(t) for t in keep.split(",")]
+    except ValueError:
+        raise ValueError(f"init_global_layers {keep!r}: expected block numbers like 0,3") from None
+    have = 1 + max((int(k.split(".")[1]) for k in state if k.startswith("blocks.")), default=-1)
+    if len(idx) != n_layer_global or len(set(idx)) != len(idx) or not all(0 <= i < have for i in idx):
+        raise ValueError(f"init_global_layers {keep!r}: needs {n_layer_global} distinct blocks of the {have} in {source}")
+    out = {k: v for k, v in state.items() if not k.startswith("blocks.")}
+    for k, v in state.items():
+        if k.startswith("blocks.") and int(k.split(".")[1]) in idx:
+            rest = k.split(".", 2)[2]
+            out[f"blocks.{idx.index(int(k.split('.')[1]))}.{rest}"] = v
+    return out
+
+
 def read_jsonl(path: Path) -> list[dict]:
     if not path.exists():
         return []
@@ -324,6 +343,7 @@ class Trainer:
             self.model = GLATransformer(cfg.model).to(self.device)
             if getattr(args, "init", None):
                 self.init_from(args.init)
+            self.teacher = self.load_teacher() if cfg.teacher else None
             self.train_data = GPTData(self.codes("train", vq_meta), text, cfg.model)
             self.val_data = self._maybe(lambda: GPTData(self.codes("val", vq_meta), text, cfg.model))
         self.wrap()
@@ -336,6 +356,8 @@ class Trainer:
         """A new run starting from a trained one's weights (`--init`): every tensor must be there,
         but for the FiLM layers of a VQ decoder that now reads the caption (they start at zero)."""
         p, ck = open_checkpoint(path, self.stage)
+        if self.stage == "gpt" and self.cfg.init_global_layers:
+            ck["model"] = take_global_layers(ck["model"], self.cfg.init_global_layers, self.cfg.model.n_layer_global, p)
         if self.stage == "vq" and not (np.allclose(ck["mean"], self.mean) and np.allclose(ck["std"], self.std)):
             raise ValueError(f"--init {p}: its Mean/Std differ from {self.data_dir}'s (another dataset?)")
         mine = self.model.state_dict()
@@ -350,6 +372,28 @@ class Trainer:
         if self.rank == 0:
             print(f"[train] initialised from {p} (step {ck['step']})" + (f"; new: {len(missing)} FiLM tensors"
                   if missing else ""), file=sys.stderr)
+
+    def load_teacher(self):
+        """Guidance distillation: the frozen generator (trained with cond_drop) whose guided
+        next-code distribution this run learns."""
+        from attt2m.sample import check_guidance
+
+        cfg = self.cfg
+        if cfg.cond_drop:
+            raise ValueError(f"teacher {cfg.teacher}: a distillation run learns the guided distribution itself; "
+                             f"cond_drop must be 0 (is {cfg.cond_drop})")
+        teacher, meta = load_gpt(cfg.teacher, self.device)
+        check_guidance(cfg.teacher_guidance, meta["config"].get("cond_drop", 0.0), f"teacher {meta['path']}",
+                       "teacher_guidance")
+        if teacher.cfg.codebook_size != cfg.model.codebook_size:
+            raise ValueError(f"teacher {meta['path']}: codebook_size {teacher.cfg.codebook_size}, this run's VQ-VAE has "
+                             f"{cfg.model.codebook_size}")
+        for q in teacher.parameters():
+            q.requires_grad_(False)
+        if self.rank == 0:
+            print(f"[train] distilling {meta['path']} (step {meta['step']}) at guidance {cfg.teacher_guidance}",
+                  file=sys.stderr)
+        return teacher
 
     def wrap(self):
         """self.net: the model, under DistributedDataParallel when there are several processes (DDP
@@ -410,9 +454,19 @@ class Trainer:
         logits = self.net(inp, sent, words, mask)                            # (B, M+1, K+1)
         ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), target.reshape(-1),
                              ignore_index=self.cfg.model.pad_id)
-        real = target != self.cfg.model.pad_id
+        real = target != self.cfg.model.pad_id                               # (B, M+1)
         acc = ((logits.argmax(-1) == target) & real).sum().float() / real.sum().clamp(min=1)
-        return ce, {"loss": float(ce.detach()), "acc": float(acc)}
+        if self.teacher is None:
+            return ce, {"loss": float(ce.detach()), "acc": float(acc)}
+        with torch.no_grad():                                                # the teacher's guided distribution
+            e_sent, e_words = empty_condition(sent, words)
+            z = self.teacher(torch.cat([inp, inp]), torch.cat([sent, e_sent]), torch.cat([words, e_words]),
+                             torch.cat([mask, mask]))
+            z_c, z_u = z.chunk(2)                                            # (B, M+1, K+1) each
+            log_p = F.log_softmax(z_u + self.cfg.teacher_guidance * (z_c - z_u), dim=-1)
+        kl = (log_p.exp() * (log_p - F.log_softmax(logits, dim=-1))).sum(-1)  # KL(teacher || student) (B, M+1)
+        kl = (kl * real).sum() / real.sum().clamp(min=1)
+        return kl, {"loss": float(kl.detach()), "ce": float(ce.detach()), "acc": float(acc)}
 
     def local_batch(self, data, gen):
         b = data.batch(gen, self.cfg.batch_size)          # the global batch, identical on every rank
@@ -629,6 +683,8 @@ def main(argv: list[str] | None = None) -> int:
                 cfg.model = from_dict(VQConfig if a.stage == "vq" else GLAConfig,
                                       open_checkpoint(a.init, a.stage)[1]["config"]["model"])
         apply_overrides(cfg, a.set)
+        if getattr(cfg, "init_global_layers", "") and not a.init and not ck_path.exists():
+            raise ValueError(f"init_global_layers {cfg.init_global_layers!r}: only with --init (the run whose blocks to take)")
         if a.no_bpst:
             cfg.model.bpst = False
         if a.no_local:

@@ -205,3 +205,82 @@ def test_kit_layout_trains_through_the_same_code(tmp_path):
     assert vq.feature_dim == 251 and vq.spatial.n_tokens == 22 and meta["mean"].shape == (251,)
     with pytest.raises(ValueError, match="Mean.npy has shape"):
         train.main(["vq", "--data", str(data), "--out", str(tmp_path / "vq2"), "--preset", "tiny"])
+
+
+def _trainer(data, vq_run, out, init, **fields):
+    """A gpt Trainer as `attt2m train gpt --init INIT --set k=v ...` builds it (before its first step)."""
+    from argparse import Namespace
+
+    from attt2m.config import TrainGPTConfig, from_dict
+
+    cfg = from_dict(TrainGPTConfig, torch.load(Path(init) / "ckpt.pt", weights_only=False)["config"])
+    for k, v in fields.items():
+        setattr(cfg.model if hasattr(cfg.model, k) else cfg, k, v)
+    args = Namespace(out=str(out), device="cpu", data=str(data), vq=str(vq_run), init=str(init))
+    return train.Trainer("gpt", cfg, args)
+
+
+@pytest.fixture(scope="module")
+def guided_teacher(data, vq_run, tmp_path_factory):
+    out = tmp_path_factory.mktemp("teacher") / "gpt"
+    assert train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(out), "--preset", "tiny",
+                       "--set", "d_model=16", "--set", "cond_drop=0.3"]) == 0
+    return out
+
+
+def test_distillation_loss_is_the_kl_from_the_guided_teacher(data, vq_run, guided_teacher, tmp_path):
+    """teacher=RUN: the loss is KL(teacher's guided distribution || student). A student that is the
+    teacher has KL 0 from its conditional distribution (guidance 1) and not from a guided one; the
+    value equals the KL computed from the two rows by hand."""
+    import torch.nn.functional as F
+
+    from attt2m.gla import empty_condition
+
+    for g in (1.0, 2.0):
+        t = _trainer(data, vq_run, tmp_path / f"s{g}", guided_teacher, teacher=str(guided_teacher),
+                     teacher_guidance=g, cond_drop=0.0)
+        t.model.eval()
+        batch = t.local_batch(t.train_data, train.step_generator(0, 0))
+        kl, m = t.loss(batch)
+        assert set(m) == {"loss", "ce", "acc"}
+        target, sent, words, mask = batch
+        inp = target[:, :-1]
+        with torch.no_grad():
+            z_c = t.teacher(inp, sent, words, mask)
+            z_u = t.teacher(inp, *empty_condition(sent, words), mask)
+            z_s = t.model(inp, sent, words, mask)
+        p = F.softmax(z_u + g * (z_c - z_u), -1)
+        real = target != t.cfg.model.pad_id
+        ref = (p * (p.log() - F.log_softmax(z_s, -1))).sum(-1)[real].mean()
+        assert float(kl.detach()) == pytest.approx(float(ref), rel=1e-4, abs=1e-7)
+        assert (float(kl.detach()) < 1e-6) == (g == 1.0), (g, m["loss"])
+
+
+def test_distillation_refuses_what_it_cannot_learn_from(data, vq_run, guided_teacher, tmp_path):
+    with pytest.raises(ValueError, match="cond_drop must be 0"):
+        _trainer(data, vq_run, tmp_path / "a", guided_teacher, teacher=str(guided_teacher), cond_drop=0.1)
+    plain = tmp_path / "plain"
+    assert train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(plain), "--preset", "tiny",
+                       "--set", "d_model=16"]) == 0
+    with pytest.raises(ValueError, match="teacher_guidance 1.5: .*without cond_drop"):
+        _trainer(data, vq_run, tmp_path / "b", guided_teacher, teacher=str(plain), cond_drop=0.0)
+    with pytest.raises(FileNotFoundError, match="GPT checkpoint"):
+        _trainer(data, vq_run, tmp_path / "c", guided_teacher, teacher=str(tmp_path / "none"), cond_drop=0.0)
+
+
+def test_init_global_layers_starts_a_shallower_generator(data, vq_run, guided_teacher, tmp_path):
+    """--init RUN --set n_layer_global=1 --set init_global_layers=1: the new model's one Trans_global
+    block is the source's block 1; every other tensor is the source's."""
+    src = torch.load(guided_teacher / "ckpt.pt", weights_only=False)["model"]
+    t = _trainer(data, vq_run, tmp_path / "s", guided_teacher, n_layer_global=1, init_global_layers="1")
+    mine = t.model.state_dict()
+    assert not any(k.startswith("blocks.1.") for k in mine)
+    for k, v in mine.items():
+        assert torch.equal(v, src[k.replace("blocks.0.", "blocks.1.")]), k
+    for bad in ("0,1", "1,1", "2", "x"):
+        with pytest.raises(ValueError, match="init_global_layers"):
+            _trainer(data, vq_run, tmp_path / bad, guided_teacher, n_layer_global=1 if bad != "1,1" else 2,
+                     init_global_layers=bad)
+    with pytest.raises(ValueError, match="only with --init"):
+        train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(tmp_path / "noinit"),
+                    "--preset", "tiny", "--set", "init_global_layers=0"])
