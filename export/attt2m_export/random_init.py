@@ -18,8 +18,11 @@ import torch
 
 
 def write_random_checkpoints(out: str | Path, preset_name: str = "tiny", seed: int = 0,
-                             max_codes: int | None = None, decoder_text_dim: int = 0) -> tuple[Path, Path]:
-    """decoder_text_dim > 0: a VQ decoder that reads the caption, its FiLM layers random too."""
+                             max_codes: int | None = None, decoder_text_dim: int = 0,
+                             cond_drop: float = 0.0) -> tuple[Path, Path]:
+    """decoder_text_dim > 0: a VQ decoder that reads the caption, its FiLM layers random too.
+    cond_drop > 0: recorded as the generator's training share of empty captions, so its export
+    samples with guidance (the weights are random either way)."""
     from attt2m.config import preset, to_dict
     from attt2m.gla import GLATransformer
     from attt2m.skeleton import get_skeleton
@@ -33,6 +36,7 @@ def write_random_checkpoints(out: str | Path, preset_name: str = "tiny", seed: i
     if max_codes is not None:
         gpt_cfg.model.max_codes = max_codes
     vq_cfg.model.decoder_text_dim = decoder_text_dim
+    gpt_cfg.cond_drop = cond_drop
     skel = get_skeleton(vq_cfg.model.skeleton)
     vq = VQVAE(vq_cfg.model, skel)
     with torch.no_grad():
@@ -61,8 +65,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", default="tiny", help="attt2m.config preset: tiny | cpu | paper")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-codes", type=int, default=None, help="override the preset's max_codes")
+    ap.add_argument("--decoder-text-dim", type=int, default=0, help="a VQ decoder that reads the caption (384)")
+    ap.add_argument("--cond-drop", type=float, default=0.0, help="record a cond_drop: the export samples with guidance")
     a = ap.parse_args(argv)
-    vq, gpt = write_random_checkpoints(a.out, a.preset, a.seed, a.max_codes)
+    vq, gpt = write_random_checkpoints(a.out, a.preset, a.seed, a.max_codes, a.decoder_text_dim, a.cond_drop)
     print(f"{vq}\n{gpt}")
     return 0
 

@@ -1,6 +1,10 @@
 // The whole browser pipeline (tokenizer, the three graphs in onnxruntime-web's WASM build,
-// sampler, recovery) run in Node on the shipped model, against golden.json written by Python.
+// sampler, recovery) run in Node on the shipped model, against golden.json written by Python; and
+// the same on fixtures/guided (make_guided_fixture.sh: a random tiny generator exported with
+// classifier-free guidance 1.5, so the two-row path is checked whatever the shipped model samples
+// with; its text encoder and tokenizer are the shipped files, checked by sha256).
 import { describe, expect, it } from "vitest";
+import { createHash } from "node:crypto";
 import { existsSync, readFileSync } from "node:fs";
 import path from "node:path";
 import { pathToFileURL } from "node:url";
@@ -11,12 +15,21 @@ import { MotionGenerator } from "../src/pipeline";
 
 // ATTT2M_PUBLIC_DIR: a folder holding models/ (a scratch export), as for vite
 const models = process.env.ATTT2M_PUBLIC_DIR ? pathToFileURL(path.join(process.env.ATTT2M_PUBLIC_DIR, "models/")) : new URL("../../public/models/", import.meta.url);
-const present = existsSync(new URL("manifest.json", models)) && existsSync(new URL("golden.json", models));
+const guided = new URL("./fixtures/guided/", import.meta.url);
+const present = (dir: URL) => existsSync(new URL("manifest.json", dir)) && existsSync(new URL("golden.json", dir));
 
-describe.skipIf(!present)("MotionGenerator on public/models (skipped: no exported model)", () => {
+for (const [label, dir] of [["public/models", models], ["fixtures/guided (guidance 1.5)", guided]] as const)
+describe.skipIf(!present(dir) || !present(models))(`MotionGenerator on ${label} (skipped: no exported model)`, () => {
   const setup = async () => {
-    const manifest = parseManifest(JSON.parse(readFileSync(new URL("manifest.json", models), "utf8")));
-    const file = (k: keyof typeof manifest.files) => readFileSync(new URL(manifest.files[k].path, models));
+    const manifest = parseManifest(JSON.parse(readFileSync(new URL("manifest.json", dir), "utf8")));
+    // a file the folder lacks comes from public/models, and must be the one its manifest names
+    const file = (k: keyof typeof manifest.files) => {
+      const own = new URL(manifest.files[k].path, dir);
+      if (existsSync(own)) return readFileSync(own);
+      const b = readFileSync(new URL(manifest.files[k].path, models));
+      expect(createHash("sha256").update(b).digest("hex"), `${label}: public/models/${manifest.files[k].path} is not the file its manifest names (rerun web/test/make_guided_fixture.sh)`).toBe(manifest.files[k].sha256);
+      return b;
+    };
     const tok = new PromptTokenizer(JSON.parse(file("tokenizer").toString()), JSON.parse(file("tokenizer_config").toString()), manifest.text);
     ort.env.wasm.numThreads = 1;
     const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
@@ -26,7 +39,7 @@ describe.skipIf(!present)("MotionGenerator on public/models (skipped: no exporte
 
   it("reproduces golden.json's tokens and joints for every case, bit for bit in tokens", async () => {
     const { manifest, gen } = await setup();
-    const golden = JSON.parse(readFileSync(new URL("golden.json", models), "utf8"));
+    const golden = JSON.parse(readFileSync(new URL("golden.json", dir), "utf8"));
     const J = manifest.skeleton.n_joints;
     for (const c of golden.cases) {
       const m = (await gen.generate(c.text, c.seed, null, {}, c.guidance))!;
