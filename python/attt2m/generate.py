@@ -120,7 +120,7 @@ def run(backend, prompt: str, seed: int, outs: list[str], **sampling) -> dict:
     joints = motion_joints(features, skel)                                       # (T, J, 3)
     result = {"text": prompt, "seed": int(seed), "fps": float(skel.fps), "tokens": [int(c) for c in codes],
               "frames": int(len(joints)), "skeleton": skel.name, "backend": getattr(backend, "name", "?"),
-              "sampling": {k: v for k, v in sampling.items() if v is not None},
+              "sampling": settings(backend.sampling, **sampling),                 # what it sampled with
               "joints": np.round(joints.astype(np.float64), 5).tolist()}
     for out in outs:
         p = Path(out)

@@ -31,6 +31,8 @@ def test_generate_cli_writes_all_three(run, tmp_path):
     assert r["text"] == "a person waves with the left hand" and r["seed"] == 7 and r["fps"] == 20.0
     M = len(r["tokens"])
     assert 3 <= M <= 12 and all(0 <= t < 32 for t in r["tokens"])            # tiny: K = 32, max 12 codes
+    # every setting it sampled with (the defaults, --min-codes given): enough to sample it again
+    assert r["sampling"] == {"temperature": 0.7, "top_k": 0, "min_codes": 3, "guidance": 1.0}
     joints = np.array(r["joints"])
     assert joints.shape == (4 * M, 22, 3) and r["frames"] == 4 * M
     npy = np.load(tmp_path / "m.npy")
