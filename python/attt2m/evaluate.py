@@ -81,7 +81,7 @@ class TorchGenerator:
         import torch
 
         from attt2m.evaluator import pad
-        from attt2m.gla import empty_condition
+        from attt2m.gla import with_empty_condition
         from attt2m.sample import Mulberry32, choose
 
         cfg = self.gpt.cfg
@@ -92,9 +92,7 @@ class TorchGenerator:
         B = len(captions)
         guided = self.s.guidance != 1
         if guided:                                       # rows B..2B-1: the empty caption of row b - B
-            e_sent, e_words = empty_condition(sentence, words)
-            sentence, words = torch.cat([sentence, e_sent]), torch.cat([words, e_words])
-            word_mask = torch.cat([word_mask, word_mask])
+            sentence, words, word_mask = with_empty_condition(sentence, words, word_mask)
         rngs = [Mulberry32(s) for s in seeds]
         out: list[list[int]] = [[] for _ in range(B)]
         done = [False] * B

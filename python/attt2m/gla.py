@@ -36,7 +36,7 @@ import torch.nn.functional as F
 
 from attt2m.config import GLAConfig
 
-__all__ = ["GLAConfig", "GLATransformer", "TorchStepper", "empty_condition"]
+__all__ = ["GLAConfig", "GLATransformer", "TorchStepper", "empty_condition", "with_empty_condition"]
 
 
 def empty_condition(sentence, words):
@@ -45,6 +45,13 @@ def empty_condition(sentence, words):
     key and value, so what the cross-attention reads does not depend on N.
     sentence (B, 384), words (B, N, 384) -> the same shapes, zeros."""
     return torch.zeros_like(sentence), torch.zeros_like(words)
+
+
+def with_empty_condition(sentence, words, word_mask):
+    """Guidance's batch: rows 0..B-1 the captions, rows B..2B-1 their empty captions (the same word
+    masks). (B, 384), (B, N, 384), (B, N) -> (2B, 384), (2B, N, 384), (2B, N)."""
+    e_sent, e_words = empty_condition(sentence, words)
+    return torch.cat([sentence, e_sent]), torch.cat([words, e_words]), torch.cat([word_mask, word_mask])
 
 
 def ffn(d: int, mult: int, dropout: float) -> nn.Sequential:
@@ -246,11 +253,10 @@ class TorchStepper:
         self.model, self.kv_cache, self.guided = model.eval(), kv_cache, guided
         self.sentence = torch.as_tensor(sentence, dtype=torch.float32).reshape(1, -1)   # (1, 384)
         self.words = torch.as_tensor(words, dtype=torch.float32).unsqueeze(0)           # (1, N, 384)
+        self.word_mask = torch.ones(1, self.words.shape[1])
         if guided:                                                 # row 1: the empty caption
-            e_sent, e_words = empty_condition(self.sentence, self.words)
-            self.sentence, self.words = torch.cat([self.sentence, e_sent]), torch.cat([self.words, e_words])
+            self.sentence, self.words, self.word_mask = with_empty_condition(self.sentence, self.words, self.word_mask)
         self.B = self.sentence.shape[0]
-        self.word_mask = torch.ones(self.B, self.words.shape[1])
         self.past = model.empty_cache(self.B)
         self.codes: list[int] = []
         self.attention: list = []                                  # per step (n_layer_local, H, N)

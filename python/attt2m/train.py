@@ -434,7 +434,7 @@ class Trainer:
 
     # ---- one step
     def loss(self, batch, gen_eval: bool = False):
-        from attt2m.gla import empty_condition
+        from attt2m.gla import empty_condition, with_empty_condition
 
         if self.stage == "vq":
             x, sentence = (batch, None) if isinstance(batch, torch.Tensor) else batch
@@ -459,9 +459,7 @@ class Trainer:
         if self.teacher is None:
             return ce, {"loss": float(ce.detach()), "acc": float(acc)}
         with torch.no_grad():                                                # the teacher's guided distribution
-            e_sent, e_words = empty_condition(sent, words)
-            z = self.teacher(torch.cat([inp, inp]), torch.cat([sent, e_sent]), torch.cat([words, e_words]),
-                             torch.cat([mask, mask]))
+            z = self.teacher(torch.cat([inp, inp]), *with_empty_condition(sent, words, mask))
             z_c, z_u = z.chunk(2)                                            # (B, M+1, K+1) each
             log_p = F.log_softmax(z_u + self.cfg.teacher_guidance * (z_c - z_u), dim=-1)
         kl = (log_p.exp() * (log_p - F.log_softmax(logits, dim=-1))).sum(-1)  # KL(teacher || student) (B, M+1)
