@@ -75,6 +75,12 @@ class TrainVQConfig:
                                   # at 64, 39% of the single-arm clips of the corpus were)
     ae_warmup: int = 300          # first steps as a plain autoencoder, no codebook (vqvae.py); paper: 0
     decoder_steps: int = 4800     # after `steps`: the decoder alone learns on the fixed codes (VQVAE.freeze_codes); paper: 0
+    generator: str = ""           # decoder-only steps on a generator's codes too (not in the paper): a GLA run
+                                  # whose teacher-forced samples (given the clip's true earlier codes and a
+                                  # caption) replace the codes of a share of the windows, so the decoder learns
+                                  # to draw the true motion from the codes a generator writes
+    generator_share: float = 0.5  # the share of a batch's windows whose codes the generator writes
+    generator_temperature: float = 0.7
     lr: float = 2e-4
     warmup: int = 100
     lr_decay_at: float = 0.8      # lr x lr_decay after this fraction of the steps

@@ -183,12 +183,14 @@ def load_split(root, split, skel):
 
 class VQData:
     """Normalised training windows and, for a decoder that reads the caption (`text` given), one
-    random caption's sentence feature per window; the batch of a step is a function of (seed, step)."""
+    random caption's sentence feature per window; the batch of a step is a function of (seed, step).
+    `where=True`: the batch also says where each window is from, (B, 3) = (motion, first frame, caption)."""
 
-    def __init__(self, root, split, skel, window: int, mean, std, text=None):
+    def __init__(self, root, split, skel, window: int, mean, std, text=None, where: bool = False):
         entries = [e for e in load_split(root, split, skel) if len(e.features) >= window]
         if not entries:
             raise ValueError(f"{root}: no {split} motion has >= {window} frames (window)")
+        self.entries, self.where = entries, where
         self.motions = [((e.features - mean) / std).astype(np.float32) for e in entries]
         self.sentences = None
         if text is not None:
@@ -200,16 +202,22 @@ class VQData:
 
     def batch(self, gen: torch.Generator, B: int):
         idx = torch.randint(0, len(self.motions), (B,), generator=gen).tolist()
-        out, sents = [], []
+        out, sents, where = [], [], []
         for i in idx:
             m = self.motions[i]
             s = int(torch.randint(0, len(m) - self.window + 1, (1,), generator=gen))
             out.append(m[s:s + self.window])
+            c = -1
             if self.sentences is not None:
                 caps = self.sentences[i]
-                sents.append(caps[int(torch.randint(0, len(caps), (1,), generator=gen))])
+                c = int(torch.randint(0, len(caps), (1,), generator=gen))
+                sents.append(caps[c])
+            where.append((i, s, c))
         x = torch.from_numpy(np.stack(out))                               # (B, window, D)
-        return x if self.sentences is None else (x, torch.from_numpy(np.stack(sents)))   # + (B, S)
+        if self.sentences is None:
+            return x
+        sents = torch.from_numpy(np.stack(sents))                         # (B, S)
+        return (x, sents, torch.tensor(where)) if self.where else (x, sents)
 
 
 class GPTData:
@@ -313,6 +321,10 @@ class Trainer:
             if getattr(args, "init", None):
                 self.init_from(args.init)
             text = None
+            if cfg.generator and not (cfg.model.decoder_text_dim and cfg.decoder_steps):
+                raise ValueError(f"generator {cfg.generator}: its codes are for the decoder-only steps of a decoder "
+                                 f"that reads the caption (decoder_steps {cfg.decoder_steps}, decoder_text_dim "
+                                 f"{cfg.model.decoder_text_dim}: both must be > 0)")
             if cfg.model.decoder_text_dim:                        # the decoder reads each window's caption
                 from attt2m.text import ensure_cache
 
@@ -320,7 +332,9 @@ class Trainer:
                 if self.world > 1:
                     dist.barrier()
                     text = text or ensure_cache(self.data_dir)
-            self.train_data = VQData(self.data_dir, "train", self.skel, cfg.window, self.mean, self.std, text)
+            self.train_data = VQData(self.data_dir, "train", self.skel, cfg.window, self.mean, self.std, text,
+                                     where=bool(cfg.generator))
+            self.text, self.generator, self.clip_codes = text, self.load_generator() if cfg.generator else None, None
             self.val_data = self._maybe(lambda: VQData(self.data_dir, "val", self.skel, cfg.window, self.mean,
                                                        self.std, text))
         else:
@@ -395,6 +409,77 @@ class Trainer:
                   file=sys.stderr)
         return teacher
 
+    def load_generator(self):
+        """TrainVQConfig.generator: the frozen GLA generator whose samples some windows are decoded from."""
+        g, meta = load_gpt(self.cfg.generator, self.device)
+        if g.cfg.codebook_size != self.cfg.model.codebook_size:
+            raise ValueError(f"generator {meta['path']}: codebook_size {g.cfg.codebook_size}, this VQ-VAE has "
+                             f"{self.cfg.model.codebook_size}")
+        for q in g.parameters():
+            q.requires_grad_(False)
+        if self.rank == 0:
+            print(f"[train] decoder-only steps also on the codes of {meta['path']} (step {meta['step']}), "
+                  f"{self.cfg.generator_share:.0%} of the windows", file=sys.stderr)
+        return g
+
+    def frozen_codes(self) -> list:
+        """The frozen encoder's codes of every training clip at every phase, cached in OUT/clip_codes.pt
+        keyed by the encoder's weights and the data (a resumed run does not tokenise again)."""
+        h = hashlib.sha1()
+        for m in self.model._code_side():
+            for k, v in m.state_dict().items():
+                h.update(k.encode() + v.detach().cpu().contiguous().numpy().tobytes())
+        key = f"{h.hexdigest()}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, 'train')}"
+        path = self.out / "clip_codes.pt"
+        if path.exists():
+            c = read_checkpoint(path)
+            if c.get("key") == key:
+                return c["codes"]
+        t0 = time.time()
+        data, fpc = self.train_data, self.model.frames_per_code
+        codes = [c for c, _ in tokenise(self.model, data.entries, self.mean, self.std, self.device, fpc)]
+        self.model.train()                            # tokenise() left the model in eval mode
+        if self.rank == 0:
+            print(f"[train] tokenised {len(codes)} train clips x {fpc} phases for the generator in "
+                  f"{time.time() - t0:.0f} s", file=sys.stderr, flush=True)
+            self.out.mkdir(parents=True, exist_ok=True)
+            atomic_save({"key": key, "codes": codes}, path)
+        return codes
+
+    @torch.no_grad()
+    def generated_codes(self, where, M: int):
+        """where (B, 3) (motion, first frame, caption) -> codes (B, M), -1 = the encoder's: for a share of
+        the windows, each code sampled from the generator given the clip's true codes before it (from the
+        clip's first frame of the window's phase) and the window's caption; windows past the generator's
+        max_codes keep theirs."""
+        g, cfg, fpc = self.generator, self.cfg, self.model.frames_per_code
+        if self.clip_codes is None:
+            self.clip_codes = self.frozen_codes()
+        out = torch.full((len(where), M), -1, dtype=torch.long)
+        rows = []
+        for b in (torch.rand(len(where)) < cfg.generator_share).nonzero()[:, 0].tolist():
+            i, s, c = where[b].tolist()
+            k0 = s // fpc                              # the window's first code at phase s % fpc
+            if k0 + M <= g.cfg.max_codes:
+                rows.append((b, k0, self.clip_codes[i][s % fpc][:k0 + M],
+                             self.text[self.train_data.entries[i].captions[c].text]))
+        if not rows:
+            return out
+        L, N = max(k0 + M - 1 for _, k0, _, _ in rows), max(len(t[0]) for *_, t in rows)
+        inp = torch.full((len(rows), L), g.cfg.pad_id, dtype=torch.long)    # (R, L) true earlier codes
+        words, mask = torch.zeros(len(rows), N, g.cfg.text_dim), torch.zeros(len(rows), N)
+        for r, (_, k0, codes, (w, _)) in enumerate(rows):
+            inp[r, :k0 + M - 1] = torch.from_numpy(codes[:k0 + M - 1].astype(np.int64))
+            words[r, :len(w)], mask[r, :len(w)] = torch.from_numpy(w), 1.0
+        sent = torch.from_numpy(np.stack([t[1] for *_, t in rows]))
+        logits = g(inp.to(self.device), sent.to(self.device), words.to(self.device), mask.to(self.device))
+        K = g.cfg.codebook_size                                              # (R, 1+L, K+1): no end code here
+        pick = torch.stack([logits[r, k0:k0 + M, :K] for r, (_, k0, _, _) in enumerate(rows)])   # (R, M, K)
+        p = torch.softmax(pick.float() / cfg.generator_temperature, -1)
+        codes = torch.multinomial(p.reshape(-1, K).cpu(), 1).view(len(rows), M)
+        out[[b for b, *_ in rows]] = codes
+        return out
+
     def wrap(self):
         """self.net: the model, under DistributedDataParallel when there are several processes (DDP
         tracks the parameters that require a gradient when it is built, so freezing re-wraps)."""
@@ -437,10 +522,13 @@ class Trainer:
         from attt2m.gla import empty_condition, with_empty_condition
 
         if self.stage == "vq":
-            x, sentence = (batch, None) if isinstance(batch, torch.Tensor) else batch
+            x, sentence, where = (batch, None, None) if isinstance(batch, torch.Tensor) else (*batch, None)[:3]
             quantise = self.model.codes_frozen or self.step >= self.cfg.ae_warmup      # warm-up: no codebook yet
+            codes = None
+            if where is not None and self.model.codes_frozen and self.model.training:   # TrainVQConfig.generator
+                codes = self.generated_codes(where, x.shape[1] // self.model.frames_per_code).to(self.device)
             _, L = self.net(x.to(self.device), quantise=quantise,
-                            sentence=None if sentence is None else sentence.to(self.device))
+                            sentence=None if sentence is None else sentence.to(self.device), codes=codes)
             return L["loss"], {k: float(v.detach()) for k, v in L.items()}
         target, sent, words, mask = (t.to(self.device) for t in batch)
         inp = target[:, :-1]

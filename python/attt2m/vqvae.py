@@ -291,16 +291,21 @@ class VQVAE(nn.Module):
             out.append((wa.amax(2) - wb.amax(2)).abs().mean())
         return torch.stack(out).mean()
 
-    def forward(self, x, quantise: bool = True, sentence=None):      # x (B, T, D), sentence (B, S)
+    def forward(self, x, quantise: bool = True, sentence=None, codes=None):   # x (B, T, D), sentence (B, S)
         """quantise=False (training warm-up only): the decoder reads F_st itself, no codebook.
-        `sentence`: the caption's sentence feature, for a decoder with FiLM (VQConfig.decoder_text_dim)."""
+        `sentence`: the caption's sentence feature, for a decoder with FiLM (VQConfig.decoder_text_dim).
+        `codes` (B, T/4) int64: codes from elsewhere for the decoder to read (a generator's, during the
+        decoder-only steps, TrainVQConfig.generator); -1 keeps the encoder's code."""
         F_st = self.features(x)
         B, M, C = F_st.shape
         if quantise:
-            z, codes, commit, perplexity = self.quantizer(F_st.reshape(B * M, C))
+            z, _, commit, perplexity = self.quantizer(F_st.reshape(B * M, C))
         else:
             z, commit, perplexity = F_st, F_st.new_zeros(()), F_st.new_zeros(())
-        x_hat = self.decoder(z.reshape(B, M, C).transpose(1, 2), sentence).transpose(1, 2)  # (B, T, D)
+        z = z.reshape(B, M, C)
+        if codes is not None:
+            z = torch.where((codes >= 0)[..., None], self.quantizer.dequantize(codes.clamp(min=0)), z)
+        x_hat = self.decoder(z.transpose(1, 2), sentence).transpose(1, 2)  # (B, T, D)
         rec = F.smooth_l1_loss(x_hat, x)
         vel = F.smooth_l1_loss(x_hat[..., self.vel_slice], x[..., self.vel_slice])
         # the velocity dims above are separate outputs that the joint recovery never reads; this

@@ -284,3 +284,66 @@ def test_init_global_layers_starts_a_shallower_generator(data, vq_run, guided_te
     with pytest.raises(ValueError, match="only with --init"):
         train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(tmp_path / "noinit"),
                     "--preset", "tiny", "--set", "init_global_layers=0"])
+
+
+def _vq_trainer(data, vq_run, out, **fields):
+    """A vq Trainer as `attt2m train vq --init VQ_RUN --set k=v ...` builds it (before its first step)."""
+    from argparse import Namespace
+
+    from attt2m.config import TrainVQConfig, from_dict
+
+    cfg = from_dict(TrainVQConfig, torch.load(Path(vq_run) / "ckpt.pt", weights_only=False)["config"])
+    for k, v in fields.items():
+        setattr(cfg.model if hasattr(cfg.model, k) else cfg, k, v)
+    return train.Trainer("vq", cfg, Namespace(out=str(out), device="cpu", data=str(data), init=str(vq_run)))
+
+
+def test_decoder_steps_on_a_generators_codes(data, vq_run, guided_teacher, tmp_path):
+    """generator=RUN: in the decoder-only steps a share of the windows is decoded from codes the
+    generator samples given the clip's true earlier codes and the window's caption. At a near-zero
+    temperature those are the generator's argmax at exactly the window's positions (computed here
+    from the clip's own codes); share 0 replaces nothing; the decoder trains on them; a decoder that
+    does not read the caption, or no decoder-only steps, is refused."""
+    fields = dict(steps=0, decoder_steps=2, decoder_text_dim=384, film_rank=8, generator=str(guided_teacher),
+                  generator_temperature=1e-4, log_every=1)
+    t = _vq_trainer(data, vq_run, tmp_path / "g", generator_share=1.0, **fields)
+    t.model.freeze_codes()
+    x, sent, where = t.local_batch(t.train_data, train.step_generator(0, 0))
+    M = x.shape[1] // t.model.frames_per_code
+    codes = t.generated_codes(where, M)
+    assert codes.shape == (len(x), M) and t.model.training
+    g, K, fpc = t.generator, t.generator.cfg.codebook_size, t.model.frames_per_code
+    checked = 0
+    for b, (i, s, c) in enumerate(where.tolist()):
+        k0 = s // fpc
+        if k0 + M > g.cfg.max_codes:
+            assert (codes[b] == -1).all()
+            continue
+        clip = torch.from_numpy(t.train_data.motions[i][s % fpc:])
+        with torch.no_grad():
+            true = t.model.encode(clip[: len(clip) // fpc * fpc][None])[0]                     # the clip's codes
+            w, sv = t.text[t.train_data.entries[i].captions[c].text]
+            z = g(true[None, :k0 + M - 1], torch.from_numpy(sv)[None], torch.from_numpy(w)[None],
+                  torch.ones(1, len(w)))
+        assert torch.equal(codes[b], z[0, k0:k0 + M, :K].argmax(-1)), (b, i, s)
+        checked += 1
+    assert checked >= 2
+    with torch.no_grad():                                     # -1 everywhere = the encoder's own codes
+        t.model.eval()
+        a, _ = t.model(x, sentence=sent)
+        b_, _ = t.model(x, sentence=sent, codes=torch.full((len(x), M), -1))
+        assert torch.equal(a, b_)
+    t0 = _vq_trainer(data, vq_run, tmp_path / "g0", generator_share=0.0, **fields)
+    t0.model.freeze_codes()
+    assert (t0.generated_codes(where, M) == -1).all()
+    out = tmp_path / "run"
+    sets = [x for k, v in {**fields, "generator_temperature": 0.7}.items() for x in ("--set", f"{k}={v}")]
+    assert train.main(["vq", "--data", str(data), "--out", str(out), "--init", str(vq_run), "--threads", "1", *sets]) == 0
+    assert torch.load(out / "ckpt.pt", weights_only=False)["step"] == 2
+    for bad in (dict(decoder_text_dim=0), dict(decoder_steps=0)):
+        with pytest.raises(ValueError, match="generator .*both must be > 0"):
+            _vq_trainer(data, vq_run, tmp_path / "bad", **{**fields, **bad})
+    assert (out / "clip_codes.pt").exists()                   # a resumed run reads the clip codes back
+    t2 = _vq_trainer(data, vq_run, out, generator_share=1.0, **fields)
+    t2.model.freeze_codes()
+    assert all(all(np.array_equal(p, q) for p, q in zip(a, b)) for a, b in zip(t2.frozen_codes(), t.frozen_codes()))
