@@ -2,7 +2,8 @@
 # Rebuilds the shipped default model (public/models/) from nothing, on this 2-core CPU:
 # corpus (~4 min), text cache (~1 min), VQ-VAE (2,400 steps + 4,800 + 4,800 + 4,800 of the decoder alone), GLA generator
 # (3,000 steps + 1,500, then 1,500 with cond_drop for guidance, then 2,000 distilling the guided one into a
-# shallower generator that samples in one row), the caption-reading decoder (2,500 steps of the decoder alone, from the VQ-VAE),
+# shallower generator that samples in one row), the caption-reading decoder (2,500 steps of the decoder alone, from the VQ-VAE,
+# then 3 x 2,500 more on the generator's codes),
 # evaluator, evaluation, export. The README records the wall times of the run that made the
 # committed files. Every stage resumes where it stopped when run again (checkpoints).
 # Run it in the background:  nohup bash scripts/train_shipped.sh > runs/shipped.log 2>&1 &
@@ -49,15 +50,31 @@ PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/gpt_distill
 $A train vq  --data "$DATA" --out "$RUN/vq_film" --init "$RUN/vq" --threads "$T" \
    --set steps=0 --set decoder_steps=2500 --set decoder_text_dim=384 --set alpha_end_peak=1
 PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq_film"
+# the shipped decoder also learns from the generator's codes (not in the paper; docs/models.md "The
+# decoder learns from the generator's codes"): three more decoder-only runs of 2,500 steps in which the
+# shipped generator, given each clip's true earlier codes and the window's caption, samples the codes
+# of half (then all, twice) of the windows; the codes the generator is trained on do not change
+$A train vq  --data "$DATA" --out "$RUN/vq_gen0" --init "$RUN/vq_film" --threads "$T" \
+   --set steps=0 --set decoder_steps=2500 --set decoder_text_dim=384 --set alpha_end_peak=1 \
+   --set generator="$RUN/gpt_distill" --set generator_share=0.5
+PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq_gen0"
+$A train vq  --data "$DATA" --out "$RUN/vq_gen1" --init "$RUN/vq_gen0" --threads "$T" \
+   --set steps=0 --set decoder_steps=2500 --set decoder_text_dim=384 --set alpha_end_peak=1 \
+   --set generator="$RUN/gpt_distill" --set generator_share=1
+PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq_gen1"
+$A train vq  --data "$DATA" --out "$RUN/vq_gen" --init "$RUN/vq_gen1" --threads "$T" \
+   --set steps=0 --set decoder_steps=2500 --set decoder_text_dim=384 --set alpha_end_peak=1 \
+   --set generator="$RUN/gpt_distill" --set generator_share=1
+PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq_gen"
 [ -f "$RUN/evaluator/evaluator.pt" ] || $A evaluate train-evaluator --data "$DATA" --out "$RUN/evaluator" --threads "$T"
 # reduced protocol (5 repetitions, 20 MultiModality texts x 10): the full one is ~70 min per row here;
 # at the app's sampling temperature (attt2m.sample.DEFAULT_SAMPLING, chosen on val: docs/models.md)
 TEMP=$(.venv/bin/python -c 'from attt2m.sample import DEFAULT_SAMPLING; print(DEFAULT_SAMPLING["temperature"])')
 # no --guidance: the distilled generator has the guidance in its weights and samples one row (guidance 1;
 # its export's default too, as it was trained without cond_drop)
-$A evaluate run --data "$DATA" --evaluator "$RUN/evaluator/evaluator.pt" --gpt "shipped=$RUN/gpt_distill" --vq "$RUN/vq_film" \
+$A evaluate run --data "$DATA" --evaluator "$RUN/evaluator/evaluator.pt" --gpt "shipped=$RUN/gpt_distill" --vq "$RUN/vq_gen" \
    --out "$RUN/eval" --reps 5 --mm-texts 20 --mm-samples 10 --threads "$T" --temperature "$TEMP"
-$A export --vq "$RUN/vq_film" --gpt "$RUN/gpt_distill" --out public/models --graph-weights fp16 \
+$A export --vq "$RUN/vq_gen" --gpt "$RUN/gpt_distill" --out public/models --graph-weights fp16 \
    --eval "$RUN/eval/results.json" \
    --training-data "$(python3 -c 'import json, sys
 c = json.load(open(sys.argv[1]))
