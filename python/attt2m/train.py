@@ -430,21 +430,16 @@ class Trainer:
             for k, v in m.state_dict().items():
                 h.update(k.encode() + v.detach().cpu().contiguous().numpy().tobytes())
         key = f"{h.hexdigest()}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, 'train')}"
-        path = self.out / "clip_codes.pt"
-        if path.exists():
-            c = read_checkpoint(path)
-            if c.get("key") == key:
-                return c["codes"]
-        t0 = time.time()
-        data, fpc = self.train_data, self.model.frames_per_code
-        codes = [c for c, _ in tokenise(self.model, data.entries, self.mean, self.std, self.device, fpc)]
-        self.model.train()                            # tokenise() left the model in eval mode
-        if self.rank == 0:
-            print(f"[train] tokenised {len(codes)} train clips x {fpc} phases for the generator in "
-                  f"{time.time() - t0:.0f} s", file=sys.stderr, flush=True)
-            self.out.mkdir(parents=True, exist_ok=True)
-            atomic_save({"key": key, "codes": codes}, path)
-        return codes
+
+        def make():
+            data, fpc = self.train_data, self.model.frames_per_code
+            if self.rank == 0:
+                print(f"[train] tokenising {len(data.entries)} train clips x {fpc} phases for the generator ...",
+                      file=sys.stderr, flush=True)
+            codes = [c for c, _ in tokenise(self.model, data.entries, self.mean, self.std, self.device, fpc)]
+            self.model.train()                        # tokenise() left the model in eval mode
+            return codes
+        return self.cached(self.out / "clip_codes.pt", key, make)
 
     @torch.no_grad()
     def generated_codes(self, where, M: int):
@@ -499,20 +494,26 @@ class Trainer:
 
     def codes(self, split, vq_meta):
         """The split tokenised by the VQ-VAE, cached in OUT/codes_{split}.pt keyed by VQ checkpoint + data."""
-        path = self.out / f"codes_{split}.pt"
         key = f"{vq_meta['path']}:{vq_meta['step']}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, split)}:{self.cfg.phases}"
+
+        def make():
+            entries = load_split(self.data_dir, split, self.skel)
+            if self.rank == 0:
+                print(f"[train] tokenising {len(entries)} {split} entries x {self.cfg.phases} phases with the VQ-VAE ...",
+                      file=sys.stderr, flush=True)
+            return tokenise(self.vq, entries, self.mean, self.std, self.device, self.cfg.phases)
+        return self.cached(self.out / f"codes_{split}.pt", key, make)
+
+    def cached(self, path: Path, key: str, make):
+        """make() once per key: its result is kept in PATH (written by rank 0) for a later or resumed run."""
         if path.exists():
             c = read_checkpoint(path)
             if c.get("key") == key:
                 return c["items"]
-        entries = load_split(self.data_dir, split, self.skel)
-        if self.rank == 0:
-            print(f"[train] tokenising {len(entries)} {split} entries x {self.cfg.phases} phases with the VQ-VAE ...",
-                  file=sys.stderr, flush=True)
         t0 = time.time()
-        items = tokenise(self.vq, entries, self.mean, self.std, self.device, self.cfg.phases)
+        items = make()
         if self.rank == 0:
-            print(f"[train] tokenised {split} in {time.time() - t0:.0f} s", file=sys.stderr, flush=True)
+            print(f"[train] {path.name} made in {time.time() - t0:.0f} s", file=sys.stderr, flush=True)
             self.out.mkdir(parents=True, exist_ok=True)
             atomic_save({"key": key, "items": items}, path)
         return items
