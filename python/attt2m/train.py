@@ -508,7 +508,7 @@ class Trainer:
         """make() once per key: its result is kept in PATH (written by rank 0) for a later or resumed run."""
         if path.exists():
             c = read_checkpoint(path)
-            if c.get("key") == key:
+            if c.get("key") == key and "items" in c:
                 return c["items"]
         t0 = time.time()
         items = make()
