@@ -396,27 +396,28 @@ class Trainer:
         if cfg.cond_drop:
             raise ValueError(f"teacher {cfg.teacher}: a distillation run learns the guided distribution itself; "
                              f"cond_drop must be 0 (is {cfg.cond_drop})")
-        teacher, meta = load_gpt(cfg.teacher, self.device)
+        teacher, meta = self.frozen_generator(cfg.teacher, "teacher")
         check_guidance(cfg.teacher_guidance, meta["config"].get("cond_drop", 0.0), f"teacher {meta['path']}",
                        "teacher_guidance")
-        if teacher.cfg.codebook_size != cfg.model.codebook_size:
-            raise ValueError(f"teacher {meta['path']}: codebook_size {teacher.cfg.codebook_size}, this run's VQ-VAE has "
-                             f"{cfg.model.codebook_size}")
-        for q in teacher.parameters():
-            q.requires_grad_(False)
         if self.rank == 0:
             print(f"[train] distilling {meta['path']} (step {meta['step']}) at guidance {cfg.teacher_guidance}",
                   file=sys.stderr)
         return teacher
 
-    def load_generator(self):
-        """TrainVQConfig.generator: the frozen GLA generator whose samples some windows are decoded from."""
-        g, meta = load_gpt(self.cfg.generator, self.device)
+    def frozen_generator(self, path, role: str):
+        """A GLA run that this run reads but does not train (a distillation teacher, a VQ decoder's
+        code writer): frozen, and it must speak this run's codebook."""
+        g, meta = load_gpt(path, self.device)
         if g.cfg.codebook_size != self.cfg.model.codebook_size:
-            raise ValueError(f"generator {meta['path']}: codebook_size {g.cfg.codebook_size}, this VQ-VAE has "
+            raise ValueError(f"{role} {meta['path']}: codebook_size {g.cfg.codebook_size}, this run's VQ-VAE has "
                              f"{self.cfg.model.codebook_size}")
         for q in g.parameters():
             q.requires_grad_(False)
+        return g, meta
+
+    def load_generator(self):
+        """TrainVQConfig.generator: the frozen GLA generator whose samples some windows are decoded from."""
+        g, meta = self.frozen_generator(self.cfg.generator, "generator")
         if self.rank == 0:
             print(f"[train] decoder-only steps also on the codes of {meta['path']} (step {meta['step']}), "
                   f"{self.cfg.generator_share:.0%} of the windows", file=sys.stderr)
@@ -460,12 +461,14 @@ class Trainer:
                              self.text[self.train_data.entries[i].captions[c].text]))
         if not rows:
             return out
-        L, N = max(k0 + M - 1 for _, k0, _, _ in rows), max(len(t[0]) for *_, t in rows)
+        from attt2m.evaluator import pad
+
+        L = max(k0 + M - 1 for _, k0, _, _ in rows)
         inp = torch.full((len(rows), L), g.cfg.pad_id, dtype=torch.long)    # (R, L) true earlier codes
-        words, mask = torch.zeros(len(rows), N, g.cfg.text_dim), torch.zeros(len(rows), N)
-        for r, (_, k0, codes, (w, _)) in enumerate(rows):
+        for r, (_, k0, codes, _) in enumerate(rows):
             inp[r, :k0 + M - 1] = torch.from_numpy(codes[:k0 + M - 1].astype(np.int64))
-            words[r, :len(w)], mask[r, :len(w)] = torch.from_numpy(w), 1.0
+        words, wl = pad([t[0] for *_, t in rows])                          # (R, N, 384)
+        mask = (torch.arange(words.shape[1])[None] < wl[:, None]).float()   # (R, N)
         sent = torch.from_numpy(np.stack([t[1] for *_, t in rows]))
         logits = g(inp.to(self.device), sent.to(self.device), words.to(self.device), mask.to(self.device))
         K = g.cfg.codebook_size                                              # (R, 1+L, K+1): no end code here
