@@ -3,15 +3,18 @@
 // app (first visit), runs AB_PROMPTS timed 196-frame generations (after 1 warm-up), then opens it
 // again in the same context (files from the Cache API). Prints the medians over all rounds.
 //
-//   node bench/ab.mjs LABEL=PUBLIC_DIR[,SRC_ROOT] ...
+//   node bench/ab.mjs LABEL=PUBLIC_DIR[,SRC_ROOT[,CONTEXT]] ...
 //
 // PUBLIC_DIR holds models/ (as BENCH_PUBLIC_DIR); SRC_ROOT is a checkout whose web/ is built
 // (default: this one), e.g. a `git worktree` of an older commit for a web-only before/after.
+// CONTEXT: `incognito` (default: Playwright's newContext) or `profile` (a new, empty browser profile
+// on disk, as `npm run bench` uses: Chrome keeps ORT's compiled WASM there between visits).
 // env: AB_ROUNDS (default 3), AB_PROMPTS (default 6), AB_PORT (first port, default 4180), CHROMIUM_PATH,
 //      AB_MBPS: throttle the page's network to this many Mbit/s (CDP; the worker's fetches included)
 import { chromium } from "@playwright/test";
 import { untilStill } from "./still.mjs";
 import { spawn, execFileSync } from "node:child_process";
+import { mkdtempSync, rmSync } from "node:fs";
 import os from "node:os";
 import path from "node:path";
 import { fileURLToPath } from "node:url";
@@ -24,8 +27,9 @@ const port0 = Number(env.AB_PORT ?? 4180);
 const PROMPTS = ["a person walks forward and waves with the left hand", "a person runs in a circle clockwise", "a person jumps up and down", "a man kicks with the right leg", "someone sits down on a chair and stands up again", "a person turns around and walks away", "the person raises both arms above the head", "a person does jumping jacks"];
 const variants = process.argv.slice(2).map((a, k) => {
   const [label, rest] = a.split("=");
-  const [pub, src] = rest.split(",");
-  return { label, pub: path.resolve(pub), src: path.resolve(src ?? root), port: port0 + k };
+  const [pub, src, context = "incognito"] = rest.split(",");
+  if (!["incognito", "profile"].includes(context)) throw new Error(`${label}: CONTEXT is incognito or profile, not ${context}`);
+  return { label, pub: path.resolve(pub), src: path.resolve(src || root), context, port: port0 + k };
 });
 if (!variants.length) throw new Error("usage: node bench/ab.mjs LABEL=PUBLIC_DIR[,SRC_ROOT] ...");
 const servers = [];
@@ -47,11 +51,20 @@ for (const v of variants) {
   }
   v.r = { interactive: [], interactive_cached: [], files: [], sessions: [], sessions_cached: [], encode: [], generate: [], decode: [], total: [], wasm_mib: [] };
 }
-const browser = await chromium.launch({
+const launchOptions = {
   executablePath: env.CHROMIUM_PATH ?? "/usr/bin/chromium",
   headless: true,
   args: ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"],
-});
+};
+const viewport = { width: 1280, height: 800 };
+const browser = await chromium.launch(launchOptions);
+/** A new context with an empty cache: incognito, or a browser profile of its own on disk. */
+async function newContext(v) {
+  if (v.context === "incognito") return { context: await browser.newContext({ viewport }), close: () => undefined };
+  const dir = mkdtempSync(path.join(os.tmpdir(), "attt2m-ab-profile-"));
+  const context = await chromium.launchPersistentContext(dir, { ...launchOptions, viewport });
+  return { context, close: () => rmSync(dir, { recursive: true, force: true }) };
+}
 const mbps = Number(env.AB_MBPS ?? 0);
 async function open(context, v) {
   const page = await context.newPage();
@@ -86,7 +99,7 @@ async function generate(page, prompt) {
 const loadStart = os.loadavg()[0];
 for (let round = 0; round < rounds; round++) {
   for (const v of round % 2 ? [...variants].reverse() : variants) {
-    const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
+    const { context, close } = await newContext(v);
     const first = await open(context, v);
     v.r.interactive.push(first.ms);
     v.r.files.push(first.filesMs);
@@ -108,6 +121,7 @@ for (let round = 0; round < rounds; round++) {
     v.r.sessions_cached.push(again.loadMs - again.filesMs);
     await again.page.close();
     await context.close();
+    close();
     const last = (x, n = 1) => x.slice(-n).map((y) => y.toFixed(0)).join("/");
     // per round too, so that a run cut short still says something
     console.log(`ab: round ${round + 1} ${v.label}: ready ${last(v.r.interactive)} first, ${last(v.r.interactive_cached)} cached; totals ${last(v.r.total, nPrompts)} ms (load ${os.loadavg()[0].toFixed(2)})`);

@@ -9,7 +9,7 @@
 import { chromium } from "@playwright/test";
 import { untilStill } from "./still.mjs";
 import { spawn, execFileSync } from "node:child_process";
-import { readFileSync, writeFileSync, existsSync } from "node:fs";
+import { readFileSync, writeFileSync, existsSync, mkdtempSync, rmSync } from "node:fs";
 import os from "node:os";
 import path from "node:path";
 import { fileURLToPath } from "node:url";
@@ -104,15 +104,27 @@ for (let t = 0; ; t++) {
   await new Promise((r) => setTimeout(r, 100));
 }
 
-const browser = await chromium.launch({
+const launchOptions = {
   executablePath: env.CHROMIUM_PATH ?? "/usr/bin/chromium",
   headless: true,
   // the e2e flags (e2e/playwright.config.ts), plus gc() and an immediate measureUserAgentSpecificMemory for the memory readings
   args: ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run", "--js-flags=--expose-gc", "--enable-blink-features=ForceEagerMeasureMemory"],
-});
+};
+const viewport = { width: 1280, height: 800 };
+// Each thread count runs in a browser profile of its own, new and empty (a first visit), kept on
+// disk as a person's browser keeps it: Chrome then also keeps the compiled WebAssembly of ORT
+// between visits (V8's code cache), which an incognito context (Playwright's newContext) does
+// not. The return visit is timed in both (docs/bench.md "Opening the app").
+const profiles = [];
+async function freshProfile() {
+  const dir = mkdtempSync(path.join(os.tmpdir(), "attt2m-bench-profile-"));
+  profiles.push(dir);
+  return chromium.launchPersistentContext(dir, { ...launchOptions, viewport });
+}
+const browser = await chromium.launch(launchOptions); // the incognito return visit
 const chromiumVersion = browser.version();
 
-/** Opens the app in a fresh context (empty cache); ms until it is interactive (model ready). */
+/** Opens the app in a new tab of the context; ms until it is interactive (model ready). */
 async function open(context, threads) {
   const page = await context.newPage();
   const errors = [];
@@ -172,7 +184,7 @@ const browserResults = {};
 let memoryResult = null;
 let cachedInteractiveMs = null;
 for (const threads of [1, 2]) {
-  const context = await browser.newContext({ viewport: { width: 1280, height: 800 } });
+  const context = await freshProfile();
   const { page, errors, interactiveMs, loadMs, filesMs, domMs, isolated } = await open(context, threads);
   console.log(`bench: browser, ${threads} thread(s): page usable after ${r1(domMs)} ms, model ready after ${interactiveMs} ms (worker: files ${r1(filesMs)} ms + sessions ${r1(loadMs - filesMs)} ms), crossOriginIsolated=${isolated}`);
   if (threads > 1 && !isolated) die("the page is not crossOriginIsolated, so ORT cannot use threads (check COOP/COEP on the preview server)");
@@ -203,11 +215,26 @@ for (const threads of [1, 2]) {
     await page.check('[data-testid="guidance"]');
   }
   if (threads === 1) {
-    // a second visit in the same context reads the model from the Cache API
+    // the benchmark page stays open, paused and still (it would otherwise redraw its playing motion
+    // on these 2 cores while the other visits load)
+    await page.evaluate(() => {
+      const play = document.querySelector('[data-testid="play"]');
+      if (play?.getAttribute("aria-label") === "Pause") play.click();
+    });
+    await untilStill(page);
+    // a second visit in the same profile reads the model from the Cache API (and ORT's compiled WASM from the code cache)
     const again = await open(context, 1);
     cachedInteractiveMs = again.interactiveMs;
     Object.assign(browserResults.threads1, { interactive_cached_ms: cachedInteractiveMs, load_cached_ms: again.loadMs, load_cached_files_ms: again.filesMs });
     await again.page.close();
+    // the same two visits in an incognito context: the model from the Cache API, ORT's WASM compiled again
+    const incognito = await browser.newContext({ viewport });
+    const incFirst = await open(incognito, 1);
+    await incFirst.page.close();
+    const inc = await open(incognito, 1);
+    Object.assign(browserResults.threads1, { interactive_first_incognito_ms: incFirst.interactiveMs, interactive_cached_incognito_ms: inc.interactiveMs, load_cached_incognito_ms: inc.loadMs });
+    await inc.page.close();
+    await incognito.close();
     // memory: memoryRuns generations in one page
     console.log(`bench: memory, ${memoryRuns} generations in one page…`);
     const cdp = await context.newCDPSession(page);
@@ -224,6 +251,7 @@ for (const threads of [1, 2]) {
   await context.close();
 }
 await browser.close();
+for (const dir of profiles) rmSync(dir, { recursive: true, force: true });
 stopServer();
 
 const b1 = browserResults.threads1.total_ms.p50;
@@ -259,7 +287,7 @@ const table = [
     ? `Guidance ${manifest.sampling.guidance} (the manifest's) runs two batch rows per generator step (the caption and the empty caption); the rows "guidance off" are the app's "Guided" switch off (one row).`
     : "The manifest's guidance is 1: one batch row per generator step (a generator trained with cond_drop samples guided in two; a distilled one has the guidance in its weights).",
   `Ratios (total p50, browser 1 thread): browser / onnxruntime = **${results.ratios.browser_over_onnxruntime.toFixed(2)}**, browser / PyTorch = **${results.ratios.browser_over_torch.toFixed(2)}**.`,
-  `Opening the app (1 thread): the page is usable (DOMContentLoaded) after ${r1(browserResults.threads1.dom_content_loaded_ms)} ms; the model is ready (Generate enabled) after ${browserResults.threads1.interactive_ms} ms on a first visit (files ${r1(browserResults.threads1.load_files_ms)} ms, sessions ${r1(browserResults.threads1.load_sessions_ms)} ms) and ${cachedInteractiveMs} ms from the browser cache (files ${r1(browserResults.threads1.load_cached_files_ms)} ms).`,
+  `Opening the app (1 thread): the page is usable (DOMContentLoaded) after ${r1(browserResults.threads1.dom_content_loaded_ms)} ms; the model is ready (Generate enabled) after ${browserResults.threads1.interactive_ms} ms on a first visit (files ${r1(browserResults.threads1.load_files_ms)} ms, sessions ${r1(browserResults.threads1.load_sessions_ms)} ms) and ${cachedInteractiveMs} ms on a return visit (the same browser profile: files from the Cache API ${r1(browserResults.threads1.load_cached_files_ms)} ms, ORT's WASM from Chrome's code cache); in an incognito context, which keeps no compiled WASM, ${browserResults.threads1.interactive_first_incognito_ms} ms on a first visit and ${browserResults.threads1.interactive_cached_incognito_ms} ms on a return visit.`,
   `Memory over ${memoryRuns} generations in one page (after GC): page JS heap ${mib(memoryResult.start.page_js_heap_bytes)} → ${mib(memoryResult.end.page_js_heap_bytes)} MiB, worker JS heap ${mib(memoryResult.start.worker_js_heap_bytes)} → ${mib(memoryResult.end.worker_js_heap_bytes)} MiB, WASM memory ${mib(memoryResult.start.wasm_bytes)} → ${mib(memoryResult.end.wasm_bytes)} MiB.`,
 ].join("\n");
 console.log("\n" + table + "\n");
