@@ -114,8 +114,9 @@ const viewport = { width: 1280, height: 800 };
 // Each thread count runs in a browser profile of its own, new and empty (a first visit), kept on
 // disk as a person's browser keeps it: Chrome then also keeps the compiled WebAssembly of ORT
 // between visits (V8's code cache), which an incognito context (Playwright's newContext) does
-// not. The return visit is timed in both (docs/bench.md "Opening the app").
+// not. The return visit is timed in both (docs/bench.md "Opening the app again").
 const profiles = [];
+process.on("exit", () => profiles.forEach((dir) => rmSync(dir, { recursive: true, force: true }))); // also after die()
 async function freshProfile() {
   const dir = mkdtempSync(path.join(os.tmpdir(), "attt2m-bench-profile-"));
   profiles.push(dir);
@@ -251,7 +252,6 @@ for (const threads of [1, 2]) {
   await context.close();
 }
 await browser.close();
-for (const dir of profiles) rmSync(dir, { recursive: true, force: true });
 stopServer();
 
 const b1 = browserResults.threads1.total_ms.p50;
