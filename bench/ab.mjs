@@ -11,6 +11,7 @@
 // on disk, as `npm run bench` uses: Chrome keeps ORT's compiled WASM there between visits).
 // env: AB_ROUNDS (default 3), AB_PROMPTS (default 6), AB_PORT (first port, default 4180), CHROMIUM_PATH,
 //      AB_MBPS: throttle the page's network to this many Mbit/s (CDP; the worker's fetches included)
+//      AB_SETTLE_MS: wait after starting a browser before opening the app (default 4000)
 import { chromium } from "@playwright/test";
 import { untilStill } from "./still.mjs";
 import { spawn, execFileSync } from "node:child_process";
@@ -58,11 +59,14 @@ const launchOptions = {
 };
 const viewport = { width: 1280, height: 800 };
 const browser = await chromium.launch(launchOptions);
+const settleMs = Number(env.AB_SETTLE_MS ?? 4000);
+await new Promise((r) => setTimeout(r, settleMs));
 /** A new context with an empty cache: incognito, or a browser profile of its own on disk. */
 async function newContext(v) {
   if (v.context === "incognito") return { context: await browser.newContext({ viewport }), close: () => undefined };
   const dir = mkdtempSync(path.join(os.tmpdir(), "attt2m-ab-profile-"));
   const context = await chromium.launchPersistentContext(dir, { ...launchOptions, viewport });
+  await new Promise((r) => setTimeout(r, settleMs)); // the new browser's own start first (bench/bench.mjs SETTLE_MS)
   return { context, close: () => rmSync(dir, { recursive: true, force: true }) };
 }
 const mbps = Number(env.AB_MBPS ?? 0);

@@ -6,6 +6,7 @@
 //      BENCH_CKPT        folder with the torch runs gpt/ and vq/ (default runs/shipped)
 //      BENCH_PROMPTS     prompts timed per thread count (default 20), BENCH_MEMORY_RUNS (default 200)
 //      BENCH_PORT        preview port (default 4175), CHROMIUM_PATH (default /usr/bin/chromium)
+//      BENCH_SETTLE_MS   wait after starting a browser before opening the app (default 4000)
 import { chromium } from "@playwright/test";
 import { untilStill } from "./still.mjs";
 import { spawn, execFileSync } from "node:child_process";
@@ -111,6 +112,10 @@ const launchOptions = {
   args: ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run", "--js-flags=--expose-gc", "--enable-blink-features=ForceEagerMeasureMemory"],
 };
 const viewport = { width: 1280, height: 800 };
+// A newly started Chromium keeps a core busy for a few seconds with its own start (e.g. the omnibox
+// popup's WebUI renderer, ~1 s of CPU in a trace): the app is opened after that, as in a browser
+// that was already running (docs/bench.md "Opening the app again").
+const SETTLE_MS = Number(env.BENCH_SETTLE_MS ?? 4000);
 // Each thread count runs in a browser profile of its own, new and empty (a first visit), kept on
 // disk as a person's browser keeps it: Chrome then also keeps the compiled WebAssembly of ORT
 // between visits (V8's code cache), which an incognito context (Playwright's newContext) does
@@ -120,7 +125,9 @@ process.on("exit", () => profiles.forEach((dir) => rmSync(dir, { recursive: true
 async function freshProfile() {
   const dir = mkdtempSync(path.join(os.tmpdir(), "attt2m-bench-profile-"));
   profiles.push(dir);
-  return chromium.launchPersistentContext(dir, { ...launchOptions, viewport });
+  const context = await chromium.launchPersistentContext(dir, { ...launchOptions, viewport });
+  await new Promise((r) => setTimeout(r, SETTLE_MS));
+  return context;
 }
 const browser = await chromium.launch(launchOptions); // the incognito return visit
 const chromiumVersion = browser.version();
