@@ -14,8 +14,8 @@
 //      AB_SETTLE_MS: wait after starting a browser before opening the app (default 4000)
 import { chromium } from "@playwright/test";
 import { untilStill } from "./still.mjs";
+import { newProfile, settle } from "./profile.mjs";
 import { spawn, execFileSync } from "node:child_process";
-import { mkdtempSync, rmSync } from "node:fs";
 import os from "node:os";
 import path from "node:path";
 import { fileURLToPath } from "node:url";
@@ -58,16 +58,14 @@ const launchOptions = {
   args: ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"],
 };
 const viewport = { width: 1280, height: 800 };
-const browser = await chromium.launch(launchOptions);
 const settleMs = Number(env.AB_SETTLE_MS ?? 4000);
-await new Promise((r) => setTimeout(r, settleMs));
-/** A new context with an empty cache: incognito, or a browser profile of its own on disk. */
+const browser = await chromium.launch(launchOptions);
+await settle(settleMs);
+/** A new context with an empty cache: incognito, or a browser profile of its own on disk (bench/profile.mjs). */
 async function newContext(v) {
-  if (v.context === "incognito") return { context: await browser.newContext({ viewport }), close: () => undefined };
-  const dir = mkdtempSync(path.join(os.tmpdir(), "attt2m-ab-profile-"));
-  const context = await chromium.launchPersistentContext(dir, { ...launchOptions, viewport });
-  await new Promise((r) => setTimeout(r, settleMs)); // the new browser's own start first (bench/bench.mjs SETTLE_MS)
-  return { context, close: () => rmSync(dir, { recursive: true, force: true }) };
+  if (v.context === "profile") return newProfile({ ...launchOptions, viewport }, settleMs);
+  const context = await browser.newContext({ viewport });
+  return { context, close: () => context.close() };
 }
 const mbps = Number(env.AB_MBPS ?? 0);
 async function open(context, v) {
@@ -124,8 +122,7 @@ for (let round = 0; round < rounds; round++) {
     v.r.interactive_cached.push(again.ms);
     v.r.sessions_cached.push(again.loadMs - again.filesMs);
     await again.page.close();
-    await context.close();
-    close();
+    await close();
     const last = (x, n = 1) => x.slice(-n).map((y) => y.toFixed(0)).join("/");
     // per round too, so that a run cut short still says something
     console.log(`ab: round ${round + 1} ${v.label}: ready ${last(v.r.interactive)} first, ${last(v.r.interactive_cached)} cached; totals ${last(v.r.total, nPrompts)} ms (load ${os.loadavg()[0].toFixed(2)})`);

@@ -9,8 +9,9 @@
 //      BENCH_SETTLE_MS   wait after starting a browser before opening the app (default 4000)
 import { chromium } from "@playwright/test";
 import { untilStill } from "./still.mjs";
+import { newProfile } from "./profile.mjs";
 import { spawn, execFileSync } from "node:child_process";
-import { readFileSync, writeFileSync, existsSync, mkdtempSync, rmSync } from "node:fs";
+import { readFileSync, writeFileSync, existsSync } from "node:fs";
 import os from "node:os";
 import path from "node:path";
 import { fileURLToPath } from "node:url";
@@ -112,23 +113,10 @@ const launchOptions = {
   args: ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run", "--js-flags=--expose-gc", "--enable-blink-features=ForceEagerMeasureMemory"],
 };
 const viewport = { width: 1280, height: 800 };
-// A newly started Chromium keeps a core busy for a few seconds with its own start (e.g. the omnibox
-// popup's WebUI renderer, ~1 s of CPU in a trace): the app is opened after that, as in a browser
-// that was already running (docs/bench.md "Opening the app again").
+// Each thread count runs in a browser profile of its own, new, empty and on disk (bench/profile.mjs:
+// a return visit then finds ORT's compiled WASM in Chrome's code cache, which an incognito context
+// does not keep; both are timed), opened SETTLE_MS after that browser starts.
 const SETTLE_MS = Number(env.BENCH_SETTLE_MS ?? 4000);
-// Each thread count runs in a browser profile of its own, new and empty (a first visit), kept on
-// disk as a person's browser keeps it: Chrome then also keeps the compiled WebAssembly of ORT
-// between visits (V8's code cache), which an incognito context (Playwright's newContext) does
-// not. The return visit is timed in both (docs/bench.md "Opening the app again").
-const profiles = [];
-process.on("exit", () => profiles.forEach((dir) => rmSync(dir, { recursive: true, force: true }))); // also after die()
-async function freshProfile() {
-  const dir = mkdtempSync(path.join(os.tmpdir(), "attt2m-bench-profile-"));
-  profiles.push(dir);
-  const context = await chromium.launchPersistentContext(dir, { ...launchOptions, viewport });
-  await new Promise((r) => setTimeout(r, SETTLE_MS));
-  return context;
-}
 const browser = await chromium.launch(launchOptions); // the incognito return visit
 const chromiumVersion = browser.version();
 
@@ -192,7 +180,8 @@ const browserResults = {};
 let memoryResult = null;
 let cachedInteractiveMs = null;
 for (const threads of [1, 2]) {
-  const context = await freshProfile();
+  const profile = await newProfile({ ...launchOptions, viewport }, SETTLE_MS);
+  const context = profile.context;
   const { page, errors, interactiveMs, loadMs, filesMs, domMs, isolated } = await open(context, threads);
   console.log(`bench: browser, ${threads} thread(s): page usable after ${r1(domMs)} ms, model ready after ${interactiveMs} ms (worker: files ${r1(filesMs)} ms + sessions ${r1(loadMs - filesMs)} ms), crossOriginIsolated=${isolated}`);
   if (threads > 1 && !isolated) die("the page is not crossOriginIsolated, so ORT cannot use threads (check COOP/COEP on the preview server)");
@@ -256,7 +245,7 @@ for (const threads of [1, 2]) {
     memoryResult = { generations: memoryRuns, start, end, wasm_bytes_every_20: wasmTrace };
   }
   if (errors.length) die(`page errors: ${errors.join(" | ")}`);
-  await context.close();
+  await profile.close();
 }
 await browser.close();
 stopServer();
