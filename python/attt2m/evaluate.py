@@ -80,15 +80,12 @@ class TorchGenerator:
     def codes(self, captions: list[str], seeds: list[int]) -> list[list[int]]:
         import torch
 
-        from attt2m.evaluator import pad
         from attt2m.gla import with_empty_condition
         from attt2m.sample import Mulberry32, choose
+        from attt2m.text import caption_batch
 
         cfg = self.gpt.cfg
-        feats = [self.cache[c] for c in captions]
-        words, wl = pad([f[0] for f in feats])                          # (B, N, 384)
-        word_mask = (torch.arange(words.shape[1])[None] < wl[:, None]).float()  # (B, N)
-        sentence = torch.from_numpy(np.stack([f[1] for f in feats]))          # (B, 384)
+        sentence, words, word_mask = caption_batch([self.cache[c] for c in captions])   # (B, 384), (B, N, 384), (B, N)
         B = len(captions)
         guided = self.s.guidance != 1
         if guided:                                       # rows B..2B-1: the empty caption of row b - B

@@ -128,6 +128,21 @@ class TextCache:
                 self.sentence[i].astype(np.float32))
 
 
+def caption_batch(feats: list):
+    """[(words (N_i, 384), sentence (384,)), ...] as TextCache gives them -> the generator's condition:
+    sentence (B, 384), words (B, N_max, 384) zero padded, word_mask (B, N_max) float (1 = a word)."""
+    import torch
+
+    N = max(len(w) for w, _ in feats)
+    words = np.zeros((len(feats), N, DIM), np.float32)
+    mask = np.zeros((len(feats), N), np.float32)
+    for b, (w, _) in enumerate(feats):
+        words[b, :len(w)] = w
+        mask[b, :len(w)] = 1.0
+    sentence = np.stack([s for _, s in feats]).astype(np.float32)
+    return torch.from_numpy(sentence), torch.from_numpy(words), torch.from_numpy(mask)
+
+
 def write_cache(path: str | Path, captions: list[str], encoder: TextEncoder | None = None) -> Path:
     captions = sorted(set(captions))
     encoder = encoder or TextEncoder()

@@ -37,6 +37,7 @@ import torch.distributed as dist
 import torch.nn.functional as F
 
 from attt2m.config import GLAConfig, TrainGPTConfig, TrainVQConfig, VQConfig, from_dict, preset, to_dict
+from attt2m.text import caption_batch
 
 CKPT = "ckpt.pt"
 
@@ -231,23 +232,15 @@ class GPTData:
     def batch(self, gen: torch.Generator, B: int):
         K, end, pad, M = self.cfg.codebook_size, self.cfg.end_id, self.cfg.pad_id, self.cfg.max_codes
         target = torch.full((B, M + 1), pad, dtype=torch.long)             # codes, end, pad...
-        words, sents = [], []
+        feats = []
         for b in range(B):
             phases, captions = self.items[int(torch.randint(0, len(self.items), (1,), generator=gen))]
             codes = phases[int(torch.randint(0, len(phases), (1,), generator=gen))][:M]   # clips <= 196 frames
             cap = captions[int(torch.randint(0, len(captions), (1,), generator=gen))]
             target[b, :len(codes)] = torch.from_numpy(codes.astype(np.int64))
             target[b, len(codes)] = end
-            w, s_ = self.text[cap]
-            words.append(w)
-            sents.append(s_)
-        N = max(len(w) for w in words)
-        W = torch.zeros(B, N, words[0].shape[1])
-        mask = torch.zeros(B, N)
-        for b, w in enumerate(words):
-            W[b, :len(w)] = torch.from_numpy(w)
-            mask[b, :len(w)] = 1.0
-        return target, torch.from_numpy(np.stack(sents)), W, mask
+            feats.append(self.text[cap])
+        return (target, *caption_batch(feats))                            # + sentence, words, word_mask
 
 
 def data_fingerprint(root: Path, split: str) -> str:
@@ -461,15 +454,11 @@ class Trainer:
                              self.text[self.train_data.entries[i].captions[c].text]))
         if not rows:
             return out
-        from attt2m.evaluator import pad
-
         L = max(k0 + M - 1 for _, k0, _, _ in rows)
         inp = torch.full((len(rows), L), g.cfg.pad_id, dtype=torch.long)    # (R, L) true earlier codes
         for r, (_, k0, codes, _) in enumerate(rows):
             inp[r, :k0 + M - 1] = torch.from_numpy(codes[:k0 + M - 1].astype(np.int64))
-        words, wl = pad([t[0] for *_, t in rows])                          # (R, N, 384)
-        mask = (torch.arange(words.shape[1])[None] < wl[:, None]).float()   # (R, N)
-        sent = torch.from_numpy(np.stack([t[1] for *_, t in rows]))
+        sent, words, mask = caption_batch([t for *_, t in rows])            # (R, 384), (R, N, 384), (R, N)
         logits = g(inp.to(self.device), sent.to(self.device), words.to(self.device), mask.to(self.device))
         K = g.cfg.codebook_size                                              # (R, 1+L, K+1): no end code here
         pick = torch.stack([logits[r, k0:k0 + M, :K] for r, (_, k0, _, _) in enumerate(rows)])   # (R, M, K)
