@@ -1,0 +1,100 @@
+"""Diagnostic (not a test): do the shipped model's generated motions keep what the captions say, and
+where do they lose it? The exported ONNX model (`attt2m.onnx_backend`, what `attt2m generate` and the
+app run) generates every whole clip of a split (< 200 frames, as the evaluation) from its first
+caption, seed = the clip's index in SPLIT.txt; the corpus caption checks run on the generated and on
+the original joints. Prints the pass rates, the speed check by the first action's category and speed
+label (original / generated), the effector pace the speed check reads (95th percentile of the
+wrist or ankle speed in the action's window / the action's reference, checks.SPEED_REF; median,
+original / generated) and the generated length / the clip's.
+`--clip-length` makes each motion exactly as long as its clip (min_codes = max_codes = frames / 4,
+as MDM / MoMask evaluate; the app's fixed-length setting) instead of letting the model end it.
+
+    .venv/bin/python python/bench/gen_consistency.py --data data/corpus --split val
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from attt2m.corpus.checks import SIDE, SPEED_RATIO, SPEED_REF, Motion, check_motion
+from attt2m.features import motion_joints
+from attt2m.onnx_backend import OnnxBackend
+from attt2m.sample import sample_tokens, settings
+
+EFFECTOR = {"arm": "wrist", "arms": "wrist", "leg": "ankle"}
+
+
+def pace(m: Motion, act: dict, labels: dict) -> float:
+    """The speed check's reading of a limb action: effector speed (95th percentile in the window) / reference."""
+    sides = ["left", "right"] if act["side"] == "both" else [act["side"]]
+    w = m.win(act, labels)
+    return max(float(np.percentile(m.speed(SIDE[s][EFFECTOR[act["category"]]], w), 95)) for s in sides) / SPEED_REF[act["action"]]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--models", default=None, help="exported model folder (default: public/models)")
+    ap.add_argument("--data", default="data/corpus")
+    ap.add_argument("--split", default="val")
+    ap.add_argument("-n", type=int, default=0, help="first N clips of the split (0: all)")
+    ap.add_argument("--temperature", type=float, default=None, help="default: the manifest's")
+    ap.add_argument("--clip-length", action="store_true", help="generate exactly the clip's length")
+    a = ap.parse_args()
+    be = OnnxBackend(a.models, threads=1)
+    root = Path(a.data)
+    names = [l.strip() for l in open(root / f"{a.split}.txt") if l.strip()]
+    names = names[:a.n] if a.n else names
+    rates: dict[str, list[bool]] = {}
+    by_label: dict[str, list[list[bool]]] = {}        # "category speed" -> [original, generated] speed check
+    paces: dict[str, list[list[float]]] = {}          # "category speed" -> [original, generated] pace
+    length: list[float] = []
+    for seed, n in enumerate(names):
+        lab_path = root / "labels" / f"{n}.json"
+        if not lab_path.exists():
+            continue
+        labels = json.loads(lab_path.read_text())
+        x = np.load(root / "new_joint_vecs" / f"{n}.npy")
+        if not 40 <= len(x) < 200:
+            continue
+        caption = (root / "texts" / f"{n}.txt").read_text(encoding="utf-8").splitlines()[0].split("#")[0]
+        text = be.text(caption)
+        if a.clip_length:
+            M = min(len(x) // 4, int(be.gen["max_codes"]))
+            codes = sample_tokens(be.stepper(text), seed=seed, end_id=int(be.gen["end_id"]), max_codes=M,
+                                  **settings(be.sampling, a.temperature, None, M, None))
+        else:
+            codes, _ = be.sample(text, seed, temperature=a.temperature)
+        joints = {"original": motion_joints(x), "generated": motion_joints(be.decode(codes, text.sentence))}
+        checks = {t: check_motion(j, labels) for t, j in joints.items()}
+        for t, c in checks.items():
+            for k, v in c.items():
+                rates.setdefault(f"{t} {k}", []).append(bool(v))
+        length.append(4 * len(codes) / len(x))
+        act = labels["actions"][0]
+        key = f"{act['category']} {act.get('speed') or '-'}"
+        if "speed" in checks["original"] and act.get("speed"):
+            by_label.setdefault(key, []).append([checks[t]["speed"] for t in joints])
+        if act["category"] in EFFECTOR and act.get("speed") and act.get("side"):
+            paces.setdefault(key, []).append([pace(Motion(j), act, labels) for j in joints.values()])
+    print(f"{a.split}: {len(length)} whole clips, model {be.dir} ({be.manifest.get('model_version', '?')}), "
+          f"temperature {a.temperature if a.temperature is not None else be.sampling['temperature']}, "
+          f"{'the clip length' if a.clip_length else 'the model ends each motion'}")
+    for k in sorted(rates):
+        print(f"  {k:<24} {np.mean(rates[k]):.3f}  ({len(rates[k])} motions)")
+    print(f"generated length / clip length: median {np.median(length):.2f}, 10-90 % {np.percentile(length, 10):.2f}-{np.percentile(length, 90):.2f}")
+    print("speed check by the first action's category and speed label: original / generated")
+    for k in sorted(by_label):
+        v = np.mean(by_label[k], axis=0)
+        print(f"  {k:<18} {v[0]:.2f} / {v[1]:.2f}  ({len(by_label[k])} motions)")
+    lo, hi = SPEED_RATIO
+    print(f"limb actions: effector pace / reference, median (the check: slow < {lo} < normal < {hi} < fast): original / generated")
+    for k in sorted(paces):
+        v = np.median(np.array(paces[k]), axis=0)
+        print(f"  {k:<18} {v[0]:.2f} / {v[1]:.2f}  ({len(paces[k])} motions)")
+
+
+if __name__ == "__main__":
+    main()
