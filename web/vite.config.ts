@@ -11,8 +11,8 @@ const isolation = {
 };
 
 // `vite preview` (the local demo server) gzips responses on the fly, the .onnx graphs (their type
-// is unknown to it) and ORT's 14.8 MB .wasm included: on this 2-core machine that cost ~3.3 s of CPU
-// for the graphs (7 % fewer bytes, 38.0 -> 34.6 MB) and ~0.45 s for the .wasm on a first visit
+// is unknown to it) and ORT's .wasm included: on this 2-core machine that cost ~3.3 s of CPU
+// for the graphs (7 % fewer bytes, 38.0 -> 34.6 MB) and ~0.45 s for the 14.8 MB .wasm of ORT 1.31 on a first visit
 // (docs/bench.md). On localhost the bytes cost nothing, so these go out as they are; a static host
 // on a real network should serve a precompressed .wasm instead.
 const uncompressedWeights: Plugin = {
