@@ -13,6 +13,14 @@ shipped model:
 writes OUT/gpt/ckpt.pt and OUT/vq/ckpt.pt (weights only: start a new run from them with
 `attt2m train vq --init OUT/vq`), after checking the rebuilt models against the graphs with the
 export's parity check (logits, cross-attention, decoded features within 1e-4).
+
+The rerun reproduces the codebook only on a CPU like the one that trained it (floating point of
+another CPU's kernels drifts over 2,400 steps: on an AMD EPYC the shipped recipe's codebook differs
+by up to 19.9). `--decoder-only` then takes any VQ run of the same config for the encoder's
+weights: the checkpoints generate and decode as the exported model (the same parity check;
+`attt2m generate --checkpoint`, the benchmark's PyTorch row, the evaluation), but the VQ one is
+marked `decoder_only`, and `attt2m train` refuses it where its encoder would be used (`train gpt
+--vq`, `train vq --init`).
 """
 from __future__ import annotations
 
@@ -115,19 +123,23 @@ def gpt_from_graphs(models: Path, gen: dict, **cfg_fields) -> GLATransformer:
     return model
 
 
-def vq_from_graph(models: Path, encoder_run) -> tuple[VQVAE, dict]:
+def vq_from_graph(models: Path, encoder_run, decoder_only: bool = False) -> tuple[VQVAE, dict]:
     """The VQ-VAE of `models`: BPST + encoder of `encoder_run`, codebook and decoder of
     vq_decoder.onnx (a caption-reading one when the graph has FiLM weights). -> (model, the encoder
-    run's checkpoint dict with the rebuilt model's config)."""
+    run's checkpoint dict with the rebuilt model's config). `decoder_only`: the encoder run's
+    codebook may differ (its encoder then does not give the model's codes)."""
     p, ck = open_checkpoint(encoder_run, "vq")
     w = graph_weights(models / "vq_decoder.onnx")
     sd = dict(ck["model"])
     cb = w["vq.quantizer.codebook"]
     mine = sd["quantizer.codebook"].numpy()
-    if mine.shape != cb.shape or not (np.array_equal(mine, cb) or np.array_equal(mine.astype(np.float16), cb)):
+    if mine.shape != cb.shape and decoder_only:
+        raise ValueError(f"{p}: its codebook has shape {tuple(mine.shape)}, {models}/vq_decoder.onnx's {tuple(cb.shape)}: "
+                         "not a VQ run of this model's config")
+    if not decoder_only and (mine.shape != cb.shape or not (np.array_equal(mine, cb) or np.array_equal(mine.astype(np.float16), cb))):
         diff = float(np.abs(mine - cb).max()) if mine.shape == cb.shape else float("nan")
         raise ValueError(f"{p}: its codebook is not the one of {models}/vq_decoder.onnx (max |diff| {diff:.3g}): "
-                         "this encoder does not give the exported model's codes")
+                         "this encoder does not give the exported model's codes (--decoder-only: generate and decode only)")
     for k in (("mean", ck["mean"]), ("std", ck["std"])):
         if not np.allclose(w[k[0]], np.asarray(k[1], np.float32)):
             raise ValueError(f"{p}: its {k[0]} differs from the graph's (another dataset?)")
@@ -148,21 +160,22 @@ def vq_from_graph(models: Path, encoder_run) -> tuple[VQVAE, dict]:
     return vq.eval(), {**ck, "config": to_dict(cfg)}
 
 
-def rebuild(models: Path, encoder_run, out: Path) -> dict:
+def rebuild(models: Path, encoder_run, out: Path, decoder_only: bool = False) -> dict:
     from .__main__ import check_parity
     from .vq_decoder import DecoderGraph
 
     manifest = json.loads((models / "manifest.json").read_text())
     gpt = gpt_from_graphs(models, manifest["generator"])
-    vq, vq_ck = vq_from_graph(models, encoder_run)
+    vq, vq_ck = vq_from_graph(models, encoder_run, decoder_only)
     mean, std = np.asarray(vq_ck["mean"], np.float32), np.asarray(vq_ck["std"], np.float32)
     parity = check_parity(gpt, DecoderGraph(vq, mean, std), models)      # raises beyond 1e-4
     source = f"imported from {models} ({manifest['model_version']}); encoder from {Path(encoder_run).resolve()}"
+    extra = {"decoder_only": f"{source}, whose codebook is not the model's"} if decoder_only else {}
     (out / "vq").mkdir(parents=True, exist_ok=True)
     (out / "gpt").mkdir(parents=True, exist_ok=True)
     # weights only: no optimizer / scheduler state, so `attt2m train` can start from them (--init), not resume
     atomic_save({"stage": "vq", "config": vq_ck["config"], "model": vq.state_dict(), "step": vq_ck["step"],
-                 "mean": mean, "std": std, "skeleton": vq_ck.get("skeleton"), "imported": source}, out / "vq" / CKPT)
+                 "mean": mean, "std": std, "skeleton": vq_ck.get("skeleton"), "imported": source, **extra}, out / "vq" / CKPT)
     gcfg = TrainGPTConfig(model=gpt.cfg, cond_drop=float(manifest["generator"].get("cond_drop", 0.0)))
     atomic_save({"stage": "gpt", "config": to_dict(gcfg), "model": gpt.state_dict(), "step": 0,
                  "vq": str((out / "vq").resolve()), "mean": mean, "std": std, "imported": source},
@@ -175,9 +188,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--models", default="public/models", help="exported model folder (manifest.json)")
     ap.add_argument("--encoder", required=True, help="VQ run whose BPST + encoder give the model's codes")
     ap.add_argument("--out", required=True, help="writes OUT/vq/ckpt.pt and OUT/gpt/ckpt.pt")
+    ap.add_argument("--decoder-only", action="store_true",
+                    help="the encoder run's codebook may differ: checkpoints to generate and decode with, not to train on")
     a = ap.parse_args(argv)
     try:
-        print(json.dumps(rebuild(Path(a.models), a.encoder, Path(a.out))))
+        print(json.dumps(rebuild(Path(a.models), a.encoder, Path(a.out), a.decoder_only)))
     except (FileNotFoundError, ValueError, RuntimeError) as e:   # RuntimeError: the parity check failed
         print(f"from_onnx: {e}", file=sys.stderr)
         return 2

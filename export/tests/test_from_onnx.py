@@ -33,6 +33,33 @@ def test_an_encoder_with_other_codes_is_refused(exported, tmp_path):
         vq_from_graph(exported.out, other)
 
 
+def test_decoder_only_checkpoints_generate_as_the_model_and_are_not_trained_on(exported, tmp_path):
+    """--decoder-only: an encoder run with another codebook (a rerun on another CPU) still gives
+    checkpoints that pass the parity check; training refuses the VQ one where its encoder is used."""
+    from types import SimpleNamespace
+
+    from attt2m.config import preset
+    from attt2m.train import Trainer
+    from attt2m_export.from_onnx import main
+
+    ck = torch.load(exported.vq / "ckpt.pt", weights_only=False)     # the same run, drifted elsewhere
+    ck["model"] = {k: v + 0.5 if k == "quantizer.codebook" or k.startswith("encoder.") else v for k, v in ck["model"].items()}
+    other = tmp_path / "other"
+    other.mkdir()
+    torch.save(ck, other / "ckpt.pt")
+    out = tmp_path / "rebuilt"
+    assert main(["--models", str(exported.out), "--encoder", str(other), "--out", str(out)]) == 2
+    r = rebuild(exported.out, other, out, decoder_only=True)
+    assert r["parity_max_abs"]["features"] <= 1e-4
+    vq0, vq = load_vq(exported.vq)[0].state_dict(), load_vq(out / "vq")
+    assert vq[1]["decoder_only"] and all(torch.equal(vq0[k], v) for k, v in vq[0].state_dict().items()
+                                         if k.startswith(("decoder.", "quantizer.codebook")))
+    gpt_cfg = preset("gpt", "tiny")
+    args = SimpleNamespace(data=str(tmp_path), vq=str(out / "vq"), init=None, device="cpu", out=str(tmp_path / "g"))
+    with pytest.raises(ValueError, match="decoder-only checkpoint"):
+        Trainer("gpt", gpt_cfg, args)
+
+
 def test_a_caption_reading_decoder_comes_back_with_its_config(tmp_path):
     """The encoder run may have the codes-only config (the shipped recipe's runs/repro/vq): the
     rebuilt VQ takes FiLM's size from the graph and holds every weight of the exported one."""

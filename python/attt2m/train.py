@@ -335,6 +335,9 @@ class Trainer:
             from attt2m.text import ensure_cache
 
             self.vq, vq_meta = load_vq(args.vq, self.device)
+            if vq_meta["decoder_only"]:                           # its encoder would tokenise the clips
+                raise ValueError(f"--vq {vq_meta['path']}: a decoder-only checkpoint ({vq_meta['decoder_only']}): "
+                                 "its encoder does not give the model's codes; pass the VQ run that trained them")
             K = vq_meta["config"]["model"]["codebook_size"]
             if K != cfg.model.codebook_size:                      # the generator must speak the VQ's codes
                 if self.rank == 0:
@@ -363,6 +366,9 @@ class Trainer:
         """A new run starting from a trained one's weights (`--init`): every tensor must be there,
         but for the FiLM layers of a VQ decoder that now reads the caption (they start at zero)."""
         p, ck = open_checkpoint(path, self.stage)
+        if ck.get("decoder_only"):
+            raise ValueError(f"--init {p}: a decoder-only checkpoint ({ck['decoder_only']}): its encoder does not "
+                             "give the model's codes; start from the VQ run that trained them")
         if self.stage == "gpt" and self.cfg.init_global_layers:
             ck["model"] = take_global_layers(ck["model"], self.cfg.init_global_layers, self.cfg.model.n_layer_global, p)
         if self.stage == "vq" and not (np.allclose(ck["mean"], self.mean) and np.allclose(ck["std"], self.std)):
@@ -709,7 +715,8 @@ def load_vq(path, device="cpu"):
     for q in m.parameters():
         q.requires_grad_(False)
     return m, {"config": ck["config"], "mean": np.asarray(ck["mean"], np.float32),
-               "std": np.asarray(ck["std"], np.float32), "step": ck["step"], "path": str(p.resolve())}
+               "std": np.asarray(ck["std"], np.float32), "step": ck["step"], "path": str(p.resolve()),
+               "decoder_only": ck.get("decoder_only")}             # from_onnx --decoder-only: not to tokenise with
 
 
 def load_gpt(path, device="cpu"):
