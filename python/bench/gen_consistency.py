@@ -85,15 +85,18 @@ def main() -> None:
     for k in sorted(rates):
         print(f"  {k:<24} {np.mean(rates[k]):.3f}  ({len(rates[k])} motions)")
     print(f"generated length / clip length: median {np.median(length):.2f}, 10-90 % {np.percentile(length, 10):.2f}-{np.percentile(length, 90):.2f}")
-    print("speed check by the first action's category and speed label: original / generated")
-    for k in sorted(by_label):
-        v = np.mean(by_label[k], axis=0)
-        print(f"  {k:<18} {v[0]:.2f} / {v[1]:.2f}  ({len(by_label[k])} motions)")
+    show("speed check by the first action's category and speed label: original / generated", by_label, np.mean)
     lo, hi = SPEED_RATIO
-    print(f"limb actions: effector pace / reference, median (the check: slow < {lo} < normal < {hi} < fast): original / generated")
-    for k in sorted(paces):
-        v = np.median(np.array(paces[k]), axis=0)
-        print(f"  {k:<18} {v[0]:.2f} / {v[1]:.2f}  ({len(paces[k])} motions)")
+    show(f"limb actions: effector pace / reference, median (the check: slow < {lo} < normal < {hi} < fast): "
+         "original / generated", paces, np.median)
+
+
+def show(title: str, rows: dict[str, list[list]], agg) -> None:
+    """One line per key: agg over its motions of [original, generated]."""
+    print(title)
+    for k in sorted(rows):
+        v = agg(np.array(rows[k], dtype=float), axis=0)
+        print(f"  {k:<18} {v[0]:.2f} / {v[1]:.2f}  ({len(rows[k])} motions)")
 
 
 if __name__ == "__main__":
