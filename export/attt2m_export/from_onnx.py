@@ -133,11 +133,11 @@ def vq_from_graph(models: Path, encoder_run, decoder_only: bool = False) -> tupl
     sd = dict(ck["model"])
     cb = w["vq.quantizer.codebook"]
     mine = sd["quantizer.codebook"].numpy()
-    if mine.shape != cb.shape and decoder_only:
+    if mine.shape != cb.shape:
         raise ValueError(f"{p}: its codebook has shape {tuple(mine.shape)}, {models}/vq_decoder.onnx's {tuple(cb.shape)}: "
                          "not a VQ run of this model's config")
-    if not decoder_only and (mine.shape != cb.shape or not (np.array_equal(mine, cb) or np.array_equal(mine.astype(np.float16), cb))):
-        diff = float(np.abs(mine - cb).max()) if mine.shape == cb.shape else float("nan")
+    if not decoder_only and not (np.array_equal(mine, cb) or np.array_equal(mine.astype(np.float16), cb)):
+        diff = float(np.abs(mine - cb).max())
         raise ValueError(f"{p}: its codebook is not the one of {models}/vq_decoder.onnx (max |diff| {diff:.3g}): "
                          "this encoder does not give the exported model's codes (--decoder-only: generate and decode only)")
     for k in (("mean", ck["mean"]), ("std", ck["std"])):
