@@ -335,9 +335,7 @@ class Trainer:
             from attt2m.text import ensure_cache
 
             self.vq, vq_meta = load_vq(args.vq, self.device)
-            if vq_meta["decoder_only"]:                           # its encoder would tokenise the clips
-                raise ValueError(f"--vq {vq_meta['path']}: a decoder-only checkpoint ({vq_meta['decoder_only']}): "
-                                 "its encoder does not give the model's codes; pass the VQ run that trained them")
+            refuse_decoder_only(vq_meta["decoder_only"], "--vq", vq_meta["path"])   # its encoder would tokenise the clips
             K = vq_meta["config"]["model"]["codebook_size"]
             if K != cfg.model.codebook_size:                      # the generator must speak the VQ's codes
                 if self.rank == 0:
@@ -366,9 +364,7 @@ class Trainer:
         """A new run starting from a trained one's weights (`--init`): every tensor must be there,
         but for the FiLM layers of a VQ decoder that now reads the caption (they start at zero)."""
         p, ck = open_checkpoint(path, self.stage)
-        if ck.get("decoder_only"):
-            raise ValueError(f"--init {p}: a decoder-only checkpoint ({ck['decoder_only']}): its encoder does not "
-                             "give the model's codes; start from the VQ run that trained them")
+        refuse_decoder_only(ck.get("decoder_only"), "--init", p)
         if self.stage == "gpt" and self.cfg.init_global_layers:
             ck["model"] = take_global_layers(ck["model"], self.cfg.init_global_layers, self.cfg.model.n_layer_global, p)
         if self.stage == "vq" and not (np.allclose(ck["mean"], self.mean) and np.allclose(ck["std"], self.std)):
@@ -699,6 +695,13 @@ def open_checkpoint(path, stage: str, device="cpu"):
     if ck.get("stage") != stage:
         raise ValueError(f"{p}: not a {stage.upper()} checkpoint (stage {ck.get('stage')!r})")
     return p, ck
+
+
+def refuse_decoder_only(reason: str | None, flag: str, path) -> None:
+    """A VQ checkpoint from `from_onnx --decoder-only` (`reason` set) must not tokenise or start a run."""
+    if reason:
+        raise ValueError(f"{flag} {path}: a decoder-only checkpoint ({reason}): its encoder does not give the "
+                         "model's codes; use the VQ run that trained them")
 
 
 def load_vq(path, device="cpu"):
