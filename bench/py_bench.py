@@ -1,6 +1,6 @@
 """Python side of `npm run bench`: the same prompts, seeds and fixed length (min = max codes) through
-Python onnxruntime on the shipped graphs (attt2m.onnx_backend) and through the PyTorch sampler
-(attt2m.generate.TorchBackend). Prints one JSON object on stdout.
+Python onnxruntime on the shipped graphs (attt2m.runtime.onnx_backend) and through the PyTorch sampler
+(attt2m.runtime.generate.TorchBackend). Prints one JSON object on stdout.
 
     .venv/bin/python bench/py_bench.py --models public/models --ckpt runs/shipped --codes 49 \
         --prompts-json '["a person walks", ...]' --seed 0 --warmup 2
@@ -54,8 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(a.threads)
-    from attt2m.generate import TorchBackend
-    from attt2m.onnx_backend import OnnxBackend
+    from attt2m.runtime.generate import TorchBackend
+    from attt2m.runtime.onnx_backend import OnnxBackend
 
     prompts = json.loads(a.prompts_json)
     ckpt = Path(a.ckpt)

@@ -9,7 +9,7 @@ ensure_venv
 ensure_node
 export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1
 echo "== pytest" >&2
-.venv/bin/python -m pytest -q python/tests $( [ -d export/tests ] && echo export/tests )
+.venv/bin/python -m pytest -q python/tests
 if ls web/test/*.test.ts >/dev/null 2>&1; then
   echo "== vitest" >&2
   npx vitest run --config web/vite.config.ts

@@ -30,26 +30,26 @@ $A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt" --threads "$T"
 $A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt" --threads "$T" --set steps=4500
 # generator + decoder weights stored as fp16 (compute fp32) to stay under the 40 MB budget; the
 # checkpoints are rounded the same way first, so the evaluation, `attt2m generate --checkpoint RUN` and the shipped files are one model
-PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq" "$RUN/gpt"
+.venv/bin/python -m attt2m.export.round_fp16 "$RUN/vq" "$RUN/gpt"
 # the shipped generator samples with classifier-free guidance (not in the paper; docs/models.md
 # "Classifier-free guidance"): a new run from the finished generator, 1,500 steps in which 10 % of
 # the captions are replaced by the empty caption (zero features), other batches (seed 1)
 $A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt_cfg" --init "$RUN/gpt" --threads "$T" \
    --set steps=1500 --set cond_drop=0.1 --set seed=1
-PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/gpt_cfg"
+.venv/bin/python -m attt2m.export.round_fp16 "$RUN/gpt_cfg"
 # the shipped generator (docs/models.md "Guidance distilled into a shallower generator"): 2 of the 4
 # Trans_global blocks (the first and the last of the guided generator's), 2,000 steps learning the guided
 # generator's next-code distribution at guidance 1.5 (KL divergence): guided sampling in one batch row
 $A train gpt --data "$DATA" --vq "$RUN/vq" --out "$RUN/gpt_distill" --init "$RUN/gpt_cfg" --threads "$T" \
    --set steps=2000 --set cond_drop=0 --set teacher="$RUN/gpt_cfg" --set teacher_guidance=1.5 \
    --set n_layer_global=2 --set init_global_layers=0,3 --set seed=2
-PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/gpt_distill"
+.venv/bin/python -m attt2m.export.round_fp16 "$RUN/gpt_distill"
 # the shipped decoder reads the caption too (not in the paper; docs/models.md "Where the pace is
 # lost"): a new run from the finished VQ-VAE, 2,500 steps of the decoder alone (same codes) with
 # FiLM layers from the sentence feature and the window-peak speed loss; the generator is unchanged
 $A train vq  --data "$DATA" --out "$RUN/vq_film" --init "$RUN/vq" --threads "$T" \
    --set steps=0 --set decoder_steps=2500 --set decoder_text_dim=384 --set alpha_end_peak=1
-PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq_film"
+.venv/bin/python -m attt2m.export.round_fp16 "$RUN/vq_film"
 # the shipped decoder also learns from the generator's codes (not in the paper; docs/models.md "The
 # decoder learns from the generator's codes"): three more decoder-only runs of 2,500 steps in which the
 # shipped generator, given each clip's true earlier codes and the window's caption, samples the codes
@@ -57,19 +57,19 @@ PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq_film"
 $A train vq  --data "$DATA" --out "$RUN/vq_gen0" --init "$RUN/vq_film" --threads "$T" \
    --set steps=0 --set decoder_steps=2500 --set decoder_text_dim=384 --set alpha_end_peak=1 \
    --set generator="$RUN/gpt_distill" --set generator_share=0.5
-PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq_gen0"
+.venv/bin/python -m attt2m.export.round_fp16 "$RUN/vq_gen0"
 $A train vq  --data "$DATA" --out "$RUN/vq_gen1" --init "$RUN/vq_gen0" --threads "$T" \
    --set steps=0 --set decoder_steps=2500 --set decoder_text_dim=384 --set alpha_end_peak=1 \
    --set generator="$RUN/gpt_distill" --set generator_share=1
-PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq_gen1"
+.venv/bin/python -m attt2m.export.round_fp16 "$RUN/vq_gen1"
 $A train vq  --data "$DATA" --out "$RUN/vq_gen" --init "$RUN/vq_gen1" --threads "$T" \
    --set steps=0 --set decoder_steps=2500 --set decoder_text_dim=384 --set alpha_end_peak=1 \
    --set generator="$RUN/gpt_distill" --set generator_share=1
-PYTHONPATH=export .venv/bin/python -m attt2m_export.round_fp16 "$RUN/vq_gen"
+.venv/bin/python -m attt2m.export.round_fp16 "$RUN/vq_gen"
 [ -f "$RUN/evaluator/evaluator.pt" ] || $A evaluate train-evaluator --data "$DATA" --out "$RUN/evaluator" --threads "$T"
 # reduced protocol (5 repetitions, 20 MultiModality texts x 10): the full one is ~70 min per row here;
-# at the app's sampling temperature (attt2m.sample.DEFAULT_SAMPLING, chosen on val: docs/models.md)
-TEMP=$(.venv/bin/python -c 'from attt2m.sample import DEFAULT_SAMPLING; print(DEFAULT_SAMPLING["temperature"])')
+# at the app's sampling temperature (attt2m.models.sample.DEFAULT_SAMPLING, chosen on val: docs/models.md)
+TEMP=$(.venv/bin/python -c 'from attt2m.models.sample import DEFAULT_SAMPLING; print(DEFAULT_SAMPLING["temperature"])')
 # no --guidance: the distilled generator has the guidance in its weights and samples one row (guidance 1;
 # its export's default too, as it was trained without cond_drop)
 $A evaluate run --data "$DATA" --evaluator "$RUN/evaluator/evaluator.pt" --gpt "shipped=$RUN/gpt_distill" --vq "$RUN/vq_gen" \

@@ -14,11 +14,11 @@ import time
 import torch
 import torch.nn.functional as F
 
-from attt2m.config import preset
-from attt2m.gla import GLATransformer, TorchStepper
-from attt2m.sample import sample_tokens
-from attt2m.skeleton import get_skeleton
-from attt2m.vqvae import VQVAE
+from attt2m.models.config import preset
+from attt2m.models.gla import GLATransformer, TorchStepper
+from attt2m.models.sample import sample_tokens
+from attt2m.motion.skeleton import get_skeleton
+from attt2m.models.vqvae import VQVAE
 
 
 def timeit(fn, n):

@@ -18,8 +18,8 @@ import numpy as np
 import torch
 
 from attt2m.corpus.checks import SIDE, Motion
-from attt2m.features import motion_joints
-from attt2m.train import load_vq
+from attt2m.motion.features import motion_joints
+from attt2m.training.train import load_vq
 
 LIFTS = ("raise_forward", "raise_sideways", "raise_overhead", "reach", "point")
 

@@ -1,5 +1,5 @@
 """Diagnostic (not a test): do the shipped model's generated motions keep what the captions say, and
-where do they lose it? The exported ONNX model (`attt2m.onnx_backend`, what `attt2m generate` and the
+where do they lose it? The exported ONNX model (`attt2m.runtime.onnx_backend`, what `attt2m generate` and the
 app run) generates every whole clip of a split (< 200 frames, as the evaluation) from its first
 caption, seed = the clip's index in SPLIT.txt; the corpus caption checks run on the generated and on
 the original joints. Prints the pass rates, the speed check by the first action's category and speed
@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from attt2m.corpus.checks import SIDE, SPEED_RATIO, SPEED_REF, Motion, check_motion
-from attt2m.features import motion_joints
-from attt2m.onnx_backend import OnnxBackend
-from attt2m.sample import sample_tokens, settings
+from attt2m.motion.features import motion_joints
+from attt2m.runtime.onnx_backend import OnnxBackend
+from attt2m.models.sample import sample_tokens, settings
 
 EFFECTOR = {"arm": "wrist", "arms": "wrist", "leg": "ankle"}
 

@@ -1,7 +1,7 @@
 """Shared helpers of the model tests."""
 from __future__ import annotations
 
-from attt2m.skeleton import get_skeleton
+from attt2m.motion.skeleton import get_skeleton
 
 _ENCODER = None
 
@@ -14,7 +14,7 @@ def text_encoder():
     """One MiniLM per test session (loading costs 1-2 s)."""
     global _ENCODER
     if _ENCODER is None:
-        from attt2m.text import TextEncoder
+        from attt2m.data.text import TextEncoder
 
         _ENCODER = TextEncoder()
     return _ENCODER

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from attt2m.bpst import BPST, body_part_mask, body_parts, token_layout
+from attt2m.models.bpst import BPST, body_part_mask, body_parts, token_layout
 from model_helpers import skeleton
 
 torch.set_num_threads(1)

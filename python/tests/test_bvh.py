@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from attt2m.bvh import bvh_positions, read_bvh, write_bvh
-from attt2m.skeleton import KIT, T2M
+from attt2m.motion.bvh import bvh_positions, read_bvh, write_bvh
+from attt2m.motion.skeleton import KIT, T2M
 
 BLENDER = shutil.which("blender")
 # Debian's Blender 3.4 runs Python 3.11, where its BVH importer's open(path, 'rU') fails: patch the mode.
@@ -48,8 +48,8 @@ def test_roundtrip_on_a_real_clip(humanml3d_dir, tmp_path):
 def test_bone_directions_exact_for_other_lengths(tmp_path):
     rng = np.random.default_rng(0)
     # a synthetic pose sequence: random joint rotations, bones 10% longer than the skeleton's
-    from attt2m.features import forward_kinematics
-    from attt2m.quaternion import qnormalize
+    from attt2m.motion.features import forward_kinematics
+    from attt2m.motion.quaternion import qnormalize
 
     q = qnormalize(np.concatenate([np.ones((10, 22, 1)), rng.normal(scale=0.3, size=(10, 22, 3))], -1))
     root = np.stack([np.linspace(0, 1, 10), np.full(10, 0.9), np.zeros(10)], -1)
@@ -68,7 +68,7 @@ def test_bone_directions_exact_for_other_lengths(tmp_path):
 
 
 def test_kit_and_bad_input(tmp_path):
-    from attt2m.features import forward_kinematics
+    from attt2m.motion.features import forward_kinematics
 
     q = np.zeros((3, 21, 4))
     q[..., 0] = 1

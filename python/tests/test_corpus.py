@@ -74,7 +74,7 @@ def test_layout(corpus):
 
 
 def test_layout_reads_as_humanml3d(corpus):
-    data = pytest.importorskip("attt2m.data")
+    data = pytest.importorskip("attt2m.data.readers")
     entries = data.load_dataset(corpus, "train")
     assert len(entries) == len((corpus / "train.txt").read_text().split())
     assert entries[0].features.shape[1] == 263 and len(entries[0].captions) >= 3

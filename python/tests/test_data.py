@@ -4,9 +4,9 @@ import shutil
 import numpy as np
 import pytest
 
-from attt2m.data import (Caption, DatasetError, infer_skeleton, load_dataset, parse_caption,
+from attt2m.data.readers import (Caption, DatasetError, infer_skeleton, load_dataset, parse_caption,
                          read_mean_std, read_motion, read_split, read_texts)
-from attt2m.skeleton import KIT, T2M
+from attt2m.motion.skeleton import KIT, T2M
 
 
 @pytest.fixture

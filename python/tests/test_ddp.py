@@ -12,8 +12,8 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
-from attt2m import train
-from attt2m.vqvae import QuantizeEMAReset
+from attt2m.training import train
+from attt2m.models.vqvae import QuantizeEMAReset
 from train_helpers import write_dataset
 
 torch.set_num_threads(1)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from attt2m import evaluator as ev
+from attt2m.evaluation import evaluator as ev
 
 D = 263
 TINY = ev.EvaluatorConfig(text_hidden=16, movement_hidden=16, movement_latent=16, motion_hidden=16,
@@ -90,8 +90,8 @@ def test_crop():
 
 
 def tiny_gla():
-    from attt2m.config import GLAConfig
-    from attt2m.gla import GLATransformer
+    from attt2m.models.config import GLAConfig
+    from attt2m.models.gla import GLATransformer
 
     torch.manual_seed(0)
     cfg = GLAConfig(codebook_size=16, d_model=32, n_head=2, n_layer_local=1, n_layer_global=2, max_codes=12,
@@ -102,11 +102,11 @@ def tiny_gla():
 @pytest.mark.parametrize("guidance", [1.0, 3.0])
 def test_batched_generator_matches_the_reference_sampler(guidance):
     """TorchGenerator decodes many sequences at once; every sequence must get exactly the codes
-    that attt2m.sample.sample_tokens gives for it alone (same seed, same logits rule), also with
+    that attt2m.models.sample.sample_tokens gives for it alone (same seed, same logits rule), also with
     classifier-free guidance (the batch gets every caption's empty caption as a second row)."""
-    from attt2m.evaluate import Settings, TorchGenerator
-    from attt2m.gla import TorchStepper
-    from attt2m.sample import sample_tokens
+    from attt2m.evaluation.evaluate import Settings, TorchGenerator
+    from attt2m.models.gla import TorchStepper
+    from attt2m.models.sample import sample_tokens
 
     gpt = tiny_gla()
     with torch.no_grad():
@@ -169,7 +169,7 @@ def write_dataset(root: Path, n_per_split=dict(train=40, val=8, test=36, test_un
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
-    pytest.importorskip("attt2m.data", reason="attt2m.data (the dataset reader) is not in the tree yet")
+    pytest.importorskip("attt2m.data.readers", reason="attt2m.data.readers (the dataset reader) is not in the tree yet")
     root = tmp_path_factory.mktemp("hml") / "data"
     write_dataset(root)
     return root
@@ -197,7 +197,7 @@ def test_train_evaluator_writes_checkpoint_log_and_plot(trained_evaluator):
 
 
 def test_evaluate_smoke(dataset, trained_evaluator, tmp_path):
-    from attt2m import evaluate as E
+    from attt2m.evaluation import evaluate as E
 
     noise = lambda caps, seeds: [np.random.default_rng(sd).normal(size=(48, D)).astype(np.float32) * 3.0
                                  for sd in seeds]
@@ -230,14 +230,14 @@ def test_evaluate_smoke(dataset, trained_evaluator, tmp_path):
 def test_evaluate_cli_with_trained_checkpoints(dataset, trained_evaluator, tmp_path, capsys):
     """`attt2m train vq|gpt --preset tiny` checkpoints -> `attt2m evaluate run` through the CLI:
     the generator row is produced by the torch checkpoint path with the seeded sampler."""
-    from attt2m import evaluate as E
-    from attt2m import train
+    from attt2m.evaluation import evaluate as E
+    from attt2m.training import train
 
     vq, gpt = tmp_path / "vq", tmp_path / "gpt"
     assert train.main(["vq", "--data", str(dataset), "--out", str(vq), "--preset", "tiny"]) == 0
     assert train.main(["gpt", "--data", str(dataset), "--vq", str(vq), "--out", str(gpt), "--preset", "tiny"]) == 0
-    from attt2m.ablation import vq_errors
-    from attt2m.data import load_dataset
+    from attt2m.evaluation.ablation import vq_errors
+    from attt2m.data.readers import load_dataset
 
     t4 = vq_errors(vq, dataset, "test")   # Table 4's measures over the whole test clips
     assert t4["frames"] == sum(len(e.features) // 4 * 4 for e in load_dataset(dataset, "test"))
@@ -264,7 +264,7 @@ def test_caption_consistency_rates(dataset, trained_evaluator, tmp_path, monkeyp
     written in the labels makes the expected rates exact."""
     import shutil
 
-    from attt2m import evaluate as E
+    from attt2m.evaluation import evaluate as E
     from attt2m.corpus import checks
 
     root = tmp_path / "data"
@@ -303,7 +303,7 @@ def test_caption_consistency_rates(dataset, trained_evaluator, tmp_path, monkeyp
 def test_results_page_states_agreement(tmp_path):
     """docs/results.md generator: our rows beside the paper's, each claim judged with the 95%
     intervals (overlap = not resolved), plots written."""
-    from attt2m import results_page as P
+    from attt2m.evaluation import results_page as P
 
     abl = tmp_path / "abl"
     (abl / "eval").mkdir(parents=True)
@@ -338,7 +338,7 @@ def test_results_page_states_agreement(tmp_path):
 def test_evaluator_of_another_dataset_is_refused(dataset, trained_evaluator, tmp_path):
     import shutil
 
-    from attt2m import evaluate as E
+    from attt2m.evaluation import evaluate as E
 
     root = tmp_path / "other"
     shutil.copytree(dataset, root)
@@ -348,7 +348,7 @@ def test_evaluator_of_another_dataset_is_refused(dataset, trained_evaluator, tmp
 
 
 def test_cli_bad_input_is_one_clear_line(tmp_path, capsys):
-    from attt2m import evaluate as E
+    from attt2m.evaluation import evaluate as E
 
     assert E.main(["run", "--data", str(tmp_path), "--evaluator", str(tmp_path / "none.pt"), "--quiet"]) == 2
     err = capsys.readouterr().err

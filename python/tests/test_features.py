@@ -4,10 +4,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from attt2m import features as F
-from attt2m.quaternion import (cont6d_to_matrix, qbetween, qinv, qmul, qrot, quat_to_cont6d,
+from attt2m.motion import features as F
+from attt2m.motion.quaternion import (cont6d_to_matrix, qbetween, qinv, qmul, qrot, quat_to_cont6d,
                                quat_to_matrix)
-from attt2m.skeleton import KIT, T2M
+from attt2m.motion.skeleton import KIT, T2M
 
 CLIPS = ("000000", "012314")
 

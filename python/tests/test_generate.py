@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from attt2m import generate, train
-from attt2m.bvh import read_bvh
+from attt2m.runtime import generate
+from attt2m.training import train
+from attt2m.motion.bvh import read_bvh
 from train_helpers import write_dataset
 
 torch.set_num_threads(1)
@@ -50,7 +51,7 @@ def test_seeded_and_backend_calls_agree(run):
     assert len(seqs) > 1                                    # the seed matters
     att = a["attention"]                                    # (steps, n_layer_local, H, N)
     assert att.shape[1:3] == (1, 2) and np.allclose(att[1:].sum(-1), 1, atol=1e-5) and (att[0] == 0).all()
-    from attt2m.features import motion_joints
+    from attt2m.motion.features import motion_joints
 
     feats = be.decode(a["tokens"])
     np.testing.assert_allclose(np.round(motion_joints(feats), 5), np.array(a["joints"]), atol=1e-5)
@@ -83,7 +84,7 @@ def test_no_torch_at_module_level():
     mods = {a.name for n in top if isinstance(n, ast.Import) for a in n.names} | \
            {n.module for n in top if isinstance(n, ast.ImportFrom)}
     assert not any(m and m.split(".")[0] == "torch" for m in mods)
-    assert not ({"attt2m.train", "attt2m.gla", "attt2m.vqvae"} & mods)
+    assert not ({"attt2m.training.train", "attt2m.models.gla", "attt2m.models.vqvae"} & mods)
 
 
 def test_backend_leaves_grad_mode_alone(run):

@@ -1,8 +1,8 @@
 import pytest
 import torch
 
-from attt2m.config import GLAConfig, preset
-from attt2m.gla import GLATransformer
+from attt2m.models.config import GLAConfig, preset
+from attt2m.models.gla import GLATransformer
 
 torch.set_num_threads(1)
 TINY = preset("gpt", "tiny").model

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from attt2m import metrics
+from attt2m.evaluation import metrics
 
 
 def test_distance_matrix_matches_pairwise_norms():

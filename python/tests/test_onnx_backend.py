@@ -1,8 +1,9 @@
-"""attt2m.onnx_backend: the shipped-files path of `attt2m generate` (no torch), on a random-init
+"""attt2m.runtime.onnx_backend: the shipped-files path of `attt2m generate` (no torch), on a random-init
 tiny export written in tmp_path."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -12,16 +13,14 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-if str(REPO / "export") not in sys.path:              # the exporter package (export/attt2m_export)
-    sys.path.insert(0, str(REPO / "export"))
 PROMPTS = ["a person walks forward", "a person waves with the left hand", "jump",
            "the man sits down on a chair and stands up again", "dance, spin, bow!"]
 
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    from attt2m_export.__main__ import export
-    from attt2m_export.random_init import write_random_checkpoints
+    from attt2m.export.run import export
+    from attt2m.export.random_init import write_random_checkpoints
 
     d = tmp_path_factory.mktemp("backend")
     vq, gpt = write_random_checkpoints(d / "runs", "tiny", seed=1)
@@ -33,7 +32,7 @@ def test_backend_does_not_import_torch(exported):
     out = exported[0]
     code = (
         "import json, sys\n"
-        "from attt2m.onnx_backend import OnnxBackend\n"
+        "from attt2m.runtime.onnx_backend import OnnxBackend\n"
         f"g = OnnxBackend({str(out)!r}).generate('a person walks forward', seed=5)\n"
         "print(json.dumps({'codes': g.codes, 'frames': len(g.features),\n"
         "                  'torch': 'torch' in sys.modules, 'transformers': 'transformers' in sys.modules}))\n")
@@ -47,10 +46,10 @@ def test_backend_does_not_import_torch(exported):
 def test_same_tokens_and_features_as_the_torch_checkpoint(exported):
     import torch
 
-    from attt2m.gla import TorchStepper
-    from attt2m.onnx_backend import OnnxBackend
-    from attt2m.sample import sample_tokens
-    from attt2m.train import load_gpt, load_vq
+    from attt2m.models.gla import TorchStepper
+    from attt2m.runtime.onnx_backend import OnnxBackend
+    from attt2m.models.sample import sample_tokens
+    from attt2m.training.train import load_gpt, load_vq
 
     out, vq_dir, gpt_dir = exported
     b = OnnxBackend(out)
@@ -69,8 +68,8 @@ def test_same_tokens_and_features_as_the_torch_checkpoint(exported):
 
 
 def test_text_features_agree_with_the_torch_text_encoder(exported):
-    from attt2m.onnx_backend import OnnxBackend
-    from attt2m.text import TextEncoder
+    from attt2m.runtime.onnx_backend import OnnxBackend
+    from attt2m.data.text import TextEncoder
 
     b = OnnxBackend(exported[0])
     prompts = ["a person walks forward", "someone does a cartwheel -- then bows; 3 times!"]
@@ -89,7 +88,7 @@ def tampered(src: Path, dst: Path) -> Path:
 
 
 def test_a_changed_file_is_named(exported, tmp_path):
-    from attt2m.onnx_backend import ManifestError, OnnxBackend
+    from attt2m.runtime.onnx_backend import ManifestError, OnnxBackend
 
     d = tampered(exported[0], tmp_path / "m")
     p = d / "generator_step.onnx"
@@ -101,7 +100,7 @@ def test_a_changed_file_is_named(exported, tmp_path):
 
 
 def test_missing_or_truncated_files_are_named(exported, tmp_path):
-    from attt2m.onnx_backend import ManifestError, OnnxBackend
+    from attt2m.runtime.onnx_backend import ManifestError, OnnxBackend
 
     d = tampered(exported[0], tmp_path / "m")
     (d / "vq_decoder.onnx").write_bytes((d / "vq_decoder.onnx").read_bytes()[:100])
@@ -114,7 +113,7 @@ def test_missing_or_truncated_files_are_named(exported, tmp_path):
 
 
 def test_bad_manifests(exported, tmp_path):
-    from attt2m.onnx_backend import ManifestError, OnnxBackend
+    from attt2m.runtime.onnx_backend import ManifestError, OnnxBackend
 
     with pytest.raises(ManifestError, match="no manifest"):
         OnnxBackend(tmp_path)
@@ -130,7 +129,7 @@ def test_bad_manifests(exported, tmp_path):
 
 
 def test_decode_rejects_codes_outside_the_codebook(exported):
-    from attt2m.onnx_backend import OnnxBackend
+    from attt2m.runtime.onnx_backend import OnnxBackend
 
     b = OnnxBackend(exported[0])
     assert b.decode([]).shape == (0, 263)
@@ -139,7 +138,7 @@ def test_decode_rejects_codes_outside_the_codebook(exported):
 
 
 def test_empty_prompt_is_refused(exported):
-    from attt2m.onnx_backend import OnnxBackend
+    from attt2m.runtime.onnx_backend import OnnxBackend
 
     b = OnnxBackend(exported[0])
     for prompt in ("", "   \n"):
@@ -149,16 +148,21 @@ def test_empty_prompt_is_refused(exported):
 
 
 def test_default_models_dir_is_public_models():
-    from attt2m.onnx_backend import DEFAULT_MODELS
+    from attt2m.runtime.onnx_backend import DEFAULT_MODELS
 
     assert DEFAULT_MODELS == REPO / "public" / "models"
 
 
-def test_attt2m_export_shim_runs_the_exporter():
-    r = subprocess.run([sys.executable, "-m", "attt2m.cli", "export", "--help"], capture_output=True,
-                       text=True, timeout=120, cwd=REPO)
-    assert r.returncode == 0, r.stderr
-    assert "--gpt" in r.stdout and "--eval" in r.stdout
+def test_the_exporter_is_part_of_the_installed_package(tmp_path):
+    """`attt2m export` and `python -m attt2m.export` run from any folder: no sys.path or PYTHONPATH."""
+    for cmd in (["-m", "attt2m.cli", "export", "--help"], ["-m", "attt2m.export", "--help"]):
+        r = subprocess.run([sys.executable, *cmd], capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                           env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+        assert r.returncode == 0, r.stderr
+        assert "--gpt" in r.stdout and "--eval" in r.stdout
+    r = subprocess.run([sys.executable, "-c", "import attt2m.export.run as m; print(m.__file__)"],
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 0 and Path(r.stdout.strip()).is_relative_to(REPO / "python" / "attt2m"), r.stderr
 
 
 def test_generate_cli_default_backend_is_onnx_without_torch(exported, tmp_path):
@@ -166,7 +170,7 @@ def test_generate_cli_default_backend_is_onnx_without_torch(exported, tmp_path):
     out = tmp_path / "m.json"
     code = (
         "import json, sys\n"
-        "from attt2m.generate import main\n"
+        "from attt2m.runtime.generate import main\n"
         f"rc = main(['a person walks forward', '--seed', '3', '--models', {str(exported[0])!r}, '--out', {str(out)!r}])\n"
         "print(json.dumps({'rc': rc, 'torch': 'torch' in sys.modules}))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO)
@@ -179,10 +183,10 @@ def test_generate_cli_default_backend_is_onnx_without_torch(exported, tmp_path):
 
 def test_same_tokens_as_attt2m_generate_torch_backend(exported):
     """generate's own torch backend (TorchBackend) and this one agree token for token, end to end:
-    the torch path encodes text with MiniLM's weights rounded as in the int8 graph (attt2m.quant),
+    the torch path encodes text with MiniLM's weights rounded as in the int8 graph (attt2m.models.quant),
     so both see the same text features (within ~1e-6), and the generators agree given those."""
-    from attt2m.generate import TorchBackend
-    from attt2m.onnx_backend import OnnxBackend
+    from attt2m.runtime.generate import TorchBackend
+    from attt2m.runtime.onnx_backend import OnnxBackend
 
     out, vq_dir, gpt_dir = exported
     t, o = TorchBackend(gpt_dir, vq_dir), OnnxBackend(out)
@@ -199,14 +203,14 @@ def test_same_tokens_as_attt2m_generate_torch_backend(exported):
 
 
 def test_fp16_export_of_rounded_checkpoints_gives_the_checkpoints_tokens(tmp_path):
-    """The shipped recipe: round the checkpoints to fp16 (attt2m_export.round_fp16), export with
+    """The shipped recipe: round the checkpoints to fp16 (attt2m.export.round_fp16), export with
     --graph-weights fp16: then `attt2m generate --checkpoint` and the shipped files are one model."""
-    from attt2m_export.__main__ import export
-    from attt2m_export.random_init import write_random_checkpoints
-    from attt2m_export.round_fp16 import round_checkpoint
+    from attt2m.export.run import export
+    from attt2m.export.random_init import write_random_checkpoints
+    from attt2m.export.round_fp16 import round_checkpoint
 
-    from attt2m.generate import TorchBackend
-    from attt2m.onnx_backend import OnnxBackend
+    from attt2m.runtime.generate import TorchBackend
+    from attt2m.runtime.onnx_backend import OnnxBackend
 
     # with a decoder that reads the caption, as the shipped one does
     vq, gpt = write_random_checkpoints(tmp_path / "runs", "tiny", seed=3, decoder_text_dim=384)
@@ -225,7 +229,7 @@ def test_fp16_export_of_rounded_checkpoints_gives_the_checkpoints_tokens(tmp_pat
 
 def test_shipped_models_verify_and_reproduce_their_golden_file():
     """public/models as committed: every sha256 matches and golden.json replays (first 3 cases)."""
-    from attt2m.onnx_backend import DEFAULT_MODELS, OnnxBackend
+    from attt2m.runtime.onnx_backend import DEFAULT_MODELS, OnnxBackend
 
     if not (DEFAULT_MODELS / "manifest.json").is_file():
         pytest.skip(f"no exported model in {DEFAULT_MODELS} (run the export, docs/export.md)")

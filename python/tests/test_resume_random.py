@@ -11,7 +11,7 @@ import sys
 import pytest
 import torch
 
-from attt2m import train
+from attt2m.training import train
 from train_helpers import write_dataset
 
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}

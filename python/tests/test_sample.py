@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import torch
 
-from attt2m.config import preset
-from attt2m.gla import GLATransformer, TorchStepper
-from attt2m.sample import Mulberry32, choose, sample_tokens
+from attt2m.models.config import preset
+from attt2m.models.gla import GLATransformer, TorchStepper
+from attt2m.models.sample import Mulberry32, choose, sample_tokens
 
 torch.set_num_threads(1)
 
@@ -114,7 +114,7 @@ def test_kv_cache_and_full_recompute_sample_the_same():
 
 
 def test_sample_module_does_not_import_torch():
-    src = pathlib.Path(__import__("attt2m.sample").sample.__file__).read_text()
+    src = pathlib.Path(__import__("attt2m.models.sample").models.sample.__file__).read_text()
     names = {a.name.split(".")[0] for n in ast.walk(ast.parse(src)) if isinstance(n, (ast.Import, ast.ImportFrom))
              for a in getattr(n, "names", [])} | {n.module.split(".")[0] for n in ast.walk(ast.parse(src))
                                                  if isinstance(n, ast.ImportFrom) and n.module}

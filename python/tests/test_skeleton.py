@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from attt2m.skeleton import BODY_PARTS, KIT, T2M, get_skeleton, skeleton_for_dim, skeleton_for_joints
+from attt2m.motion.skeleton import BODY_PARTS, KIT, T2M, get_skeleton, skeleton_for_dim, skeleton_for_joints
 
 
 def test_t2m_matches_reference_json(reference_dir):

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from attt2m.text import MAX_TOKENS, TextCache, write_cache
+from attt2m.data.text import MAX_TOKENS, TextCache, write_cache
 from model_helpers import text_encoder
 
 torch.set_num_threads(1)
@@ -67,7 +67,7 @@ def test_text_cache_cli_covers_every_caption(enc, tmp_path, capsys):
     import json
 
     from attt2m import cli
-    from attt2m.text import cache_path, dataset_captions
+    from attt2m.data.text import cache_path, dataset_captions
     from train_helpers import write_dataset
 
     root = write_dataset(tmp_path / "ds")

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from attt2m import train
-from attt2m.data import read_mean_std
+from attt2m.training import train
+from attt2m.data.readers import read_mean_std
 from train_helpers import write_dataset
 
 torch.set_num_threads(1)
@@ -129,7 +129,7 @@ def test_init_starts_a_caption_reading_decoder_from_a_trained_vq(data, vq_run, t
     assert all(m["end_peak"] >= 0 for m in train.read_jsonl(out / "metrics.jsonl") if m["split"] == "train")
     vq, _ = train.load_vq(out)
     assert vq.reads_sentence
-    from attt2m.ablation import vq_errors                                        # reads each clip's first caption
+    from attt2m.evaluation.ablation import vq_errors                                        # reads each clip's first caption
 
     err = vq_errors(out, data, "val")
     assert err["frames"] > 0 and 0 < err["rec"] < 10
@@ -169,7 +169,7 @@ def test_cond_drop_trains_the_empty_caption(data, vq_run, tmp_path):
 
     from dataclasses import replace
 
-    from attt2m.gla import GLATransformer
+    from attt2m.models.gla import GLATransformer
 
     torch.manual_seed(0)                                   # the trainer's initial weights (seed 0)
     init = GLATransformer(replace(train.preset("gpt", "tiny").model, d_model=16)).state_dict()
@@ -211,7 +211,7 @@ def _trainer(data, vq_run, out, init, **fields):
     """A gpt Trainer as `attt2m train gpt --init INIT --set k=v ...` builds it (before its first step)."""
     from argparse import Namespace
 
-    from attt2m.config import TrainGPTConfig, from_dict
+    from attt2m.models.config import TrainGPTConfig, from_dict
 
     cfg = from_dict(TrainGPTConfig, torch.load(Path(init) / "ckpt.pt", weights_only=False)["config"])
     for k, v in fields.items():
@@ -234,7 +234,7 @@ def test_distillation_loss_is_the_kl_from_the_guided_teacher(data, vq_run, guide
     value equals the KL computed from the two rows by hand."""
     import torch.nn.functional as F
 
-    from attt2m.gla import empty_condition
+    from attt2m.models.gla import empty_condition
 
     for g in (1.0, 2.0):
         t = _trainer(data, vq_run, tmp_path / f"s{g}", guided_teacher, teacher=str(guided_teacher),
@@ -290,7 +290,7 @@ def _vq_trainer(data, vq_run, out, **fields):
     """A vq Trainer as `attt2m train vq --init VQ_RUN --set k=v ...` builds it (before its first step)."""
     from argparse import Namespace
 
-    from attt2m.config import TrainVQConfig, from_dict
+    from attt2m.models.config import TrainVQConfig, from_dict
 
     cfg = from_dict(TrainVQConfig, torch.load(Path(vq_run) / "ckpt.pt", weights_only=False)["config"])
     for k, v in fields.items():

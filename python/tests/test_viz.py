@@ -6,7 +6,7 @@ import struct
 import numpy as np
 import pytest
 
-from attt2m import viz
+from attt2m.motion import viz
 from attt2m.cli import main as cli_main
 
 
@@ -41,8 +41,8 @@ def test_sheet_from_joints_and_generate_json(humanml3d_dir, tmp_path):
 
 
 def test_kit_features_draw(tmp_path):
-    from attt2m.features import extract_features
-    from attt2m.skeleton import KIT
+    from attt2m.motion.features import extract_features
+    from attt2m.motion.skeleton import KIT
     from test_features import synthetic_motion
 
     path = tmp_path / "kit.npy"

@@ -1,8 +1,8 @@
 import pytest
 import torch
 
-from attt2m.config import VQConfig, preset
-from attt2m.vqvae import VQVAE
+from attt2m.models.config import VQConfig, preset
+from attt2m.models.vqvae import VQVAE
 from model_helpers import skeleton
 
 torch.set_num_threads(1)
@@ -71,7 +71,7 @@ def test_dead_codes_are_reset_to_encoder_outputs():
 
 
 def test_reset_threshold_is_a_share_of_the_uniform_rate():
-    from attt2m.vqvae import QuantizeEMAReset
+    from attt2m.models.vqvae import QuantizeEMAReset
 
     torch.manual_seed(0)
     q = QuantizeEMAReset(K=8, dim=2, decay=1.0, reset_share=0.5).train()   # decay 1: counts stay as set

@@ -1,5 +1,5 @@
 // HumanML3D features -> joint positions (the TypeScript twins of Python's
-// attt2m.features.recover_joints / ground_feet / motion_joints; checked against golden.json's
+// attt2m.motion.features.recover_joints / ground_feet / motion_joints; checked against golden.json's
 // `recovery` fixture). Feature layout per frame (J joints): [0] root angular velocity about y,
 // [1:3] root linear velocity in the root frame (x, z), [3] root height, [4 : 4+3(J-1)]
 // root-relative joint positions (in the root's facing frame), then rotations and velocities
@@ -69,7 +69,7 @@ function quantile(values: Float64Array, q: number): number {
 }
 
 /**
- * The twin of Python's attt2m.features.ground_feet: shifts each frame in y so that its lowest
+ * The twin of Python's attt2m.motion.features.ground_feet: shifts each frame in y so that its lowest
  * grounded foot joint (contact channel > threshold, within `gate` of the clip's floor) stands at
  * y = 0; frames without one get the shift interpolated between their neighbours (held at the
  * ends). No grounded frame at all: the joints are returned unchanged. Returns a new array.
@@ -120,7 +120,7 @@ export function groundFeet(joints: Joints, features: ArrayLike<number>, T: numbe
 }
 
 /** Decoded features -> the joints a motion is shown with: recovery, then foot grounding
- *  (Python's attt2m.features.motion_joints). */
+ *  (Python's attt2m.motion.features.motion_joints). */
 export function motionJoints(features: ArrayLike<number>, T: number, D: number, skel: Manifest["skeleton"]): Joints {
   const J = skel.n_joints;
   return groundFeet(recoverJoints(features, T, D, J), features, T, D, J, skel.grounding);

@@ -1,5 +1,5 @@
 // Seeded sampler (docs/contract.md "Sampler"): Mulberry32 + one draw per step, bit for bit the
-// same as Python's attt2m.sample for the same logits.
+// same as Python's attt2m.models.sample for the same logits.
 
 export class Mulberry32 {
   private state: number; // uint32

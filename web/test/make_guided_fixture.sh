@@ -8,8 +8,8 @@ cd "$(dirname "$0")/../.."
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 export HF_HUB_OFFLINE=1
-PYTHONPATH=export .venv/bin/python -m attt2m_export.random_init --preset tiny --out "$tmp" --cond-drop 0.1 --decoder-text-dim 384 >/dev/null
-PYTHONPATH=export .venv/bin/python -m attt2m_export --gpt "$tmp/gpt" --out "$tmp/models" --guidance 1.5 >/dev/null
+.venv/bin/python -m attt2m.export.random_init --preset tiny --out "$tmp" --cond-drop 0.1 --decoder-text-dim 384 >/dev/null
+.venv/bin/python -m attt2m.export --gpt "$tmp/gpt" --out "$tmp/models" --guidance 1.5 >/dev/null
 out=web/test/fixtures/guided
 rm -rf "$out" && mkdir -p "$out"
 cp "$tmp"/models/{manifest.json,golden.json,word_kv.onnx,generator_step.onnx,vq_decoder.onnx} "$out/"

@@ -19,7 +19,7 @@ function check(features: number[][], joints: number[][][]): number {
 }
 
 describe("recoverJoints", () => {
-  it("equals Python's attt2m.features.recover_joints on synthetic features", () => {
+  it("equals Python's attt2m.motion.features.recover_joints on synthetic features", () => {
     const py = JSON.parse(readFileSync(new URL("./fixtures/python.json", import.meta.url), "utf8"));
     expect(check(py.recovery.features, py.recovery.joints)).toBeLessThan(1e-5);
   });
@@ -44,7 +44,7 @@ function checkGrounded(features: number[][], grounded: number[][][], g: Paramete
 
 describe("groundFeet", () => {
   const py = JSON.parse(readFileSync(new URL("./fixtures/python.json", import.meta.url), "utf8"));
-  it("equals Python's attt2m.features.ground_feet bit for bit on synthetic features", () => {
+  it("equals Python's attt2m.motion.features.ground_feet bit for bit on synthetic features", () => {
     const r = py.recovery;
     // the fixture grounds some frames and interpolates others, so it really moves the joints
     expect(maxAbsDiff(r.joints.flat(2), r.grounded.flat(2))).toBeGreaterThan(1e-3);

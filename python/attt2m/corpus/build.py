@@ -298,7 +298,7 @@ def make_pair(seed: int, i: int) -> list[tuple[str, np.ndarray, dict, list[str]]
 
 
 def _worker(args):
-    from attt2m.features import extract_features, recover_joints
+    from attt2m.motion.features import extract_features, recover_joints
     seed, i, out = args
     rows = []
     for name, j, labels, caps in make_pair(seed, i):
@@ -318,9 +318,9 @@ def write_stats(out: Path, train: list[str], skel=None) -> None:
     """OUT/Mean.npy, OUT/Std.npy from the `train` motions, the way HumanML3D makes them
     (`features.normalisation_stats`: Std averaged per feature group). `skel=None`: inferred
     from the first motion's feature dim."""
-    from attt2m.data import read_motion
-    from attt2m.features import normalisation_stats
-    from attt2m.skeleton import skeleton_for_dim
+    from attt2m.data.readers import read_motion
+    from attt2m.motion.features import normalisation_stats
+    from attt2m.motion.skeleton import skeleton_for_dim
 
     s1, s2, count = 0.0, 0.0, 0
     for n in train:               # running sums in float64: the features never sit in memory at once

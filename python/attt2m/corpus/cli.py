@@ -18,7 +18,7 @@ def main(argv: list[str]) -> int:
     st.add_argument("dir", type=Path)
     args = ap.parse_args(argv)
     if args.cmd == "stats":
-        from attt2m.data import read_split
+        from attt2m.data.readers import read_split
 
         from .build import write_stats
         train = read_split(args.dir, "train")          # a missing / empty split file: DatasetError naming it

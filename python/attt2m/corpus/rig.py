@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from attt2m.skeleton import T2M
+from attt2m.motion.skeleton import T2M
 
 PARENTS = np.asarray(T2M.parents)                          # (22,)
 BONE = np.asarray(T2M.bone_lengths, dtype=np.float64)      # (22,) parent -> joint length, m

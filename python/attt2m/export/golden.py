@@ -1,0 +1,69 @@
+"""`golden.json`: what the web tests compare against (docs/contract.md), computed by running the
+exported files through `attt2m.runtime.onnx_backend` (the same path the browser takes: int8 text encoder,
+generator_step with its KV cache, the Mulberry32 sampler, vq_decoder) and
+`attt2m.motion.features.motion_joints` (recovery, then foot grounding)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+PROMPTS = [
+    ("a person walks forward and then turns around", 0),
+    ("a person waves with the left hand", 1),
+    ("a person waves with the right hand", 1),
+    ("someone jumps up and down three times", 42),
+    ("a man kicks with his right leg, then bows.", 7),
+    ("the person sits down on a chair 🙂", 2026),
+    ("run", 4294967295),
+    ("with both arms outstretched at the side, bent at the elbow, the person raises arms straight "
+     "overhead, before returning to the original position", 123456789),
+    # > 62 word pieces: checks the web's truncation to max_tokens against the tokenizer's
+    ("a person walks forward slowly, stops, looks to the left and to the right, raises both hands "
+     "above the head, claps three times, turns around in a full circle, crouches down low to the "
+     "ground, jumps up high, lands softly on both feet, and finally walks back to where they started, "
+     "sits down on a wooden chair and rests there quietly for a while", 5),
+    # unguided (guidance 1: one batch row), whatever the manifest's guidance: the app's "Guided" off
+    ("a person waves with the left hand", 1, 1.0),
+]
+RECOVERY_FRAMES = 24
+
+
+def sample_frames(T: int) -> list[int]:
+    return sorted({0, T // 2, T - 1}) if T else []
+
+
+def golden_case(backend, skel, text: str, seed: int, guidance: float | None = None) -> dict:
+    """guidance None: the manifest's."""
+    from attt2m.motion.features import motion_joints
+
+    guidance = float(backend.sampling["guidance"] if guidance is None else guidance)
+    g = backend.generate(text, seed, guidance=guidance)
+    joints = motion_joints(g.features, skel) if len(g.features) else np.zeros((0, skel.n_joints, 3))
+    frames = sample_frames(len(joints))
+    return {"text": text, "seed": seed, "guidance": guidance, "ids": g.text.ids, "tokens": g.codes, "frames": len(g.features),
+            "joints_sample": {"frames": frames, "values": joints[frames].astype(float).tolist()}}
+
+
+def build_golden(backend, skel, prompts=PROMPTS) -> dict:
+    from attt2m.motion.features import ground_feet, recover_joints
+
+    cases = [golden_case(backend, skel, *p) for p in prompts]
+    # recovery fixture: the decoded features of the first case that has frames
+    feats = next((backend.decode(c["tokens"], backend.text(c["text"]).sentence) for c in cases if c["tokens"]), None)
+    if feats is None:
+        raise ValueError("golden: every golden prompt ended at once (no codes), no recovery fixture")
+    feats = feats[:RECOVERY_FRAMES]
+    joints = recover_joints(feats, skel)
+    return {"model_version": backend.manifest["model_version"],
+            "sampling": backend.manifest["sampling"], "cases": cases,
+            "recovery": {"features": feats.astype(float).tolist(),
+                         "joints": joints.astype(float).tolist(),
+                         "grounded": ground_feet(joints, feats, skel).astype(float).tolist()}}
+
+
+def write_golden(golden: dict, out: Path) -> Path:
+    p = out / "golden.json"
+    p.write_text(json.dumps(golden) + "\n", encoding="utf-8")
+    return p

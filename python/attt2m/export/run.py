@@ -1,0 +1,229 @@
+"""Export trained checkpoints to what the web app serves (docs/contract.md, docs/export.md):
+
+    .venv/bin/python -m attt2m.export --vq runs/vq --gpt runs/gpt --out public/models \
+        [--eval runs/eval/results.json] [--training-data "..."] [--model-version V]
+
+writes text_encoder.onnx (int8 weights), word_kv.onnx, generator_step.onnx, vq_decoder.onnx, tokenizer.json,
+tokenizer_config.json, golden.json and manifest.json (sizes + sha256 of every file) into --out.
+Before the manifest is written, the fp32 graphs are checked against PyTorch (logits, decoded
+features within 1e-4): a failed check writes no manifest.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from attt2m.models.sample import DEFAULT_SAMPLING, check_guidance, default_guidance
+
+from . import golden as golden_mod
+from . import manifest as manifest_mod
+from . import text_encoder as te
+from .generator_step import export_generator_step, export_word_kv
+from .quantize import BLOCK, MATMUL_MODES, round_weights_fp16, store_fp16
+from .vq_decoder import DecoderGraph, decoder_inputs, export_vq_decoder
+
+MAX_BYTES = 40_000_000
+PARITY_ATOL = 1e-4
+FILES = {"text_encoder": "text_encoder.onnx", "word_kv": "word_kv.onnx", "generator_step": "generator_step.onnx",
+         "vq_decoder": "vq_decoder.onnx", "tokenizer": "tokenizer.json",
+         "tokenizer_config": "tokenizer_config.json"}
+
+
+def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARITY_ATOL) -> dict:
+    """Max |onnx - torch| of the written generator/decoder graphs on random inputs (the thorough
+    version is export/tests/test_parity.py). Raises when a difference exceeds `atol` (None: only
+    measure)."""
+    import onnxruntime as ort
+    import torch
+
+    g = torch.Generator().manual_seed(0)
+    cfg = gpt.cfg
+    N = 6
+    sentence = torch.randn(1, cfg.text_dim, generator=g)
+    words = torch.randn(1, N, cfg.text_dim, generator=g)
+    mask = torch.ones(1, N)
+    past = gpt.empty_cache(1)
+    kv = ort.InferenceSession(str(out / FILES["word_kv"]), providers=["CPUExecutionProvider"])
+    word_key, word_value = kv.run(None, {"words": words.numpy()})
+    step = ort.InferenceSession(str(out / FILES["generator_step"]), providers=["CPUExecutionProvider"])
+    worst = {"logits": 0.0, "cross_attention": 0.0, "features": 0.0}
+    code = 0
+    for p in range(min(cfg.max_codes, 8)):
+        with torch.no_grad():
+            logits, k, v, cross = gpt.step(torch.tensor([[code]]), torch.tensor([p]), sentence, words, mask, *past)
+        o_logits, _, _, o_cross = step.run(None, {
+            "code": np.array([[code]], np.int64), "position": np.array([p], np.int64),
+            "sentence": sentence.numpy(), "word_key": word_key, "word_value": word_value, "word_mask": mask.numpy(),
+            "past_key": past[0].numpy(), "past_value": past[1].numpy()})
+        worst["logits"] = max(worst["logits"], float(np.abs(o_logits - logits.numpy()).max()))
+        worst["cross_attention"] = max(worst["cross_attention"], float(np.abs(o_cross - cross.numpy()).max()))
+        past = (k, v)
+        code = int(torch.randint(0, cfg.codebook_size, (1,), generator=g))
+    dec = ort.InferenceSession(str(out / FILES["vq_decoder"]), providers=["CPUExecutionProvider"])
+    codes = torch.randint(0, cfg.codebook_size, (1, 7), generator=g)
+    feeds = {"codes": codes.numpy()}
+    if graph.vq.reads_sentence:
+        feeds["sentence"] = sentence.numpy()
+    with torch.no_grad():
+        ref = graph(codes, sentence if graph.vq.reads_sentence else None).numpy()
+    worst["features"] = float(np.abs(dec.run(None, feeds)[0] - ref).max())
+    bad = {k: v for k, v in worst.items() if atol is not None and not v <= atol}
+    if bad:
+        raise RuntimeError(f"export parity check failed (max |onnx - torch| > {atol}): {bad}")
+    return worst
+
+
+def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluation: str | Path | None = None,
+           training_data: str | None = None, model_version: str | None = None,
+           temperature: float = DEFAULT_SAMPLING["temperature"], top_k: int = DEFAULT_SAMPLING["top_k"],
+           min_codes: int = DEFAULT_SAMPLING["min_codes"], guidance: float | None = None,
+           max_bytes: int = MAX_BYTES,
+           graph_weights: str = "fp32", text_matmul: str = "folded", prompts=golden_mod.PROMPTS) -> dict:
+    import copy
+
+    import onnx
+    import torch
+
+    from attt2m.runtime.onnx_backend import OnnxBackend
+    from attt2m.motion.skeleton import get_skeleton
+    from attt2m.training.train import load_gpt, load_vq
+
+    torch.set_num_threads(min(torch.get_num_threads(), 2))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    evaluation_dict = manifest_mod.read_evaluation(Path(evaluation) if evaluation else None)
+    gpt_model, gpt_meta = load_gpt(gpt)
+    vq = vq or gpt_meta.get("vq")
+    if not vq:
+        raise ValueError(f"{gpt}: the checkpoint names no VQ-VAE; pass --vq")
+    if graph_weights not in ("fp32", "fp16"):
+        raise ValueError(f"--graph-weights {graph_weights!r}: choose fp32 or fp16")
+    vq_model, vq_meta = load_vq(vq)
+    mean, std = vq_meta["mean"], vq_meta["std"]
+    skel = get_skeleton(vq_model.skel_name)
+    cfg = gpt_model.cfg
+    cond_drop = float(gpt_meta["config"].get("cond_drop", 0.0))
+    if guidance is None:                 # the default needs the empty caption that cond_drop trains
+        guidance = default_guidance(cond_drop)
+    check_guidance(guidance, cond_drop, f"the generator {gpt_meta['path']}", flag="--guidance")
+    if vq_model.cfg.codebook_size != cfg.codebook_size:
+        raise ValueError(f"{vq_meta['path']}: codebook_size {vq_model.cfg.codebook_size} != "
+                         f"{gpt_meta['path']}: {cfg.codebook_size}")
+
+    for stale in ("manifest.json", "golden.json"):  # a half-finished export must not look complete
+        (out / stale).unlink(missing_ok=True)
+    with tempfile.TemporaryDirectory() as work:
+        te.export_text_encoder(out, Path(work), matmul=text_matmul)
+    te.write_tokenizer_files(out)
+    export_word_kv(gpt_model, out / FILES["word_kv"])
+    export_generator_step(gpt_model, out / FILES["generator_step"])
+    decoder = DecoderGraph(vq_model, mean, std)
+    export_vq_decoder(decoder, out / FILES["vq_decoder"])
+    if graph_weights == "fp32":
+        parity = check_parity(gpt_model, decoder, out)
+        deviation = None
+    else:  # fp16 storage: exact against torch with the same rounded weights; say how far from fp32
+        for key in ("word_kv", "generator_step", "vq_decoder"):
+            onnx.save(store_fp16(onnx.load(str(out / FILES[key]))), str(out / FILES[key]))
+        ref_gpt, ref_decoder = copy.deepcopy(gpt_model), copy.deepcopy(decoder)
+        round_weights_fp16(ref_gpt)
+        round_weights_fp16(ref_decoder)
+        parity = check_parity(ref_gpt, ref_decoder, out)
+        deviation = check_parity(gpt_model, decoder, out, atol=None)
+
+    if model_version is None:  # content-addressed: the three graphs' sha256
+        model_version = "attt2m-" + manifest_mod.hash_files([out / FILES[k] for k in
+                                                             ("text_encoder", "word_kv", "generator_step", "vq_decoder")])[:12]
+    if training_data is None:  # the checkpoints do not record their dataset
+        training_data = "not recorded (export without --training-data)"
+    common = dict(
+        out=out, skel=skel, mean=mean, std=std,
+        text={"max_tokens": te.MAX_TOKENS, "dim": te.DIM, **te.special_ids(out / FILES["tokenizer"]),
+              "lowercase": True, "files": {"tokenizer": FILES["tokenizer"],
+                                           "tokenizer_config": FILES["tokenizer_config"]}},
+        generator={"codebook_size": cfg.codebook_size, "end_id": cfg.end_id, "pad_id": cfg.pad_id,
+                   "max_codes": cfg.max_codes, "frames_per_code": vq_model.frames_per_code,
+                   "n_layer_global": cfg.n_layer_global,
+                   "n_layer_local": cfg.n_layer_local if cfg.local_attention else 0,
+                   "n_head": cfg.n_head, "head_dim": cfg.head_dim, "d_model": cfg.d_model,
+                   "cond_drop": cond_drop},
+        sampling={"rng": "mulberry32", "temperature": float(temperature), "top_k": int(top_k),
+                  "min_codes": int(min_codes), "guidance": float(guidance)},
+        decoder={"inputs": decoder_inputs(vq_model), "reads_sentence": vq_model.reads_sentence},
+        model_version=model_version, training_data=training_data, evaluation=evaluation_dict,
+        precision={"text_encoder": f"int8 weights (blocks of {BLOCK}), fp32 compute" if text_matmul == "folded"
+                   else f"int8 weights (blocks of {BLOCK}, MatMulNBits 8-bit), fp32 compute",
+                   "word_kv": f"{graph_weights} weights, fp32 compute",
+                   "generator_step": f"{graph_weights} weights, fp32 compute",
+                   "vq_decoder": f"{graph_weights} weights, fp32 compute"})
+
+    # golden.json comes from the exported files themselves, read through a manifest of them
+    manifest_mod.write_manifest(manifest_mod.build_manifest(files=FILES, **common), out)
+    backend = OnnxBackend(out)
+    golden_mod.write_golden(golden_mod.build_golden(backend, skel, prompts), out)
+    files = {**FILES, "golden": "golden.json"}
+    manifest = manifest_mod.build_manifest(files=files, **common)
+    try:
+        total = manifest_mod.check_budget(manifest["files"], max_bytes)
+    except RuntimeError:
+        (out / "manifest.json").unlink()  # over budget: no manifest, the web will not load it
+        raise
+    manifest_mod.write_manifest(manifest, out)
+    return {"out": str(out), "model_version": model_version, "gpt": gpt_meta["path"], "gpt_step": gpt_meta["step"],
+            "vq": vq_meta["path"], "vq_step": vq_meta["step"], "graph_weights": graph_weights, "text_matmul": text_matmul,
+            "max_abs_vs_fp32_torch": deviation, "total_bytes": total, "parity_max_abs": parity,
+            "files": {k: e["bytes"] for k, e in manifest["files"].items()}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m attt2m.export", description=__doc__.split("\n")[0])
+    ap.add_argument("--vq", default=None, help="attt2m train vq run dir (RUN/ckpt.pt) or checkpoint file "
+                    "(default: the VQ-VAE the gpt checkpoint names)")
+    ap.add_argument("--gpt", required=True, help="attt2m train gpt run dir or checkpoint file")
+    ap.add_argument("--out", default="public/models", help="output folder (default public/models)")
+    ap.add_argument("--eval", default=None, help="results.json of `attt2m evaluate run` (else evaluation: null)")
+    ap.add_argument("--training-data", default=None, help="description of the training data for the manifest")
+    ap.add_argument("--model-version", default=None, help="default: attt2m-<sha256 of the graphs, 12 hex>")
+    ap.add_argument("--temperature", type=float, default=DEFAULT_SAMPLING["temperature"],
+                    help="sampling default for the web (attt2m.models.sample.DEFAULT_SAMPLING; 1 = the paper)")
+    ap.add_argument("--top-k", type=int, default=DEFAULT_SAMPLING["top_k"], help="sampling default for the web (0 = full softmax)")
+    ap.add_argument("--min-codes", type=int, default=DEFAULT_SAMPLING["min_codes"],
+                    help="sampling default: end is blocked before this many codes (1: never an empty motion)")
+    ap.add_argument("--guidance", type=float, default=None,
+                    help="sampling default: classifier-free guidance scale (1 = none; != 1 needs a generator "
+                         "trained with cond_drop; default: %s for such a generator, else 1)" % DEFAULT_SAMPLING["guidance"])
+    ap.add_argument("--max-bytes", type=int, default=MAX_BYTES, help="fail when the files total more (default 40 MB)")
+    ap.add_argument("--graph-weights", choices=("fp32", "fp16"), default="fp32",
+                    help="storage of the generator/decoder weights (fp16: half the bytes, fp32 compute on "
+                         "fp16-rounded weights, so no longer token-exact with the fp32 checkpoint)")
+    ap.add_argument("--text-matmul", choices=MATMUL_MODES, default="folded",
+                    help="text encoder MatMul weights: folded (int8 in the file, fp32 after session creation; "
+                         "default) or nbits (com.microsoft MatMulNBits, 8-bit in memory: faster session "
+                         "creation, slower runs; docs/bench.md)")
+    a = ap.parse_args(argv)
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    import torch
+    import transformers
+
+    # the tracer's notes on constant shapes are expected (the parity check below is what counts)
+    warnings.filterwarnings("ignore", category=torch.jit.TracerWarning)
+    warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torch\.onnx")
+    warnings.filterwarnings("ignore", message=".*legacy TorchScript-based ONNX export.*")
+    transformers.logging.set_verbosity_error()
+    report = export(a.vq, a.gpt, a.out, evaluation=a.eval, training_data=a.training_data,
+                    model_version=a.model_version, temperature=a.temperature, top_k=a.top_k,
+                    min_codes=a.min_codes, guidance=a.guidance, max_bytes=a.max_bytes, graph_weights=a.graph_weights,
+                    text_matmul=a.text_matmul)
+    print(json.dumps(report, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

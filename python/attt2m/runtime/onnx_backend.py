@@ -1,0 +1,199 @@
+"""The onnxruntime backend of `attt2m generate`: runs the shipped files of `public/models/` the way
+the web app does (manifest.json -> tokenizer.json -> text_encoder / word_kv / generator_step /
+vq_decoder graphs), with the same seeded sampler (`attt2m.models.sample.sample_tokens`) as the PyTorch path.
+
+No torch here (tested): numpy, onnxruntime, tokenizers only.
+
+    m = OnnxBackend()                       # public/models/, sha256 of every file checked
+    r = m.generate("a person jumps", seed=7)
+    r.codes, r.features (4M, D), r.attention (M+1, n_layer_local, H, N), r.pieces
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from attt2m.models.sample import check_guidance, sample_tokens, settings
+
+DEFAULT_MODELS = Path(__file__).resolve().parents[3] / "public" / "models"
+FORMAT, VERSION = "attt2m-manifest", 1
+GRAPHS = ("text_encoder", "word_kv", "generator_step", "vq_decoder")
+REQUIRED = {
+    "skeleton": ("name", "fps", "n_joints", "feature_dim"),
+    "text": ("max_tokens", "dim", "cls_id", "sep_id"),
+    "generator": ("codebook_size", "end_id", "max_codes", "frames_per_code", "n_layer_global",
+                  "n_head", "head_dim"),
+    "decoder": ("inputs", "reads_sentence"),
+    "sampling": ("rng", "temperature", "top_k", "min_codes", "guidance"),
+    "files": GRAPHS + ("tokenizer",),
+}
+
+
+class ManifestError(ValueError):
+    """A manifest or a file it names is missing, malformed or not the one exported."""
+
+
+def read_manifest(model_dir: str | Path) -> dict:
+    path = Path(model_dir) / "manifest.json"
+    if not path.is_file():
+        raise ManifestError(f"{path}: no manifest (export one: attt2m export ...)")
+    try:
+        m = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise ManifestError(f"{path}: not JSON ({e})") from None
+    if m.get("format") != FORMAT or m.get("version") != VERSION:
+        raise ManifestError(f"{path}: format/version {m.get('format')!r}/{m.get('version')!r}, "
+                            f"expected {FORMAT!r}/{VERSION}")
+    for section, keys in REQUIRED.items():
+        if not isinstance(m.get(section), dict):
+            raise ManifestError(f"{path}: section {section!r} missing")
+        for k in keys:
+            if k not in m[section]:
+                raise ManifestError(f"{path}: field {section}.{k} missing")
+    if m["sampling"]["rng"] != "mulberry32":
+        raise ManifestError(f"{path}: sampling.rng = {m['sampling']['rng']!r}, only 'mulberry32' exists")
+    return m
+
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def verify_files(manifest: dict, model_dir: str | Path) -> None:
+    """Every file of the manifest exists with its recorded size and sha256, else ManifestError."""
+    for key, entry in manifest["files"].items():
+        p = Path(model_dir) / entry["path"]
+        if not p.is_file():
+            raise ManifestError(f"{p}: missing (manifest files.{key})")
+        if p.stat().st_size != entry["bytes"]:
+            raise ManifestError(f"{p}: {p.stat().st_size} bytes, manifest files.{key} says {entry['bytes']}")
+        got = sha256(p)
+        if got != entry["sha256"]:
+            raise ManifestError(f"{p}: sha256 {got} does not match manifest files.{key} {entry['sha256']} "
+                                "(the file changed after export: re-export or restore it)")
+
+
+@dataclass
+class Text:
+    ids: list[int]            # [CLS] ... [SEP], at most max_tokens
+    pieces: list[str]         # the word pieces (CLS/SEP dropped), one per row of `words`
+    words: np.ndarray         # (N, 384) f32
+    sentence: np.ndarray      # (384,) f32
+
+
+@dataclass
+class Generation:
+    text: Text
+    seed: int
+    codes: list[int]
+    attention: np.ndarray     # (steps, n_layer_local, H, N): each step's cross-attention
+    features: np.ndarray      # (4 * len(codes), D) f32, de-normalised
+
+    @property
+    def pieces(self) -> list[str]:
+        return self.text.pieces
+
+
+class OnnxStepper:
+    """`step(prev_code, position) -> logits (K+1,)` over generator_step.onnx with its KV cache; the
+    words' cross-attention keys / values come from word_kv.onnx once per prompt. `guided`: a batch
+    of two rows, the caption and the empty caption (zero features, the same N), -> logits (2, K+1)."""
+
+    def __init__(self, session, gen: dict, text: Text, word_kv, guided: bool = False):
+        self.session = session
+        words, sentence = text.words[None].astype(np.float32), text.sentence[None].astype(np.float32)
+        if guided:
+            words = np.concatenate([words, np.zeros_like(words)])              # (2, N, 384)
+            sentence = np.concatenate([sentence, np.zeros_like(sentence)])     # (2, 384)
+        self.B, self.guided = len(words), guided
+        word_key, word_value = word_kv.run(None, {"words": words})            # (nL, B, H, N, Dh)
+        self.feeds = {"sentence": sentence, "word_key": word_key, "word_value": word_value,
+                      "word_mask": np.ones(words.shape[:2], np.float32)}      # (B, N)
+        shape = (gen["n_layer_global"], self.B, gen["n_head"], 0, gen["head_dim"])
+        self.past_key = np.zeros(shape, np.float32)                            # (L, B, H, 0, Dh)
+        self.past_value = np.zeros(shape, np.float32)
+        self.attention: list[np.ndarray] = []                                  # per step (L_local, H, N)
+
+    def __call__(self, prev_code: int, position: int) -> np.ndarray:
+        logits, self.past_key, self.past_value, cross = self.session.run(None, {
+            "code": np.full((self.B, 1), max(int(prev_code), 0), np.int64),
+            "position": np.array([position], np.int64),
+            "past_key": self.past_key, "past_value": self.past_value, **self.feeds})
+        self.attention.append(cross[:, 0])                                     # the caption's row
+        return logits if self.guided else logits[0]
+
+
+class OnnxBackend:
+    def __init__(self, model_dir: str | Path | None = None, threads: int = 1, verify: bool = True):
+        import onnxruntime as ort
+        from tokenizers import Tokenizer
+
+        self.dir = Path(model_dir) if model_dir is not None else DEFAULT_MODELS
+        self.manifest = m = read_manifest(self.dir)
+        if verify:
+            verify_files(m, self.dir)
+        self.gen, self.sampling, self.text_cfg = m["generator"], m["sampling"], m["text"]
+        self.feature_dim = int(m["skeleton"]["feature_dim"])
+        self.tokenizer = Tokenizer.from_file(str(self.dir / m["files"]["tokenizer"]["path"]))
+        self.tokenizer.no_padding()
+        self.tokenizer.enable_truncation(max_length=int(self.text_cfg["max_tokens"]))
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = threads
+        so.inter_op_num_threads = 1
+        self.sessions = {k: ort.InferenceSession(str(self.dir / m["files"][k]["path"]), so,
+                                                 providers=["CPUExecutionProvider"]) for k in GRAPHS}
+
+    def text(self, prompt: str) -> Text:
+        enc = self.tokenizer.encode(prompt)
+        if len(enc.ids) < 3:  # [CLS] [SEP] only: no word for the cross-attention (contract: N >= 1)
+            raise ValueError(f"prompt {prompt!r} has no word pieces: type a description of the motion")
+        ids = np.array([enc.ids], np.int64)                                     # (1, L)
+        words, sentence = self.sessions["text_encoder"].run(
+            None, {"input_ids": ids, "attention_mask": np.ones_like(ids)})
+        return Text(ids=list(enc.ids), pieces=list(enc.tokens[1:-1]),
+                    words=words[0, 1:-1], sentence=sentence[0])                # (N, 384), (384,)
+
+    def stepper(self, text: Text, guided: bool = False) -> OnnxStepper:
+        return OnnxStepper(self.sessions["generator_step"], self.gen, text, self.sessions["word_kv"], guided)
+
+    def sample(self, text: Text, seed: int, temperature: float | None = None, top_k: int | None = None,
+               min_codes: int | None = None, guidance: float | None = None) -> tuple[list[int], np.ndarray]:
+        """Manifest sampling settings unless given. -> codes, attention (steps, L_local, H, N)."""
+        s = settings(self.sampling, temperature, top_k, min_codes, guidance)
+        check_guidance(s["guidance"], self.gen.get("cond_drop", 0.0), f"the generator of {self.dir}")
+        step = self.stepper(text, guided=s["guidance"] != 1)
+        codes = sample_tokens(step, seed=seed, end_id=int(self.gen["end_id"]), max_codes=int(self.gen["max_codes"]), **s)
+        return codes, np.stack(step.attention)
+
+    @property
+    def reads_sentence(self) -> bool:                  # the decoder also reads the caption (FiLM)
+        return bool(self.manifest["decoder"]["reads_sentence"])
+
+    def decode(self, codes: list[int], sentence: np.ndarray | None = None) -> np.ndarray:
+        """codes (M,) [+ the prompt's sentence feature (S,), for a decoder that reads it] ->
+        de-normalised features (4M, D); M = 0 gives (0, D)."""
+        if not codes:
+            return np.zeros((0, self.feature_dim), np.float32)
+        K = int(self.gen["codebook_size"])
+        if min(codes) < 0 or max(codes) >= K:
+            raise ValueError(f"decode: codes must lie in [0, {K}), got min {min(codes)} max {max(codes)}")
+        feeds = {"codes": np.array([codes], np.int64)}
+        if self.reads_sentence:
+            if sentence is None:
+                raise ValueError("decode: this model's decoder reads the caption: pass the prompt's sentence feature")
+            feeds["sentence"] = np.asarray(sentence, np.float32).reshape(1, -1)
+        (features,) = self.sessions["vq_decoder"].run(None, feeds)
+        return features[0]                                                      # (4M, D)
+
+    def generate(self, prompt: str, seed: int, **sampling) -> Generation:
+        text = self.text(prompt)
+        codes, attention = self.sample(text, seed, **sampling)
+        return Generation(text=text, seed=seed, codes=codes, attention=attention, features=self.decode(codes, text.sentence))
