@@ -1,7 +1,7 @@
 """Benchmark (not a test): training steps/s of both stages at the shipped CPU config, and the time to
 generate a 196-frame motion (49 codes) with full prefix recompute vs the KV cache.
 
-    .venv/bin/python python/bench/bench_models.py [--threads 2] [--preset cpu] [--steps 5]
+    .venv/bin/python bench/bench_models.py [--threads 2] [--preset cpu] [--steps 5]
 
 Synthetic inputs of the real shapes (no dataset needed); one warm-up step is not timed.
 """

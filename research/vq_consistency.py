@@ -10,7 +10,7 @@ label (where a pace is lost: standing limbs or locomotion, slow or fast), and fo
 lifts (raise, reach, point: single-action clips) the rise time of the wrist's lift (10-90 % of its
 distance from the first pose, frames) by speed label: how fast the decoder lets an arm go up.
 
-    .venv/bin/python python/bench/vq_consistency.py --vq runs/shipped/vq --data data/corpus --split test -n 100
+    .venv/bin/python research/vq_consistency.py --vq runs/shipped/vq --data data/corpus --split test -n 100
 """
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ code of that frame (and its two neighbours), and prints how much the code tells 
 the midpoint's phase inside the code: entropy H(label) and H(label | code) in bits (0 = the code
 decides it; with few lifts per code sequence the neighbours' figure is optimistic).
 
-    .venv/bin/python python/bench/code_pace.py --vq runs/shipped/vq --split train -n 3000
+    .venv/bin/python research/code_pace.py --vq runs/shipped/vq --split train -n 3000
 """
 from __future__ import annotations
 

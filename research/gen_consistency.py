@@ -9,7 +9,7 @@ original / generated) and the generated length / the clip's.
 `--clip-length` makes each motion exactly as long as its clip (min_codes = max_codes = frames / 4,
 as MDM / MoMask evaluate; the app's fixed-length setting) instead of letting the model end it.
 
-    .venv/bin/python python/bench/gen_consistency.py --data data/corpus --split val
+    .venv/bin/python research/gen_consistency.py --data data/corpus --split val
 """
 from __future__ import annotations
 
