@@ -119,3 +119,27 @@ def test_sample_module_does_not_import_torch():
              for a in getattr(n, "names", [])} | {n.module.split(".")[0] for n in ast.walk(ast.parse(src))
                                                  if isinstance(n, ast.ImportFrom) and n.module}
     assert "torch" not in names
+
+
+def test_sample_batch_rows_are_the_single_sequence_sampler():
+    """Each row of `sample_batch` gets exactly `sample_tokens`'s codes for its seed and logits, also
+    when the rows end at different steps and with guidance's two rows per sequence."""
+    from attt2m.models.sample import sample_batch
+
+    K = 9
+
+    def logits_of(row: int, prev: int, i: int, guided: bool):
+        r = np.random.default_rng([row, prev + 1, i])
+        x = r.standard_normal((2, K + 1) if guided else K + 1).astype(np.float32)
+        x[..., K] += 0.4 * i - 1.0                      # the end grows likelier, at another step per row
+        return x
+
+    seeds = [0, 7, 2 ** 32 - 1, 123456]
+    for guidance in (1.0, 1.5):
+        g = guidance != 1
+        got = sample_batch(lambda prev, i: np.stack([logits_of(b, p, i, g) for b, p in enumerate(prev)]), seeds,
+                           end_id=K, max_codes=12, min_codes=2, temperature=0.8, guidance=guidance)
+        want = [sample_tokens(lambda p, i, b=b: logits_of(b, p, i, g), seed=s, end_id=K, max_codes=12, min_codes=2,
+                              temperature=0.8, guidance=guidance) for b, s in enumerate(seeds)]
+        assert got == want
+        assert len({len(c) for c in got}) > 1           # the rows really ended at different steps

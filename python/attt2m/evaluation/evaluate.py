@@ -69,8 +69,8 @@ class Settings:
 
 class TorchGenerator:
     """Batched seeded generation from a trained GLA transformer + VQ-VAE (torch checkpoints).
-    Every sequence has its own Mulberry32 stream and goes through `attt2m.models.sample.choose`, as
-    `sample_tokens` does; the model's incremental `step` runs for the whole batch at once."""
+    The one seeded sampler (`attt2m.models.sample.sample_batch`, each sequence its own Mulberry32
+    stream) drives the model's incremental `step_kv` for the whole batch at once."""
 
     def __init__(self, gpt, vq, mean: np.ndarray, std: np.ndarray, cache, settings: Settings):
         self.gpt, self.vq = gpt.eval(), vq.eval()
@@ -81,42 +81,31 @@ class TorchGenerator:
         import torch
 
         from attt2m.models.gla import with_empty_condition
-        from attt2m.models.sample import Mulberry32, choose
+        from attt2m.models.sample import sample_batch
         from attt2m.data.text import caption_batch
 
-        cfg = self.gpt.cfg
         sentence, words, word_mask = caption_batch([self.cache[c] for c in captions])   # (B, 384), (B, N, 384), (B, N)
         B = len(captions)
         guided = self.s.guidance != 1
         if guided:                                       # rows B..2B-1: the empty caption of row b - B
             sentence, words, word_mask = with_empty_condition(sentence, words, word_mask)
-        rngs = [Mulberry32(s) for s in seeds]
-        out: list[list[int]] = [[] for _ in range(B)]
-        done = [False] * B
-        prev = torch.zeros(sentence.shape[0], 1, dtype=torch.long)
-        past = self.gpt.empty_cache(sentence.shape[0])
         with torch.no_grad():
-            for i in range(cfg.max_codes + 1):
-                us = [r.random() for r in rngs]          # one draw per step, first, always
-                if i == cfg.max_codes or all(done):
-                    break
-                logits, k, v, _ = self.gpt.step(prev, torch.tensor([i]), sentence, words, word_mask, *past)
-                past = (k, v)
-                logits = logits.numpy()
-                for b in range(B):
-                    if done[b]:
-                        continue
-                    j = choose(logits[[b, B + b]] if guided else logits[b], us[b], end_id=cfg.end_id,
-                               allow_end=i >= self.s.min_codes, temperature=self.s.temperature,
-                               top_k=self.s.top_k, guidance=self.s.guidance)
-                    if j == cfg.end_id:
-                        done[b] = True
-                    else:
-                        out[b].append(j)
-                        prev[b, 0] = j
-                        if guided:
-                            prev[B + b, 0] = j
-        return out
+            word_key, word_value = self.gpt.word_kv(words)
+        past = self.gpt.empty_cache(sentence.shape[0])
+
+        @torch.no_grad()
+        def step(prev: list[int], i: int):               # -> (B, K+1), or (B, 2, K+1) when guided
+            nonlocal past
+            code = torch.tensor(prev).clamp(min=0)[:, None]                 # (B, 1)
+            logits, k, v, _ = self.gpt.step_kv(torch.cat([code, code]) if guided else code, torch.tensor([i]),
+                                               sentence, word_key, word_value, word_mask, *past)
+            past = (k, v)
+            logits = logits.numpy()
+            return np.stack([logits[:B], logits[B:]], 1) if guided else logits
+
+        cfg = self.gpt.cfg
+        return sample_batch(step, seeds, end_id=cfg.end_id, max_codes=cfg.max_codes, min_codes=self.s.min_codes,
+                            temperature=self.s.temperature, top_k=self.s.top_k, guidance=self.s.guidance)
 
     def __call__(self, captions: list[str], seeds: list[int]) -> list[np.ndarray]:
         """-> raw (de-normalised) features (4 * n_codes, D) per caption."""

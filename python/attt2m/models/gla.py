@@ -23,8 +23,9 @@ Ablation switches (the paper's Table 3; BPST is the stage-1 switch `VQConfig.bps
   vanilla causal transformer runs over them; words are not used.
 AS4 = AS5 with the w/o-BPST VQ-VAE.
 
-`step()` is one incremental decoding step with a KV cache of the global layers (docs/contract.md,
-generator_step); it has no data-dependent Python control flow, so torch.onnx.export can trace it.
+`step()` is one incremental decoding step with a KV cache of the global layers: `word_kv` (the
+words' keys / values, once per prompt) then `step_kv` (one code); the export traces those two as
+they are (docs/contract.md: word_kv, generator_step).
 """
 from __future__ import annotations
 
@@ -54,12 +55,19 @@ def with_empty_condition(sentence, words, word_mask):
     return torch.cat([sentence, e_sent]), torch.cat([words, e_words]), torch.cat([word_mask, word_mask])
 
 
+def word_pad(word_mask):
+    """word_mask (B, N) 1 = word, 0 = padding -> the additive attention mask (B, 1, 1, N)."""
+    return (1.0 - word_mask)[:, None, None, :] * -1e9
+
+
 def ffn(d: int, mult: int, dropout: float) -> nn.Sequential:
     return nn.Sequential(nn.Linear(d, mult * d), nn.GELU(), nn.Linear(mult * d, d), nn.Dropout(dropout))
 
 
 class CrossAttention(nn.Module):
-    """Eq. 5-6: Q = W_q C, K = W_k e_w, V = W_v e_w; softmax(Q K^T / sqrt(D) + pad mask) V."""
+    """Eq. 5-6: Q = W_q C, K = W_k e_w, V = W_v e_w; softmax(Q K^T / sqrt(D) + pad mask) V.
+    The words' side (K, V) and the motion side (Q, the softmax) are two methods, so that a
+    generator computes K, V once per prompt (`GLATransformer.word_kv`)."""
 
     def __init__(self, d: int, n_head: int, dropout: float):
         super().__init__()
@@ -68,16 +76,30 @@ class CrossAttention(nn.Module):
         self.proj = nn.Linear(d, d)
         self.drop = nn.Dropout(dropout)
 
+    def keys_values(self, e_w):                          # e_w (B, N, d) -> K, V (B, H, N, Dh)
+        B, N, d = e_w.shape
+        H = self.n_head
+        return (self.W_k(e_w).view(B, N, H, d // H).transpose(1, 2),
+                self.W_v(e_w).view(B, N, H, d // H).transpose(1, 2))
+
+    def attend(self, q, k, v, pad):                     # q (B, H, T, Dh), k / v (B, H, N, Dh), pad (B, 1, 1, N)
+        Dh = self.proj.out_features // self.n_head
+        att = torch.softmax(q @ k.transpose(-1, -2) / math.sqrt(Dh) + pad, dim=-1)   # (B, H, T, N)
+        return self.drop(att) @ v, att                              # (B, H, T, Dh), (B, H, T, N)
+
     def forward(self, c, e_w, word_mask):                # c (B, T, d), e_w (B, N, d), word_mask (B, N)
         B, T, d = c.shape
-        N, H = e_w.shape[1], self.n_head
+        H = self.n_head
         q = self.W_q(c).view(B, T, H, d // H).transpose(1, 2)       # (B, H, T, Dh)
-        k = self.W_k(e_w).view(B, N, H, d // H).transpose(1, 2)     # (B, H, N, Dh)
-        v = self.W_v(e_w).view(B, N, H, d // H).transpose(1, 2)
-        pad = (1.0 - word_mask)[:, None, None, :] * -1e9            # (B, 1, 1, N)
-        att = torch.softmax(q @ k.transpose(-1, -2) / math.sqrt(d // H) + pad, dim=-1)  # (B, H, T, N)
-        y = (self.drop(att) @ v).transpose(1, 2).reshape(B, T, d)
-        return self.proj(y), att
+        y, att = self.attend(q, *self.keys_values(e_w), word_pad(word_mask))
+        return self.proj(y.transpose(1, 2).reshape(B, T, d)), att
+
+    def step(self, c, k, v, pad):                       # one token: c (B, 1, d), k / v (B, H, N, Dh)
+        # with T = 1, (B, 1, H, Dh) and (B, H, 1, Dh) are the same memory: the heads are split and
+        # merged by a reshape alone (constant sizes, -1 for B: no Shape ops in an exported graph)
+        d, H = self.proj.out_features, self.n_head
+        y, att = self.attend(self.W_q(c).view(-1, H, 1, d // H), k, v, pad)
+        return self.proj(y.reshape(-1, 1, d)), att                  # (B, 1, d), (B, H, 1, N)
 
 
 class LocalBlock(nn.Module):
@@ -94,6 +116,14 @@ class LocalBlock(nn.Module):
     def forward(self, c, e_w, word_mask):
         y, att = self.cross(self.ln_c(c), self.ln_w(e_w), word_mask)
         c = c + self.drop(y)
+        return c + self.ffn(self.ln2(c)), att
+
+    def keys_values(self, e_w):                          # e_w (B, N, d) -> K, V (B, H, N, Dh)
+        return self.cross.keys_values(self.ln_w(e_w))
+
+    def step(self, c, k, v, pad):                       # one token c (B, 1, d) over the words' K, V
+        y, att = self.cross.step(self.ln_c(c), k, v, pad)
+        c = c + y
         return c + self.ffn(self.ln2(c)), att
 
 
@@ -122,6 +152,21 @@ class GlobalBlock(nn.Module):
             v = torch.cat([past_v, v], dim=2)
             y = F.scaled_dot_product_attention(q, k, v)
         x = x + self.drop(self.proj(y.transpose(1, 2).reshape(B, S, d)))
+        return x + self.ffn(self.ln2(x)), k, v
+
+    def step(self, x, past_k, past_v):                   # one token x (B, 1, d) over the cache (B, H, P, Dh)
+        """`forward` for one new token that sees the whole cache and itself. The attention is written
+        out as torch.onnx exports `F.scaled_dot_product_attention` (q and k^T each times
+        sqrt(1/sqrt(Dh)), a constant), with constant-size reshapes, so that the exported step has no
+        Shape ops and its values are the exported SDPA's bit for bit."""
+        d, H = self.proj.out_features, self.n_head
+        Dh = d // H
+        q, k, v = self.qkv(self.ln1(x)).view(-1, 3 * H, 1, Dh).split(H, dim=1)   # each (B, H, 1, Dh)
+        k = torch.cat([past_k, k], dim=2)                # (B, H, P+1, Dh)
+        v = torch.cat([past_v, v], dim=2)
+        s = math.sqrt(1.0 / math.sqrt(Dh))
+        att = torch.softmax((q * s) @ (k.transpose(-1, -2) * s), dim=-1)        # (B, H, 1, P+1)
+        x = x + self.proj((att @ v).reshape(-1, 1, d))
         return x + self.ffn(self.ln2(x)), k, v
 
 
@@ -203,12 +248,25 @@ class GLATransformer(nn.Module):
         logits = self.head(self.ln_f(x))
         return (logits, atts) if return_attention else logits
 
-    def step(self, code, position, sentence, words, word_mask, past_key, past_value):
-        """One KV-cache step (docs/contract.md generator_step).
-        code (B, 1) int64 previous code (ignored at position 0); position (1,) int64;
-        sentence (B, 384); words (B, N, 384); word_mask (B, N) f32;
-        past_key/past_value (n_layer_global, B, H, P, Dh), P = position.
-        -> logits (B, K+1), present_key/present_value (n_layer_global, B, H, P+1, Dh),
+    def word_kv(self, words):
+        """The words' side of every Trans_local block, once per prompt (it does not change from step
+        to step): words (B, N, 384) -> word_key, word_value (n_layer_local, B, H, N, Dh)."""
+        cfg = self.cfg
+        if not cfg.local_attention:                      # nothing reads the words
+            z = words.new_zeros(0, words.shape[0], cfg.n_head, words.shape[1], cfg.head_dim)
+            return z, z.clone()
+        e_w = self.word_proj(words)                      # (B, N, d)
+        keys, values = zip(*(blk.keys_values(e_w) for blk in self.local))
+        return torch.stack(keys), torch.stack(values)
+
+    def step_kv(self, code, position, sentence, word_key, word_value, word_mask, past_key, past_value):
+        """One KV-cache step over the words' keys / values (`word_kv`): what `generator_step.onnx`
+        is (docs/contract.md). No data-dependent Python control flow and constant-size reshapes, so
+        torch.onnx.export traces it.
+        code (B, 1) int64 previous code (ignored at position 0); position (1,) int64; sentence (B, 384);
+        word_key / word_value (n_layer_local, B, H, N, Dh); word_mask (B, N) f32;
+        past_key / past_value (n_layer_global, B, H, P, Dh), P = position.
+        -> logits (B, K+1), present_key / present_value (n_layer_global, B, H, P+1, Dh),
            cross_attention (n_layer_local, B, H, N) (zeros at position 0 when the sentence token is used)."""
         cfg = self.cfg
         B = sentence.shape[0]
@@ -216,28 +274,40 @@ class GLATransformer(nn.Module):
         first = (position == 0).to(sentence.dtype).view(1, 1, 1)   # 1.0 at the sentence / start token
         c = self.tok_emb(code) + pos                                # (B, 1, d)
         atts = []
+
+        def local(c):                                              # Trans_local for one token
+            pad = word_pad(word_mask)                              # (B, 1, 1, N)
+            for l, blk in enumerate(self.local):
+                c, att = blk.step(c, word_key[l], word_value[l], pad)
+                atts.append(att)                                   # (B, H, 1, N)
+            return c
+
         if cfg.global_attention:
             s = self.sent_proj(sentence).unsqueeze(1) + pos          # (B, 1, d)
             if cfg.local_attention:
-                c, atts = self._local(c, words, word_mask)
+                c = local(c)
                 atts = [a * (1.0 - first) for a in atts]
             x = first * s + (1.0 - first) * c
         else:
             x = first * (self.start.expand(B, 1, -1) + pos) + (1.0 - first) * c
             if cfg.local_attention:
-                x, atts = self._local(x, words, word_mask)
+                x = local(x)
             else:
                 x = self.concat_proj(torch.cat([x, sentence.unsqueeze(1)], dim=-1))
         keys, values = [], []
         for l, blk in enumerate(self.blocks):
-            x, k, v = blk(x, past_key[l], past_value[l])
+            x, k, v = blk.step(x, past_key[l], past_value[l])
             keys.append(k)
             values.append(v)
         logits = self.head(self.ln_f(x))[:, 0]                      # (B, K+1)
-        N = words.shape[1]
         cross = (torch.stack([a[:, :, 0] for a in atts]) if atts
-                 else sentence.new_zeros(0, B, cfg.n_head, N))         # (n_layer_local, B, H, N)
+                 else sentence.new_zeros(0, B, cfg.n_head, word_mask.shape[1]))   # (n_layer_local, B, H, N)
         return logits, torch.stack(keys), torch.stack(values), cross
+
+    def step(self, code, position, sentence, words, word_mask, past_key, past_value):
+        """One KV-cache step from the word features: `step_kv` over `word_kv(words)`.
+        words (B, N, 384); the rest and the outputs as `step_kv`."""
+        return self.step_kv(code, position, sentence, *self.word_kv(words), word_mask, past_key, past_value)
 
     def empty_cache(self, B: int = 1, device=None):
         cfg = self.cfg
@@ -257,6 +327,8 @@ class TorchStepper:
         if guided:                                                 # row 1: the empty caption
             self.sentence, self.words, self.word_mask = with_empty_condition(self.sentence, self.words, self.word_mask)
         self.B = self.sentence.shape[0]
+        with torch.no_grad():
+            self.word_key, self.word_value = model.word_kv(self.words)   # once per prompt
         self.past = model.empty_cache(self.B)
         self.codes: list[int] = []
         self.attention: list = []                                  # per step (n_layer_local, H, N)
@@ -267,8 +339,8 @@ class TorchStepper:
         if position > 0:
             self.codes.append(int(prev_code))
         if self.kv_cache:
-            logits, k, v, att = self.model.step(torch.full((self.B, 1), max(int(prev_code), 0)), torch.tensor([position]),
-                                                self.sentence, self.words, self.word_mask, *self.past)
+            logits, k, v, att = self.model.step_kv(torch.full((self.B, 1), max(int(prev_code), 0)), torch.tensor([position]),
+                                                   self.sentence, self.word_key, self.word_value, self.word_mask, *self.past)
             self.past = (k, v)
             self.attention.append(att[:, 0].numpy())
         else:

@@ -83,26 +83,43 @@ def choose(logits, u: float, *, end_id: int, allow_end: bool, temperature: float
     return int(np.nonzero(p > 0)[0][-1])
 
 
-def sample_tokens(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id: int, max_codes: int = 49,
-                  min_codes: int = 0, temperature: float = 1.0, top_k: int = 0, guidance: float = 1.0) -> list[int]:
-    """Drive `step(prev_code, position) -> logits (K+1,)` (with guidance != 1: (2, K+1), the caption's
-    row and the empty caption's) until end or max_codes codes."""
+def sample_batch(step: Callable[[list, int], "np.ndarray"], seeds: list[int], *, end_id: int, max_codes: int = 49,
+                 min_codes: int = 0, temperature: float = 1.0, top_k: int = 0, guidance: float = 1.0) -> list[list[int]]:
+    """The algorithm above for B sequences at once, each with its own Mulberry32 stream:
+    `step(prev_codes, position) -> logits (B, K+1)` (with guidance != 1: (B, 2, K+1), each row's
+    caption and empty caption) is called until every sequence has ended or max_codes codes.
+    A sequence that has ended keeps its last code in `prev_codes`; its rows are not read."""
     if min_codes > max_codes:
         raise ValueError(f"sampler: min_codes {min_codes} > max_codes {max_codes}")
-    rng = Mulberry32(seed)
-    codes: list[int] = []
-    prev = -1
+    rngs = [Mulberry32(s) for s in seeds]
+    codes: list[list[int]] = [[] for _ in seeds]
+    done = [False] * len(seeds)
+    prev = [-1] * len(seeds)
     for i in range(max_codes + 1):
-        u = rng.random()
-        if i == max_codes:
+        us = [r.random() for r in rngs]                  # one draw per step, first, always
+        if i == max_codes or all(done):
             break
-        j = choose(step(prev, i), u, end_id=end_id, allow_end=i >= min_codes,
-                   temperature=temperature, top_k=top_k, guidance=guidance)
-        if j == end_id:
-            break
-        codes.append(j)
-        prev = j
+        logits = step(list(prev), i)
+        for b, u in enumerate(us):
+            if done[b]:
+                continue
+            j = choose(logits[b], u, end_id=end_id, allow_end=i >= min_codes,
+                       temperature=temperature, top_k=top_k, guidance=guidance)
+            if j == end_id:
+                done[b] = True
+            else:
+                codes[b].append(j)
+                prev[b] = j
     return codes
+
+
+def sample_tokens(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id: int, max_codes: int = 49,
+                  min_codes: int = 0, temperature: float = 1.0, top_k: int = 0, guidance: float = 1.0) -> list[int]:
+    """One sequence: `step(prev_code, position) -> logits (K+1,)` (with guidance != 1: (2, K+1), the
+    caption's row and the empty caption's), through `sample_batch`."""
+    return sample_batch(lambda prev, i: np.asarray(step(prev[0], i))[None], [seed], end_id=end_id,
+                        max_codes=max_codes, min_codes=min_codes, temperature=temperature, top_k=top_k,
+                        guidance=guidance)[0]
 
 
 # What the app and `attt2m generate` sample with unless told otherwise (the export writes it into the
