@@ -19,7 +19,7 @@ import torch
 
 from attt2m.corpus.checks import SIDE, Motion
 from attt2m.motion.features import motion_joints
-from attt2m.training.train import load_vq
+from attt2m.training.checkpoint import load_vq
 
 LIFTS = ("raise_forward", "raise_sideways", "raise_overhead", "reach", "point")
 

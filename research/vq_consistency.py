@@ -24,7 +24,7 @@ import torch
 from attt2m.corpus.checks import SIDE, SPEED_RATIO, SPEED_REF, Motion, check_motion
 from attt2m.motion.features import ground_feet, motion_joints, recover_joints
 from attt2m.data.text import TextCache
-from attt2m.training.train import load_vq
+from attt2m.training.checkpoint import load_vq
 
 
 LIFTS = ("raise_forward", "raise_sideways", "raise_overhead", "reach", "point")

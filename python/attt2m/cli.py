@@ -10,7 +10,7 @@ COMMANDS = {
     "corpus": ("attt2m.corpus.cli", "build the built-in text-motion corpus: attt2m corpus build --out DIR"),
     "viz": ("attt2m.motion.viz", "draw a motion file as a PNG contact sheet"),
     "text-cache": ("attt2m.data.text", "cache MiniLM word/sentence features for a dataset's captions"),
-    "train": ("attt2m.training.train", "train a stage: attt2m train vq|gpt"),
+    "train": ("attt2m.training.cli", "train a stage: attt2m train vq|gpt"),
     "generate": ("attt2m.runtime.generate", "generate a motion from a prompt"),
     "evaluate": ("attt2m.evaluation.evaluate", "FID, R-precision, MM-Dist, Diversity, MultiModality"),
     "export": ("attt2m.export.run", "export trained checkpoints to ONNX + manifest"),

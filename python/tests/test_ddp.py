@@ -12,7 +12,7 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
-from attt2m.training import train
+from attt2m.training import cli, loop
 from attt2m.models.vqvae import QuantizeEMAReset
 from train_helpers import write_dataset
 
@@ -60,7 +60,7 @@ def test_torchrun_two_processes(stage, tmp_path):
     data = write_dataset(tmp_path / "ds")
     extra, n = ["--set", "decoder_steps=2"], 5                # vq: 3 steps, then 2 of the decoder alone (re-wrapped DDP)
     if stage == "gpt":
-        assert train.main(["vq", "--data", str(data), "--out", str(tmp_path / "vq"), "--preset", "tiny", "--set", "steps=2"]) == 0
+        assert cli.main(["vq", "--data", str(data), "--out", str(tmp_path / "vq"), "--preset", "tiny", "--set", "steps=2"]) == 0
         extra, n = ["--vq", str(tmp_path / "vq")], 3
     out = tmp_path / "ddp"
     cmd = [str(Path(sys.executable).parent / "torchrun"), "--nproc_per_node", "2", "--master_port", str(free_port()),
@@ -71,5 +71,5 @@ def test_torchrun_two_processes(stage, tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     ck = torch.load(out / "ckpt.pt", weights_only=False)
     assert ck["step"] == n and ck["world_size"] == 2
-    steps = [m["step"] for m in train.read_jsonl(out / "metrics.jsonl") if m["split"] == "train"]
+    steps = [m["step"] for m in loop.read_jsonl(out / "metrics.jsonl") if m["split"] == "train"]
     assert steps == list(range(1, n + 1))                  # one writer (rank 0)

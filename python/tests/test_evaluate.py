@@ -231,11 +231,11 @@ def test_evaluate_cli_with_trained_checkpoints(dataset, trained_evaluator, tmp_p
     """`attt2m train vq|gpt --preset tiny` checkpoints -> `attt2m evaluate run` through the CLI:
     the generator row is produced by the torch checkpoint path with the seeded sampler."""
     from attt2m.evaluation import evaluate as E
-    from attt2m.training import train
+    from attt2m.training import cli
 
     vq, gpt = tmp_path / "vq", tmp_path / "gpt"
-    assert train.main(["vq", "--data", str(dataset), "--out", str(vq), "--preset", "tiny"]) == 0
-    assert train.main(["gpt", "--data", str(dataset), "--vq", str(vq), "--out", str(gpt), "--preset", "tiny"]) == 0
+    assert cli.main(["vq", "--data", str(dataset), "--out", str(vq), "--preset", "tiny"]) == 0
+    assert cli.main(["gpt", "--data", str(dataset), "--vq", str(vq), "--out", str(gpt), "--preset", "tiny"]) == 0
     from attt2m.evaluation.ablation import vq_errors
     from attt2m.data.readers import load_dataset
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from attt2m.runtime import generate
-from attt2m.training import train
+from attt2m.training import cli
 from attt2m.motion.bvh import read_bvh
 from train_helpers import write_dataset
 
@@ -18,8 +18,8 @@ torch.set_num_threads(1)
 def run(tmp_path_factory):
     data = write_dataset(tmp_path_factory.mktemp("ds"))
     run = tmp_path_factory.mktemp("run")
-    assert train.main(["vq", "--data", str(data), "--out", str(run / "vq"), "--preset", "tiny", "--set", "steps=2"]) == 0
-    assert train.main(["gpt", "--data", str(data), "--vq", str(run / "vq"), "--out", str(run / "gpt"),
+    assert cli.main(["vq", "--data", str(data), "--out", str(run / "vq"), "--preset", "tiny", "--set", "steps=2"]) == 0
+    assert cli.main(["gpt", "--data", str(data), "--vq", str(run / "vq"), "--out", str(run / "gpt"),
                        "--preset", "tiny", "--set", "steps=2"]) == 0
     return run
 
@@ -65,7 +65,7 @@ def test_guidance_needs_a_generator_trained_with_cond_drop(run, tmp_path):
     with pytest.raises(ValueError, match="without cond_drop"):
         generate.run(be, "a man jumps", 3, [], guidance=2.0)
     data = write_dataset(tmp_path / "ds")
-    assert train.main(["gpt", "--data", str(data), "--vq", str(run / "vq"), "--out", str(tmp_path / "gpt"),
+    assert cli.main(["gpt", "--data", str(data), "--vq", str(run / "vq"), "--out", str(tmp_path / "gpt"),
                        "--preset", "tiny", "--set", "steps=2", "--set", "cond_drop=0.2"]) == 0
     g = generate.TorchBackend(tmp_path / "gpt")
     plain = [generate.run(g, "a man jumps", s, [], min_codes=2, guidance=1.0)["tokens"] for s in range(6)]
@@ -84,7 +84,7 @@ def test_no_torch_at_module_level():
     mods = {a.name for n in top if isinstance(n, ast.Import) for a in n.names} | \
            {n.module for n in top if isinstance(n, ast.ImportFrom)}
     assert not any(m and m.split(".")[0] == "torch" for m in mods)
-    assert not ({"attt2m.training.train", "attt2m.models.gla", "attt2m.models.vqvae"} & mods)
+    assert not ({"attt2m.training.loop", "attt2m.models.gla", "attt2m.models.vqvae"} & mods)
 
 
 def test_backend_leaves_grad_mode_alone(run):

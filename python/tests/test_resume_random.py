@@ -11,7 +11,7 @@ import sys
 import pytest
 import torch
 
-from attt2m.training import train
+from attt2m.training import cli, loop
 from train_helpers import write_dataset
 
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
@@ -30,13 +30,13 @@ def runs(data, tmp_path_factory):
     """The uninterrupted runs: vq, and gpt on that vq."""
     root = tmp_path_factory.mktemp("full")
     common = ["--data", str(data), "--preset", "tiny", "--set", f"steps={STEPS}", "--threads", "1"]
-    assert train.main(["vq", *common, "--out", str(root / "vq")]) == 0
-    assert train.main(["gpt", *common, "--vq", str(root / "vq"), "--out", str(root / "gpt")]) == 0
+    assert cli.main(["vq", *common, "--out", str(root / "vq")]) == 0
+    assert cli.main(["gpt", *common, "--vq", str(root / "vq"), "--out", str(root / "gpt")]) == 0
     return root, common
 
 
 def losses(run):
-    return [(m["step"], m["split"], m["loss"]) for m in train.read_jsonl(run / "metrics.jsonl")]
+    return [(m["step"], m["split"], m["loss"]) for m in loop.read_jsonl(run / "metrics.jsonl")]
 
 
 @pytest.mark.parametrize("stage", ["vq", "gpt"])
@@ -53,7 +53,7 @@ def test_killed_at_a_random_step_resumes_to_the_same_curve(stage, kill_at, runs,
         assert torch.load(out / "ckpt.pt", weights_only=False)["step"] == saved
     else:
         assert not (out / "ckpt.pt").exists()
-    assert train.main([stage, *common, *extra, "--out", str(out)]) == 0
+    assert cli.main([stage, *common, *extra, "--out", str(out)]) == 0
     full = root / stage
     assert losses(out) == losses(full), f"RESUME_SEED={SEED} kill_at={kill_at}"   # bit-identical floats
     a = torch.load(full / "ckpt.pt", weights_only=False)["model"]

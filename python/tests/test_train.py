@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from attt2m.training import train
+from attt2m.training import checkpoint, cli, loop
 from attt2m.data.readers import read_mean_std
 from train_helpers import write_dataset
 
@@ -28,15 +28,15 @@ def data(tmp_path_factory):
 @pytest.fixture(scope="module")
 def vq_run(data, tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "vq"
-    assert train.main(["vq", "--data", str(data), "--out", str(out), "--preset", "tiny", "--threads", "1"]) == 0
+    assert cli.main(["vq", "--data", str(data), "--out", str(out), "--preset", "tiny", "--threads", "1"]) == 0
     return out
 
 
 def losses(run: Path, split="train"):
-    return [(m["step"], m["loss"]) for m in train.read_jsonl(run / "metrics.jsonl") if m["split"] == split]
+    return [(m["step"], m["loss"]) for m in loop.read_jsonl(run / "metrics.jsonl") if m["split"] == split]
 
 
-def cli(args, **env):
+def train_process(args, **env):
     return subprocess.run([sys.executable, "-m", "attt2m.cli", "train", *args, "--threads", "1"],
                           env={**ENV, **env}, capture_output=True, text=True, timeout=120)
 
@@ -55,7 +55,7 @@ def test_vq_run_outputs(vq_run):
 
 def test_gpt_run_tokenises_and_trains(data, vq_run, tmp_path):
     out = tmp_path / "gpt"
-    assert train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(out), "--preset", "tiny",
+    assert cli.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(out), "--preset", "tiny",
                        "--set", "d_model=16"]) == 0
     ck = torch.load(out / "ckpt.pt", weights_only=False)
     assert ck["step"] == 6 and ck["config"]["model"]["d_model"] == 16
@@ -71,12 +71,12 @@ def test_kill9_resume_repeats_the_uninterrupted_run(stage, data, vq_run, tmp_pat
     extra = ["--vq", str(vq_run)] if stage == "gpt" else []
     common = [stage, "--data", str(data), "--preset", "tiny", "--set", "steps=9", *extra]
     a, b = tmp_path / "a", tmp_path / "b"
-    assert train.main([*common, "--out", str(a)]) == 0
-    r = cli([*common, "--out", str(b)], ATTT2M_KILL_AT_STEP="7")   # checkpoint at 6, killed after 7
+    assert cli.main([*common, "--out", str(a)]) == 0
+    r = train_process([*common, "--out", str(b)], ATTT2M_KILL_AT_STEP="7")   # checkpoint at 6, killed after 7
     assert r.returncode == -signal.SIGKILL, r.stderr[-2000:]
     assert torch.load(b / "ckpt.pt", weights_only=False)["step"] == 6
     assert [s for s, _ in losses(b)] == list(range(1, 8))
-    assert train.main([*common, "--out", str(b)]) == 0             # resumes in this process
+    assert cli.main([*common, "--out", str(b)]) == 0             # resumes in this process
     assert losses(b) == losses(a)                                   # bit-identical floats, steps 1..9
     sa = torch.load(a / "ckpt.pt", weights_only=False)["model"]
     sb = torch.load(b / "ckpt.pt", weights_only=False)["model"]
@@ -89,26 +89,26 @@ def test_vq_decoder_steps_train_the_decoder_alone_on_fixed_codes(data, vq_run, t
     inside that phase resumes to the same curve, and a finished run extended with --set resumes."""
     common = ["vq", "--data", str(data), "--preset", "tiny", "--set", "decoder_steps=4"]
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
-    assert train.main([*common, "--out", str(a)]) == 0
+    assert cli.main([*common, "--out", str(a)]) == 0
     s0 = torch.load(vq_run / "ckpt.pt", weights_only=False)["model"]        # the same run stopped at `steps`
     s1 = torch.load(a / "ckpt.pt", weights_only=False)["model"]
     assert torch.load(a / "ckpt.pt", weights_only=False)["step"] == 10
     frozen = [k for k in s0 if not k.startswith("decoder.")]
     assert frozen and all(torch.equal(s0[k], s1[k]) for k in frozen)
     assert not all(torch.equal(s0[k], s1[k]) for k in s0 if k.startswith("decoder."))
-    vq0, _ = train.load_vq(vq_run)
-    vq1, _ = train.load_vq(a)
+    vq0, _ = checkpoint.load_vq(vq_run)
+    vq1, _ = checkpoint.load_vq(a)
     mean, std = read_mean_std(data)
     x = np.load(sorted((data / "new_joint_vecs").glob("*.npy"))[0])
     x = torch.tensor((x[: len(x) // vq0.frames_per_code * vq0.frames_per_code] - mean) / std, dtype=torch.float32)[None]
     with torch.no_grad():
         assert torch.equal(vq0.encode(x), vq1.encode(x))
-    r = cli([*common, "--out", str(b)], ATTT2M_KILL_AT_STEP="9")   # checkpoint at 8 (decoder phase), killed after 9
+    r = train_process([*common, "--out", str(b)], ATTT2M_KILL_AT_STEP="9")   # checkpoint at 8 (decoder phase), killed after 9
     assert r.returncode == -signal.SIGKILL, r.stderr[-2000:]
-    assert train.main([*common, "--out", str(b)]) == 0
+    assert cli.main([*common, "--out", str(b)]) == 0
     assert losses(b) == losses(a)
     shutil.copytree(vq_run, c)                                      # finished at 6, then extended
-    assert train.main([*common, "--out", str(c)]) == 0
+    assert cli.main([*common, "--out", str(c)]) == 0
     assert losses(c) == losses(a)
 
 
@@ -117,7 +117,7 @@ def test_init_starts_a_caption_reading_decoder_from_a_trained_vq(data, vq_run, t
     the decoder alone from step 0, and a decoder that now reads the caption (decoder_text_dim)
     gets zero-initialised FiLM layers that learn from each window's caption; the codes stay."""
     out = tmp_path / "film"
-    assert train.main(["vq", "--data", str(data), "--out", str(out), "--init", str(vq_run), "--threads", "1",
+    assert cli.main(["vq", "--data", str(data), "--out", str(out), "--init", str(vq_run), "--threads", "1",
                        "--set", "steps=0", "--set", "decoder_steps=4", "--set", "decoder_text_dim=384",
                        "--set", "film_rank=8", "--set", "alpha_end_peak=1", "--set", "log_every=1"]) == 0
     ck = torch.load(out / "ckpt.pt", weights_only=False)
@@ -126,15 +126,15 @@ def test_init_starts_a_caption_reading_decoder_from_a_trained_vq(data, vq_run, t
     assert all(torch.equal(s0[k], s1[k]) for k in s0 if not k.startswith("decoder."))
     film = [k for k in s1 if k.startswith("decoder.film.out.")]
     assert film and any(s1[k].abs().sum() > 0 for k in film)                      # learnt from zero
-    assert all(m["end_peak"] >= 0 for m in train.read_jsonl(out / "metrics.jsonl") if m["split"] == "train")
-    vq, _ = train.load_vq(out)
+    assert all(m["end_peak"] >= 0 for m in loop.read_jsonl(out / "metrics.jsonl") if m["split"] == "train")
+    vq, _ = checkpoint.load_vq(out)
     assert vq.reads_sentence
     from attt2m.evaluation.ablation import vq_errors                                        # reads each clip's first caption
 
     err = vq_errors(out, data, "val")
     assert err["frames"] > 0 and 0 < err["rec"] < 10
     with pytest.raises(ValueError, match="does not match this config"):
-        train.main(["vq", "--data", str(data), "--out", str(tmp_path / "bad"), "--init", str(vq_run),
+        cli.main(["vq", "--data", str(data), "--out", str(tmp_path / "bad"), "--init", str(vq_run),
                     "--set", "width=16"])
 
 
@@ -142,10 +142,10 @@ def test_init_continues_a_generator_as_a_new_run(data, vq_run, tmp_path):
     """--init for the generator: a new run (step 0, fresh optimiser) from a trained one's weights and
     model config; the first step's weights differ from the source only by that step's update."""
     src = tmp_path / "gpt"
-    assert train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(src), "--preset", "tiny",
+    assert cli.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(src), "--preset", "tiny",
                        "--set", "d_model=16"]) == 0
     out = tmp_path / "gpt_more"
-    assert train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(out), "--init", str(src),
+    assert cli.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(out), "--init", str(src),
                        "--preset", "tiny", "--set", "steps=2", "--set", "seed=1"]) == 0
     ck = torch.load(out / "ckpt.pt", weights_only=False)
     assert ck["step"] == 2 and ck["config"]["model"]["d_model"] == 16 and ck["config"]["seed"] == 1
@@ -153,7 +153,7 @@ def test_init_continues_a_generator_as_a_new_run(data, vq_run, tmp_path):
     assert s0.keys() == s1.keys() and any(not torch.equal(s0[k], s1[k]) for k in s0)
     assert max(float((s0[k] - s1[k]).abs().max()) for k in s0) < 0.05           # two small steps, not a new model
     with pytest.raises(ValueError, match="not a GPT checkpoint"):
-        train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(tmp_path / "bad"),
+        cli.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(tmp_path / "bad"),
                     "--init", str(vq_run), "--preset", "tiny"])
 
 
@@ -163,7 +163,7 @@ def test_cond_drop_trains_the_empty_caption(data, vq_run, tmp_path):
     moves their weights; at 0 they learn."""
     def run(p, name):
         out = tmp_path / name
-        assert train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(out), "--preset", "tiny",
+        assert cli.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(out), "--preset", "tiny",
                            "--set", "d_model=16", "--set", f"cond_drop={p}"]) == 0
         return torch.load(out / "ckpt.pt", weights_only=False)
 
@@ -172,7 +172,7 @@ def test_cond_drop_trains_the_empty_caption(data, vq_run, tmp_path):
     from attt2m.models.gla import GLATransformer
 
     torch.manual_seed(0)                                   # the trainer's initial weights (seed 0)
-    init = GLATransformer(replace(train.preset("gpt", "tiny").model, d_model=16)).state_dict()
+    init = GLATransformer(replace(cli.preset("gpt", "tiny").model, d_model=16)).state_dict()
     for p, moved in ((1.0, False), (0.0, True)):
         ck = run(p, f"drop{p}")
         assert ck["config"]["cond_drop"] == p
@@ -182,29 +182,29 @@ def test_cond_drop_trains_the_empty_caption(data, vq_run, tmp_path):
 
 def test_bad_override_and_missing_vq(data, tmp_path):
     with pytest.raises(ValueError, match="no_such_field"):
-        train.main(["vq", "--data", str(data), "--out", str(tmp_path / "x"), "--preset", "tiny", "--set", "no_such_field=1"])
+        cli.main(["vq", "--data", str(data), "--out", str(tmp_path / "x"), "--preset", "tiny", "--set", "no_such_field=1"])
     with pytest.raises(FileNotFoundError, match="VQ checkpoint"):
-        train.main(["gpt", "--data", str(data), "--out", str(tmp_path / "y"), "--preset", "tiny", "--vq", str(tmp_path)])
+        cli.main(["gpt", "--data", str(data), "--out", str(tmp_path / "y"), "--preset", "tiny", "--vq", str(tmp_path)])
 
 
 def test_data_fingerprint_follows_the_files(tmp_path):
     root = write_dataset(tmp_path / "d")
-    a = train.data_fingerprint(root, "train")
-    assert train.data_fingerprint(root, "train") == a
+    a = loop.data_fingerprint(root, "train")
+    assert loop.data_fingerprint(root, "train") == a
     f = root / "texts" / "000000.txt"
     f.write_text(f.read_text() + "a person bows#a/DET#0.0#0.0\n")
-    assert train.data_fingerprint(root, "train") != a
+    assert loop.data_fingerprint(root, "train") != a
 
 
 def test_kit_layout_trains_through_the_same_code(tmp_path):
     data = write_dataset(tmp_path / "kit", D=251)
     out = tmp_path / "vq"
-    assert train.main(["vq", "--data", str(data), "--out", str(out), "--preset", "tiny", "--set", "skeleton=kit",
+    assert cli.main(["vq", "--data", str(data), "--out", str(out), "--preset", "tiny", "--set", "skeleton=kit",
                        "--set", "steps=2"]) == 0
-    vq, meta = train.load_vq(out)
+    vq, meta = checkpoint.load_vq(out)
     assert vq.feature_dim == 251 and vq.spatial.n_tokens == 22 and meta["mean"].shape == (251,)
     with pytest.raises(ValueError, match="Mean.npy has shape"):
-        train.main(["vq", "--data", str(data), "--out", str(tmp_path / "vq2"), "--preset", "tiny"])
+        cli.main(["vq", "--data", str(data), "--out", str(tmp_path / "vq2"), "--preset", "tiny"])
 
 
 def _trainer(data, vq_run, out, init, **fields):
@@ -217,13 +217,13 @@ def _trainer(data, vq_run, out, init, **fields):
     for k, v in fields.items():
         setattr(cfg.model if hasattr(cfg.model, k) else cfg, k, v)
     args = Namespace(out=str(out), device="cpu", data=str(data), vq=str(vq_run), init=str(init))
-    return train.Trainer("gpt", cfg, args)
+    return cli.make_trainer("gpt", cfg, args)
 
 
 @pytest.fixture(scope="module")
 def guided_teacher(data, vq_run, tmp_path_factory):
     out = tmp_path_factory.mktemp("teacher") / "gpt"
-    assert train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(out), "--preset", "tiny",
+    assert cli.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(out), "--preset", "tiny",
                        "--set", "d_model=16", "--set", "cond_drop=0.3"]) == 0
     return out
 
@@ -240,7 +240,7 @@ def test_distillation_loss_is_the_kl_from_the_guided_teacher(data, vq_run, guide
         t = _trainer(data, vq_run, tmp_path / f"s{g}", guided_teacher, teacher=str(guided_teacher),
                      teacher_guidance=g, cond_drop=0.0)
         t.model.eval()
-        batch = t.local_batch(t.train_data, train.step_generator(0, 0))
+        batch = t.local_batch(t.train_data, loop.step_generator(0, 0))
         kl, m = t.loss(batch)
         assert set(m) == {"loss", "ce", "acc"}
         target, sent, words, mask = batch
@@ -260,7 +260,7 @@ def test_distillation_refuses_what_it_cannot_learn_from(data, vq_run, guided_tea
     with pytest.raises(ValueError, match="cond_drop must be 0"):
         _trainer(data, vq_run, tmp_path / "a", guided_teacher, teacher=str(guided_teacher), cond_drop=0.1)
     plain = tmp_path / "plain"
-    assert train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(plain), "--preset", "tiny",
+    assert cli.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(plain), "--preset", "tiny",
                        "--set", "d_model=16"]) == 0
     with pytest.raises(ValueError, match="teacher_guidance 1.5: .*without cond_drop"):
         _trainer(data, vq_run, tmp_path / "b", guided_teacher, teacher=str(plain), cond_drop=0.0)
@@ -282,7 +282,7 @@ def test_init_global_layers_starts_a_shallower_generator(data, vq_run, guided_te
             _trainer(data, vq_run, tmp_path / bad, guided_teacher, n_layer_global=1 if bad != "1,1" else 2,
                      init_global_layers=bad)
     with pytest.raises(ValueError, match="only with --init"):
-        train.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(tmp_path / "noinit"),
+        cli.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(tmp_path / "noinit"),
                     "--preset", "tiny", "--set", "init_global_layers=0"])
 
 
@@ -295,7 +295,7 @@ def _vq_trainer(data, vq_run, out, **fields):
     cfg = from_dict(TrainVQConfig, torch.load(Path(vq_run) / "ckpt.pt", weights_only=False)["config"])
     for k, v in fields.items():
         setattr(cfg.model if hasattr(cfg.model, k) else cfg, k, v)
-    return train.Trainer("vq", cfg, Namespace(out=str(out), device="cpu", data=str(data), init=str(vq_run)))
+    return cli.make_trainer("vq", cfg, Namespace(out=str(out), device="cpu", data=str(data), init=str(vq_run)))
 
 
 def test_decoder_steps_on_a_generators_codes(data, vq_run, guided_teacher, tmp_path):
@@ -308,7 +308,7 @@ def test_decoder_steps_on_a_generators_codes(data, vq_run, guided_teacher, tmp_p
                   generator_temperature=1e-4, log_every=1)
     t = _vq_trainer(data, vq_run, tmp_path / "g", generator_share=1.0, **fields)
     t.model.freeze_codes()
-    x, sent, where = t.local_batch(t.train_data, train.step_generator(0, 0))
+    x, sent, where = t.local_batch(t.train_data, loop.step_generator(0, 0))
     M = x.shape[1] // t.model.frames_per_code
     codes = t.generated_codes(where, M)
     assert codes.shape == (len(x), M) and t.model.training
@@ -338,7 +338,7 @@ def test_decoder_steps_on_a_generators_codes(data, vq_run, guided_teacher, tmp_p
     assert (t0.generated_codes(where, M) == -1).all()
     out = tmp_path / "run"
     sets = [x for k, v in {**fields, "generator_temperature": 0.7}.items() for x in ("--set", f"{k}={v}")]
-    assert train.main(["vq", "--data", str(data), "--out", str(out), "--init", str(vq_run), "--threads", "1", *sets]) == 0
+    assert cli.main(["vq", "--data", str(data), "--out", str(out), "--init", str(vq_run), "--threads", "1", *sets]) == 0
     assert torch.load(out / "ckpt.pt", weights_only=False)["step"] == 2
     for bad in (dict(decoder_text_dim=0), dict(decoder_steps=0)):
         with pytest.raises(ValueError, match="generator .*both must be > 0"):

@@ -66,7 +66,7 @@ def vq_errors(vq_run: Path, data: Path, split: str) -> dict:
     import torch
 
     from attt2m.data.readers import load_dataset
-    from attt2m.training.train import load_vq
+    from attt2m.training.checkpoint import load_vq
 
     vq, meta = load_vq(vq_run)
     from attt2m.motion.skeleton import get_skeleton

@@ -125,7 +125,7 @@ class TorchGenerator:
 def load_generator(gpt_ckpt: str | Path, cache, settings: Settings, vq_ckpt: str | Path | None = None):
     """A TorchGenerator from `attt2m train gpt` / `attt2m train vq` run folders or checkpoints
     (the VQ-VAE is the one the gpt run was trained on unless `vq_ckpt` is given)."""
-    from attt2m.training.train import load_gpt, load_vq
+    from attt2m.training.checkpoint import load_gpt, load_vq
 
     gpt, meta = load_gpt(gpt_ckpt)
     vq_path = vq_ckpt or meta.get("vq")

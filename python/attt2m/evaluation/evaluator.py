@@ -206,7 +206,7 @@ def load(path: str | Path) -> tuple[Evaluator, dict]:
     if not path.exists():
         raise FileNotFoundError(f"evaluator checkpoint {path} not found: train one with "
                                 f"`attt2m evaluate train-evaluator --data DIR --out {path.parent}`")
-    from attt2m.training.train import read_checkpoint
+    from attt2m.training.checkpoint import read_checkpoint
 
     ck = read_checkpoint(path)
     for k in ("config", "model", "mean", "std"):

@@ -1,4 +1,4 @@
-"""Random-init checkpoints in `attt2m train`'s format (what `attt2m.training.train.load_vq/load_gpt` read), for
+"""Random-init checkpoints in `attt2m train`'s format (what `attt2m.training.checkpoint.load_vq/load_gpt` read), for
 the parity tests and for a development export before a trained model exists:
 
     .venv/bin/python -m attt2m.export.random_init --preset tiny --out /tmp/rand
@@ -26,7 +26,7 @@ def write_random_checkpoints(out: str | Path, preset_name: str = "tiny", seed: i
     from attt2m.models.config import preset, to_dict
     from attt2m.models.gla import GLATransformer
     from attt2m.motion.skeleton import get_skeleton
-    from attt2m.training.train import CKPT
+    from attt2m.training.checkpoint import CKPT
     from attt2m.models.vqvae import VQVAE
 
     out = Path(out)

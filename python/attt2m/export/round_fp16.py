@@ -11,7 +11,7 @@ from pathlib import Path
 
 import torch
 
-from attt2m.training.train import CKPT, atomic_save
+from attt2m.training.checkpoint import CKPT, atomic_save
 
 
 def round_checkpoint(path) -> int:

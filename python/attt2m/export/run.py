@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
+from attt2m import manifest as manifest_mod
 from attt2m.models.sample import DEFAULT_SAMPLING, check_guidance, default_guidance
 
 from . import golden as golden_mod
-from . import manifest as manifest_mod
 from . import text_encoder as te
 from .generator_step import export_generator_step, export_word_kv
 from .quantize import BLOCK, MATMUL_MODES, round_weights_fp16, store_fp16
@@ -93,7 +93,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
 
     from attt2m.runtime.onnx_backend import OnnxBackend
     from attt2m.motion.skeleton import get_skeleton
-    from attt2m.training.train import load_gpt, load_vq
+    from attt2m.training.checkpoint import load_gpt, load_vq
 
     torch.set_num_threads(min(torch.get_num_threads(), 2))
     out = Path(out)

@@ -43,7 +43,7 @@ class TorchBackend:
 
         from attt2m.motion.skeleton import get_skeleton
         from attt2m.data.text import TextEncoder
-        from attt2m.training.train import load_gpt, load_vq
+        from attt2m.training.checkpoint import load_gpt, load_vq
 
         self.gpt, gmeta = load_gpt(gpt, device)
         vq = vq or gmeta.get("vq")

@@ -53,7 +53,7 @@ def backend(exported):
 
 @pytest.fixture(scope="session")
 def torch_models(exported):
-    from attt2m.training.train import load_gpt, load_vq
+    from attt2m.training.checkpoint import load_gpt, load_vq
 
     gpt, _ = load_gpt(exported.gpt)
     vq, meta = load_vq(exported.vq)

@@ -4,7 +4,7 @@ import json
 import pytest
 import torch
 
-from attt2m.training.train import load_gpt, load_vq
+from attt2m.training.checkpoint import load_gpt, load_vq
 from attt2m.export.from_onnx import gpt_from_graphs, rebuild, vq_from_graph
 from attt2m.export.random_init import write_random_checkpoints
 
@@ -39,7 +39,7 @@ def test_decoder_only_checkpoints_generate_as_the_model_and_are_not_trained_on(e
     from types import SimpleNamespace
 
     from attt2m.models.config import preset
-    from attt2m.training.train import Trainer
+    from attt2m.training.cli import make_trainer
     from attt2m.export.from_onnx import main
 
     ck = torch.load(exported.vq / "ckpt.pt", weights_only=False)     # the same run, drifted elsewhere
@@ -57,7 +57,7 @@ def test_decoder_only_checkpoints_generate_as_the_model_and_are_not_trained_on(e
     gpt_cfg = preset("gpt", "tiny")
     args = SimpleNamespace(data=str(tmp_path), vq=str(out / "vq"), init=None, device="cpu", out=str(tmp_path / "g"))
     with pytest.raises(ValueError, match="decoder-only checkpoint"):
-        Trainer("gpt", gpt_cfg, args)
+        make_trainer("gpt", gpt_cfg, args)
 
 
 def test_a_caption_reading_decoder_comes_back_with_its_config(tmp_path):

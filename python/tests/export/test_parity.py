@@ -183,7 +183,7 @@ def test_caption_reading_decoder_exports_with_its_sentence_input(tmp_path):
     """A VQ decoder with FiLM (VQConfig.decoder_text_dim): vq_decoder.onnx takes the prompt's
     sentence feature, the manifest says so, and the backend's decoded joints match torch for it."""
     from attt2m.runtime.onnx_backend import OnnxBackend
-    from attt2m.training.train import load_vq
+    from attt2m.training.checkpoint import load_vq
     from attt2m.export.run import export
     from attt2m.export.random_init import write_random_checkpoints
 
