@@ -1,16 +1,39 @@
-"""`manifest.json`: the one runtime contract between Python and the web app (docs/contract.md)."""
+"""`manifest.json`: the one runtime contract between Python and the web app (docs/contract.md).
+
+This module builds manifests (`attt2m export`) and validates them (the onnxruntime backend,
+`from_onnx`): against the JSON Schema beside it, `manifest.schema.json` (the web's TypeScript type is
+tested against the same file), then the checks a schema cannot state (lengths that follow from
+`n_joints` / `feature_dim`, parents, `end_id`), and, for a model folder, every file's size and sha256.
+
+No torch and no numpy here: the runtime path imports this module (tested).
+"""
 from __future__ import annotations
 
 import datetime as dt
 import hashlib
 import json
+from functools import lru_cache
+from importlib import resources
 from pathlib import Path
 
-import numpy as np
+SCHEMA_FILE = "manifest.schema.json"
+SCHEMA: dict = json.loads(resources.files("attt2m").joinpath(SCHEMA_FILE).read_text(encoding="utf-8"))
+FORMAT: str = SCHEMA["properties"]["format"]["const"]
+VERSION: int = SCHEMA["properties"]["version"]["const"]   # raised with every breaking change (docs/contract.md)
 
-from attt2m.runtime.onnx_backend import sha256   # the same digest the backend verifies with
 
-FORMAT, VERSION = "attt2m-manifest", 1
+class ManifestError(ValueError):
+    """A manifest or a file it names is missing, malformed or not the one exported."""
+
+
+# --- building (attt2m export) --------------------------------------------------------------------
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 def file_entry(out: Path, name: str) -> dict:
@@ -20,11 +43,12 @@ def file_entry(out: Path, name: str) -> dict:
     return {"path": name, "bytes": p.stat().st_size, "sha256": sha256(p)}
 
 
-def build_manifest(*, out: Path, files: dict[str, str], skel, mean: np.ndarray, std: np.ndarray,
+def build_manifest(*, out: Path, files: dict[str, str], skel, mean, std,
                    text: dict, generator: dict, decoder: dict, sampling: dict, model_version: str,
                    training_data: str, evaluation: dict | None, precision: dict) -> dict:
-    """`files`: manifest key -> file name in `out` (each is hashed here)."""
-    return {
+    """`files`: manifest key -> file name in `out` (each is hashed here). The result is validated
+    (ManifestError naming the field), so an export never writes a manifest the readers refuse."""
+    m = {
         "format": FORMAT, "version": VERSION, "model_version": model_version,
         "created": dt.datetime.now(dt.timezone.utc).replace(microsecond=0).isoformat(),
         "skeleton": skel.to_dict(),
@@ -39,6 +63,7 @@ def build_manifest(*, out: Path, files: dict[str, str], skel, mean: np.ndarray, 
         "evaluation": evaluation,
         "precision": precision,
     }
+    return validate(m, f"the manifest for {out}")
 
 
 def write_manifest(manifest: dict, out: Path) -> Path:
@@ -77,3 +102,140 @@ def check_budget(files: dict, max_bytes: int) -> int:
         raise RuntimeError(f"exported files total {total} bytes > --max-bytes {max_bytes}: "
                            + ", ".join(f"{e['path']} {e['bytes']}" for e in files.values()))
     return total
+
+
+# --- validating (the readers) --------------------------------------------------------------------
+
+@lru_cache(maxsize=1)
+def _validator():
+    import jsonschema
+
+    jsonschema.Draft202012Validator.check_schema(SCHEMA)
+    return jsonschema.Draft202012Validator(SCHEMA)
+
+
+def _field(path, key=None) -> str:
+    parts = [str(p) for p in path] + ([str(key)] if key is not None else [])
+    return ".".join(parts) if parts else "(top level)"
+
+
+def _short(value) -> str:
+    s = json.dumps(value)
+    return s if len(s) <= 60 else s[:57] + "..."
+
+
+_LIMITS = {"minimum": "must be >= {}", "maximum": "must be <= {}", "exclusiveMinimum": "must be > {}",
+           "minLength": "must have at least {} characters", "minItems": "must have at least {} entries",
+           "minProperties": "must have at least {} fields", "pattern": "must match {}"}
+
+
+def _schema_error(e, m: dict) -> str:
+    """One jsonschema error as `field a.b.c ...`."""
+    field = _field(e.absolute_path)
+    if e.validator == "required":
+        missing = [k for k in e.validator_value if k not in e.instance]
+        return f"field {_field(e.absolute_path, missing[0])} missing"
+    if e.validator == "additionalProperties":
+        extra = sorted(set(e.instance) - set(e.schema.get("properties", {})))
+        return f"field {_field(e.absolute_path, extra[0])} is not part of manifest version {VERSION}"
+    if e.validator == "type":
+        want = e.validator_value if isinstance(e.validator_value, str) else " or ".join(e.validator_value)
+        return f"field {field} must be of type {want}, got {_short(e.instance)}"
+    if e.validator == "const":
+        why = ""
+        if {"then", "else"} & set(e.schema_path):   # decoder.inputs follows decoder.reads_sentence
+            why = f" as decoder.reads_sentence is {json.dumps(m['decoder']['reads_sentence'])}"
+        return f"field {field} is {_short(e.instance)}, must be {_short(e.validator_value)}{why}"
+    if e.validator == "enum":
+        return f"field {field} is {_short(e.instance)}, must be one of {', '.join(map(_short, e.validator_value))}"
+    if e.validator in ("minLength", "minItems", "minProperties") and e.validator_value == 1:
+        return f"field {field} = {_short(e.instance)} must not be empty"
+    if e.validator in _LIMITS:
+        return f"field {field} = {_short(e.instance)} {_LIMITS[e.validator].format(e.validator_value)}"
+    return f"field {field}: {e.message}"
+
+
+def _semantic_errors(m: dict):
+    """What the schema cannot state; `m` is schema-valid."""
+    sk = m["skeleton"]
+    J, D = sk["n_joints"], sk["feature_dim"]
+    if D < 4 + 3 * (J - 1):
+        yield f"field skeleton.feature_dim = {D} is too small for {J} joints (at least {4 + 3 * (J - 1)})"
+    for key in ("joint_names", "parents"):
+        if len(sk[key]) != J:
+            yield f"field skeleton.{key} has {len(sk[key])} entries, n_joints is {J}"
+    for j, p in enumerate(sk["parents"]):
+        if (p != -1) if j == 0 else not 0 <= p < j:
+            yield f"field skeleton.parents.{j} = {p} is not a valid parent"
+    joints = {f"kinematic_chain.{i}": c for i, c in enumerate(sk["kinematic_chain"])}
+    joints |= {"feet_left": sk["feet_left"], "feet_right": sk["feet_right"],
+               "grounding.foot_joints": sk["grounding"]["foot_joints"]}
+    for key, js in joints.items():
+        if any(j >= J for j in js):
+            yield f"field skeleton.{key} = {js} names a joint >= n_joints {J}"
+    g = sk["grounding"]
+    if len(g["foot_joints"]) != len(g["contact_dims"]):
+        yield (f"field skeleton.grounding.foot_joints has {len(g['foot_joints'])} entries, "
+               f"contact_dims {len(g['contact_dims'])}")
+    if any(d >= D for d in g["contact_dims"]):
+        yield f"field skeleton.grounding.contact_dims = {g['contact_dims']} names a dim >= feature_dim {D}"
+    for key in ("mean", "std"):
+        if len(m["normalisation"][key]) != D:
+            yield f"field normalisation.{key} has {len(m['normalisation'][key])} entries, feature_dim is {D}"
+    gen = m["generator"]
+    K = gen["codebook_size"]
+    if gen["end_id"] != K:
+        yield f"field generator.end_id = {gen['end_id']} must equal codebook_size {K}"
+    if gen["pad_id"] != K + 1:
+        yield f"field generator.pad_id = {gen['pad_id']} must equal codebook_size + 1 = {K + 1}"
+    for key in ("tokenizer", "tokenizer_config"):
+        if m["text"]["files"][key] != m["files"][key]["path"]:
+            yield f"field text.files.{key} = {m['text']['files'][key]!r} is not files.{key}.path {m['files'][key]['path']!r}"
+
+
+def validate(m, where: str = "manifest.json") -> dict:
+    """`m` (a parsed manifest.json) as it is when it is a valid manifest of this VERSION, else
+    ManifestError `where: ...` naming the version or the first bad field."""
+    if not isinstance(m, dict):
+        raise ManifestError(f"{where}: expected a JSON object, got {type(m).__name__}")
+    if m.get("format") != FORMAT:
+        raise ManifestError(f"{where}: format {m.get('format')!r} is not {FORMAT!r}: not an attt2m manifest")
+    v = m.get("version")
+    if v != VERSION:
+        how = ("written by a newer attt2m: update this one" if isinstance(v, (int, float)) and v > VERSION
+               else "an older export: re-export it with this attt2m (attt2m export ...)")
+        raise ManifestError(f"{where}: manifest version {v!r}, this attt2m reads version {VERSION} only ({how}; "
+                            "docs/contract.md \"Versions\")")
+    errors = sorted(_validator().iter_errors(m), key=lambda e: (list(map(str, e.absolute_path)), str(e.validator)))
+    if errors:
+        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
+        raise ManifestError(f"{where}: {_schema_error(errors[0], m)}{more}")
+    for problem in _semantic_errors(m):
+        raise ManifestError(f"{where}: {problem}")
+    return m
+
+
+def read_manifest(model_dir: str | Path) -> dict:
+    """`model_dir`/manifest.json, parsed and validated (ManifestError otherwise)."""
+    path = Path(model_dir) / "manifest.json"
+    if not path.is_file():
+        raise ManifestError(f"{path}: no manifest (export one: attt2m export ...)")
+    try:
+        m = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise ManifestError(f"{path}: not JSON ({e})") from None
+    return validate(m, str(path))
+
+
+def verify_files(manifest: dict, model_dir: str | Path) -> None:
+    """Every file of the manifest exists with its recorded size and sha256, else ManifestError."""
+    for key, entry in manifest["files"].items():
+        p = Path(model_dir) / entry["path"]
+        if not p.is_file():
+            raise ManifestError(f"{p}: missing (manifest files.{key})")
+        if p.stat().st_size != entry["bytes"]:
+            raise ManifestError(f"{p}: {p.stat().st_size} bytes, manifest files.{key} says {entry['bytes']}")
+        got = sha256(p)
+        if got != entry["sha256"]:
+            raise ManifestError(f"{p}: sha256 {got} does not match manifest files.{key} {entry['sha256']} "
+                                "(the file changed after export: re-export or restore it)")

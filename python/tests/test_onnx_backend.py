@@ -49,7 +49,7 @@ def test_same_tokens_and_features_as_the_torch_checkpoint(exported):
     from attt2m.models.gla import TorchStepper
     from attt2m.runtime.onnx_backend import OnnxBackend
     from attt2m.models.sample import sample_tokens
-    from attt2m.training.train import load_gpt, load_vq
+    from attt2m.training.checkpoint import load_gpt, load_vq
 
     out, vq_dir, gpt_dir = exported
     b = OnnxBackend(out)
@@ -128,6 +128,25 @@ def test_bad_manifests(exported, tmp_path):
         OnnxBackend(d)
 
 
+@pytest.mark.parametrize("edit, message", [
+    (lambda m: m.update(version=1), r"manifest version 1, this attt2m reads version \d+ only"),
+    (lambda m: m["sampling"].pop("temperature"), r"field sampling\.temperature missing"),
+    (lambda m: m["generator"].update(n_head=4.5), r"field generator\.n_head must be of type integer, got 4\.5"),
+    (lambda m: m["skeleton"].update(fps="20"), r'field skeleton\.fps must be of type number, got "20"'),
+    (lambda m: m["files"]["vq_decoder"].pop("sha256"), r"field files\.vq_decoder\.sha256 missing"),
+])
+def test_a_manifest_of_another_version_or_shape_is_refused(exported, tmp_path, edit, message):
+    """attt2m.manifest validates against manifest.schema.json before any file is opened."""
+    from attt2m.runtime.onnx_backend import ManifestError, OnnxBackend
+
+    d = tampered(exported[0], tmp_path / "m")
+    m = json.loads((d / "manifest.json").read_text())
+    edit(m)
+    (d / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(ManifestError, match=r"manifest\.json: " + message):
+        OnnxBackend(d, verify=False)
+
+
 def test_decode_rejects_codes_outside_the_codebook(exported):
     from attt2m.runtime.onnx_backend import OnnxBackend
 
@@ -155,14 +174,15 @@ def test_default_models_dir_is_public_models():
 
 def test_the_exporter_is_part_of_the_installed_package(tmp_path):
     """`attt2m export` and `python -m attt2m.export` run from any folder: no sys.path or PYTHONPATH."""
-    for cmd in (["-m", "attt2m.cli", "export", "--help"], ["-m", "attt2m.export", "--help"]):
-        r = subprocess.run([sys.executable, *cmd], capture_output=True, text=True, timeout=120, cwd=tmp_path,
-                           env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    via_cli = ("import sys, attt2m.export.run as m; print(m.__file__, file=sys.stderr); "
+               "from attt2m.cli import main; sys.exit(main(['export', '--help']))")
+    for cmd in (["-c", via_cli], ["-m", "attt2m.export", "--help"]):
+        r = subprocess.run([sys.executable, *cmd], capture_output=True, text=True, timeout=120, cwd=tmp_path, env=env)
         assert r.returncode == 0, r.stderr
         assert "--gpt" in r.stdout and "--eval" in r.stdout
-    r = subprocess.run([sys.executable, "-c", "import attt2m.export.run as m; print(m.__file__)"],
-                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    assert r.returncode == 0 and Path(r.stdout.strip()).is_relative_to(REPO / "python" / "attt2m"), r.stderr
+        if cmd[0] == "-c":    # the module is the installed package's, not a copy on a path
+            assert Path(r.stderr.strip().splitlines()[-1]).is_relative_to(REPO / "python" / "attt2m"), r.stderr
 
 
 def test_generate_cli_default_backend_is_onnx_without_torch(exported, tmp_path):

@@ -1,6 +1,12 @@
 // public/models/manifest.json: the only contract between the Python export and the web app
-// (docs/contract.md "manifest.json"). Every field the app uses is checked here, so a bad or
-// stale manifest fails with the field's name instead of somewhere deep in inference.
+// (docs/contract.md "manifest.json"). Its definition is the JSON Schema
+// python/attt2m/manifest.schema.json: the `Manifest` type below is tested against it
+// (web/test/manifest-schema.test.ts). Every field the app uses is checked here, so a bad or
+// stale manifest fails with the field's name instead of somewhere deep in inference, and a manifest
+// of another version is refused as such.
+
+/** The manifest version this app reads (the schema's `version.const`; docs/contract.md "Versions"). */
+export const MANIFEST_VERSION = 5;
 
 export interface FileEntry {
   path: string;
@@ -12,11 +18,11 @@ export type FileKey = "text_encoder" | "word_kv" | "generator_step" | "vq_decode
 
 export interface Manifest {
   format: "attt2m-manifest";
-  version: 1;
+  version: typeof MANIFEST_VERSION;
   model_version: string;
   created: string;
   skeleton: {
-    name: string;
+    name: "t2m" | "kit";
     fps: number;
     n_joints: number;
     feature_dim: number;
@@ -27,7 +33,7 @@ export interface Manifest {
     feet_right: number[];
     grounding: Grounding;
   };
-  normalisation: { mean: number[]; std: number[]; applied_in_decoder: boolean };
+  normalisation: { mean: number[]; std: number[]; applied_in_decoder: true };
   text: {
     max_tokens: number;
     dim: number;
@@ -49,13 +55,19 @@ export interface Manifest {
     n_head: number;
     head_dim: number;
     d_model: number;
+    /** training's share of empty captions (guidance != 1 needs > 0); the app does not read it */
+    cond_drop: number;
   };
   /** vq_decoder.onnx's inputs: codes, and the prompt's sentence feature when the decoder reads it. */
-  decoder: { inputs: string[]; reads_sentence: boolean };
+  decoder: { inputs: ["codes"] | ["codes", "sentence"]; reads_sentence: boolean };
   sampling: { rng: "mulberry32"; temperature: number; top_k: number; min_codes: number; guidance: number };
-  files: Record<FileKey, FileEntry>;
+  /** golden.json is optional (only the tests read it). */
+  files: Record<Exclude<FileKey, "golden">, FileEntry> & { golden?: FileEntry };
   training_data: string;
-  evaluation?: Record<string, unknown>;
+  /** `attt2m evaluate`'s results.json, as it is; null when the export had none. */
+  evaluation: Record<string, unknown> | null;
+  /** weight storage per graph, for people; the app does not read it */
+  precision: { text_encoder: string; word_kv: string; generator_step: string; vq_decoder: string };
 }
 
 /** Parameters of the foot grounding after joint recovery (recovery.ts `groundFeet`). */
@@ -126,8 +138,12 @@ export function parseManifest(m: Json): Manifest {
   if (at(m, "format") !== "attt2m-manifest") {
     throw new ManifestError(`manifest.json: "format" must be "attt2m-manifest", got ${JSON.stringify(at(m, "format"))}`);
   }
-  if (at(m, "version") !== 1) {
-    throw new ManifestError(`manifest.json: "version" ${JSON.stringify(at(m, "version"))} is not supported (this app reads version 1)`);
+  const version = at(m, "version");
+  if (version !== MANIFEST_VERSION) {
+    const how = typeof version === "number" && version > MANIFEST_VERSION
+      ? "it is newer than this app: update the app"
+      : "it is an older export: re-run the ONNX export (attt2m export)";
+    throw new ManifestError(`manifest.json is version ${JSON.stringify(version)}: this app reads version ${MANIFEST_VERSION} only (${how}; docs/contract.md "Versions")`);
   }
   const J = int(m, "skeleton.n_joints", 2);
   const D = int(m, "skeleton.feature_dim", 4 + 3 * (J - 1));
@@ -154,6 +170,9 @@ export function parseManifest(m: Json): Manifest {
   if (num(m, "skeleton.grounding.gate") < 0) throw new ManifestError(`manifest.json: "skeleton.grounding.gate" must be >= 0`);
   const q = num(m, "skeleton.grounding.floor_quantile");
   if (q < 0 || q > 1) throw new ManifestError(`manifest.json: "skeleton.grounding.floor_quantile" must be in [0, 1]`);
+  if (at(m, "normalisation.applied_in_decoder") !== true) {
+    throw new ManifestError(`manifest.json: "normalisation.applied_in_decoder" must be true (vq_decoder.onnx de-normalises; the app does not)`);
+  }
   numArray(m, "normalisation.mean", D);
   numArray(m, "normalisation.std", D);
   for (const k of ["max_tokens", "dim", "cls_id", "sep_id", "pad_id", "unk_id"]) int(m, `text.${k}`);

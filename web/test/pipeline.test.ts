@@ -23,7 +23,7 @@ describe.skipIf(!present(dir) || !present(models))(`MotionGenerator on ${label} 
   const setup = async () => {
     const manifest = parseManifest(JSON.parse(readFileSync(new URL("manifest.json", dir), "utf8")));
     // a file the folder lacks comes from public/models, and must be the one its manifest names
-    const file = (k: keyof typeof manifest.files) => {
+    const file = (k: Exclude<keyof typeof manifest.files, "golden">) => {
       const own = new URL(manifest.files[k].path, dir);
       if (existsSync(own)) return readFileSync(own);
       const b = readFileSync(new URL(manifest.files[k].path, models));

@@ -35,9 +35,10 @@ import onnx
 import torch
 from onnx import numpy_helper
 
+from attt2m.manifest import read_manifest
 from attt2m.models.config import GLAConfig, TrainGPTConfig, from_dict, to_dict
 from attt2m.models.gla import GLATransformer
-from attt2m.training.train import CKPT, atomic_save, open_checkpoint
+from attt2m.training.checkpoint import CKPT, atomic_save, open_checkpoint
 from attt2m.models.vqvae import VQVAE
 
 from .generator_step import export_generator_step, export_word_kv
@@ -161,10 +162,10 @@ def vq_from_graph(models: Path, encoder_run, decoder_only: bool = False) -> tupl
 
 
 def rebuild(models: Path, encoder_run, out: Path, decoder_only: bool = False) -> dict:
-    from .__main__ import check_parity
+    from .run import check_parity
     from .vq_decoder import DecoderGraph
 
-    manifest = json.loads((models / "manifest.json").read_text())
+    manifest = read_manifest(models)                                    # validated (attt2m.manifest)
     gpt = gpt_from_graphs(models, manifest["generator"])
     vq, vq_ck = vq_from_graph(models, encoder_run, decoder_only)
     mean, std = np.asarray(vq_ck["mean"], np.float32), np.asarray(vq_ck["std"], np.float32)
@@ -176,7 +177,7 @@ def rebuild(models: Path, encoder_run, out: Path, decoder_only: bool = False) ->
     # weights only: no optimizer / scheduler state, so `attt2m train` can start from them (--init), not resume
     atomic_save({"stage": "vq", "config": vq_ck["config"], "model": vq.state_dict(), "step": vq_ck["step"],
                  "mean": mean, "std": std, "skeleton": vq_ck.get("skeleton"), "imported": source, **extra}, out / "vq" / CKPT)
-    gcfg = TrainGPTConfig(model=gpt.cfg, cond_drop=float(manifest["generator"].get("cond_drop", 0.0)))
+    gcfg = TrainGPTConfig(model=gpt.cfg, cond_drop=float(manifest["generator"]["cond_drop"]))
     atomic_save({"stage": "gpt", "config": to_dict(gcfg), "model": gpt.state_dict(), "step": 0,
                  "vq": str((out / "vq").resolve()), "mean": mean, "std": std, "imported": source},
                 out / "gpt" / CKPT)

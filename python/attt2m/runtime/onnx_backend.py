@@ -4,81 +4,22 @@ vq_decoder graphs), with the same seeded sampler (`attt2m.models.sample.sample_t
 
 No torch here (tested): numpy, onnxruntime, tokenizers only.
 
-    m = OnnxBackend()                       # public/models/, sha256 of every file checked
+    m = OnnxBackend()                       # public/models/: manifest validated (attt2m.manifest), sha256 of every file checked
     r = m.generate("a person jumps", seed=7)
     r.codes, r.features (4M, D), r.attention (M+1, n_layer_local, H, N), r.pieces
 """
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from attt2m.manifest import ManifestError, read_manifest, sha256, verify_files  # noqa: F401 (re-exported)
 from attt2m.models.sample import check_guidance, sample_tokens, settings
 
 DEFAULT_MODELS = Path(__file__).resolve().parents[3] / "public" / "models"
-FORMAT, VERSION = "attt2m-manifest", 1
 GRAPHS = ("text_encoder", "word_kv", "generator_step", "vq_decoder")
-REQUIRED = {
-    "skeleton": ("name", "fps", "n_joints", "feature_dim"),
-    "text": ("max_tokens", "dim", "cls_id", "sep_id"),
-    "generator": ("codebook_size", "end_id", "max_codes", "frames_per_code", "n_layer_global",
-                  "n_head", "head_dim"),
-    "decoder": ("inputs", "reads_sentence"),
-    "sampling": ("rng", "temperature", "top_k", "min_codes", "guidance"),
-    "files": GRAPHS + ("tokenizer",),
-}
-
-
-class ManifestError(ValueError):
-    """A manifest or a file it names is missing, malformed or not the one exported."""
-
-
-def read_manifest(model_dir: str | Path) -> dict:
-    path = Path(model_dir) / "manifest.json"
-    if not path.is_file():
-        raise ManifestError(f"{path}: no manifest (export one: attt2m export ...)")
-    try:
-        m = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise ManifestError(f"{path}: not JSON ({e})") from None
-    if m.get("format") != FORMAT or m.get("version") != VERSION:
-        raise ManifestError(f"{path}: format/version {m.get('format')!r}/{m.get('version')!r}, "
-                            f"expected {FORMAT!r}/{VERSION}")
-    for section, keys in REQUIRED.items():
-        if not isinstance(m.get(section), dict):
-            raise ManifestError(f"{path}: section {section!r} missing")
-        for k in keys:
-            if k not in m[section]:
-                raise ManifestError(f"{path}: field {section}.{k} missing")
-    if m["sampling"]["rng"] != "mulberry32":
-        raise ManifestError(f"{path}: sampling.rng = {m['sampling']['rng']!r}, only 'mulberry32' exists")
-    return m
-
-
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def verify_files(manifest: dict, model_dir: str | Path) -> None:
-    """Every file of the manifest exists with its recorded size and sha256, else ManifestError."""
-    for key, entry in manifest["files"].items():
-        p = Path(model_dir) / entry["path"]
-        if not p.is_file():
-            raise ManifestError(f"{p}: missing (manifest files.{key})")
-        if p.stat().st_size != entry["bytes"]:
-            raise ManifestError(f"{p}: {p.stat().st_size} bytes, manifest files.{key} says {entry['bytes']}")
-        got = sha256(p)
-        if got != entry["sha256"]:
-            raise ManifestError(f"{p}: sha256 {got} does not match manifest files.{key} {entry['sha256']} "
-                                "(the file changed after export: re-export or restore it)")
 
 
 @dataclass

@@ -1,6 +1,9 @@
 """manifest.json and golden.json of an export (docs/contract.md), and the export's error paths."""
+import copy
 import hashlib
 import json
+import re
+from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
@@ -9,8 +12,9 @@ import pytest
 from attt2m.models.sample import DEFAULT_SAMPLING
 from attt2m.motion.features import ground_feet, motion_joints, recover_joints
 from attt2m.motion.skeleton import T2M
-from attt2m.export import manifest as manifest_mod
+from attt2m import manifest as manifest_mod
 
+REPO = Path(__file__).resolve().parents[3]
 CONTRACT_FILES = {"text_encoder", "word_kv", "generator_step", "vq_decoder", "tokenizer", "tokenizer_config", "golden"}
 
 
@@ -21,7 +25,7 @@ def manifest(exported):
 
 def test_manifest_fields(manifest, exported, torch_models):
     gpt, vq, mean, std = torch_models
-    assert manifest["format"] == "attt2m-manifest" and manifest["version"] == 1
+    assert manifest["format"] == "attt2m-manifest" and manifest["version"] == manifest_mod.VERSION
     assert manifest["model_version"].startswith("attt2m-") and len(manifest["model_version"]) == 19
     sk = manifest["skeleton"]
     assert (sk["name"], sk["fps"], sk["n_joints"], sk["feature_dim"]) == ("t2m", 20.0, 22, 263)
@@ -46,6 +50,69 @@ def test_manifest_fields(manifest, exported, torch_models):
     assert manifest["training_data"] == "random init (test)"
     assert manifest["evaluation"] == exported.evaluation
     assert manifest["created"].endswith("+00:00")
+
+
+def schema_validator():
+    import jsonschema
+
+    jsonschema.Draft202012Validator.check_schema(manifest_mod.SCHEMA)   # a valid draft 2020-12 schema
+    return jsonschema.Draft202012Validator(manifest_mod.SCHEMA)
+
+
+def test_the_schema_is_package_data_and_names_the_version():
+    from importlib import resources
+
+    assert resources.files("attt2m").joinpath("manifest.schema.json").is_file()
+    assert "manifest.schema.json" in (REPO / "python" / "pyproject.toml").read_text()   # [tool.setuptools.package-data]
+    assert isinstance(manifest_mod.VERSION, int) and manifest_mod.SCHEMA["required"][1] == "version"
+    # docs/contract.md's version history ends at this version
+    versions = [int(v) for v in re.findall(r"^\| (\d+) \|", (REPO / "docs" / "contract.md").read_text(), re.M)]
+    assert versions == list(range(1, manifest_mod.VERSION + 1))
+
+
+def test_exported_and_shipped_manifests_validate_against_the_schema(manifest, exported):
+    v = schema_validator()
+    assert [e.message for e in v.iter_errors(manifest)] == []
+    assert manifest_mod.read_manifest(exported.out) == manifest
+    for d in (REPO / "public" / "models", REPO / "web" / "test" / "fixtures" / "guided"):
+        if (d / "manifest.json").is_file():
+            m = json.loads((d / "manifest.json").read_text())
+            assert [e.message for e in v.iter_errors(m)] == [], d
+            manifest_mod.validate(m, str(d))
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda m: m.update(version=1), r"manifest version 1, this attt2m reads version \d+ only \(an older export"),
+    (lambda m: m.update(version=manifest_mod.VERSION + 1), r"manifest version \d+, this attt2m reads version \d+ only \(written by a newer attt2m"),
+    (lambda m: m.update(format="x"), r"format 'x' is not 'attt2m-manifest'"),
+    (lambda m: m["sampling"].pop("guidance"), r"field sampling\.guidance missing"),
+    (lambda m: m.pop("precision"), r"field precision missing"),
+    (lambda m: m["generator"].update(max_codes="20"), r'field generator\.max_codes must be of type integer, got "20"'),
+    (lambda m: m["decoder"].update(reads_sentence=1), r"field decoder\.reads_sentence must be of type boolean"),
+    (lambda m: m["generator"].update(surprise=1), r"field generator\.surprise is not part of manifest version"),
+    (lambda m: m["sampling"].update(rng="xorshift"), r'field sampling\.rng is "xorshift", must be "mulberry32"'),
+    (lambda m: m["files"]["word_kv"].update(sha256="abc"), r"field files\.word_kv\.sha256 = \"abc\" must match"),
+    (lambda m: m["files"]["word_kv"].update(path="../word_kv.onnx"), r"field files\.word_kv\.path = \"\.\./word_kv"),
+    (lambda m: m["files"]["word_kv"].update(bytes=0), r"field files\.word_kv\.bytes = 0 must be >= 1"),
+    (lambda m: m["decoder"].update(reads_sentence=True), r'field decoder\.inputs is \["codes"\], must be \["codes", "sentence"\] as decoder\.reads_sentence is true'),
+    (lambda m: m["generator"].update(end_id=3), r"field generator\.end_id = 3 must equal codebook_size"),
+    (lambda m: m["normalisation"]["std"].pop(), r"field normalisation\.std has 262 entries, feature_dim is 263"),
+    (lambda m: m["skeleton"]["parents"].__setitem__(3, 7), r"field skeleton\.parents\.3 = 7 is not a valid parent"),
+    (lambda m: m["skeleton"]["grounding"]["contact_dims"].pop(), r"field skeleton\.grounding\.foot_joints has 4 entries, contact_dims 3"),
+    (lambda m: m.update(evaluation={}), r"field evaluation = \{\} must not be empty"),
+])
+def test_validate_names_the_version_or_the_field(manifest, edit, message):
+    m = copy.deepcopy(manifest)
+    edit(m)
+    with pytest.raises(manifest_mod.ManifestError, match=r"^where: " + message):
+        manifest_mod.validate(m, "where")
+
+
+def test_golden_is_optional_and_evaluation_may_be_null(manifest):
+    m = copy.deepcopy(manifest)
+    del m["files"]["golden"]        # the manifest export writes before golden.json exists
+    m["evaluation"] = None
+    assert manifest_mod.validate(m) is m
 
 
 def test_manifest_files_sizes_and_hashes(manifest, exported):
@@ -153,3 +220,15 @@ def test_export_refuses_guidance_for_a_gpt_without_cond_drop(tmp_path):
     export(vq, gpt, tmp_path / "out")                                  # the default guidance for it
     m = json.loads((tmp_path / "out" / "manifest.json").read_text())
     assert m["sampling"]["guidance"] == DEFAULT_SAMPLING["guidance"] != 1 and m["generator"]["cond_drop"] == 0.1
+
+
+def test_the_manifest_module_imports_neither_torch_nor_numpy():
+    import subprocess
+    import sys
+
+    code = ("import sys; from attt2m import manifest\n"
+            "manifest.read_manifest('web/test/fixtures/guided')\n"
+            "print('torch' in sys.modules, 'numpy' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["False", "False"]
