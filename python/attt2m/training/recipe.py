@@ -1,0 +1,148 @@
+"""`attt2m recipe run FILE`: a chain of runs written as data (a TOML file, e.g. recipes/shipped.toml).
+
+    attt2m recipe run recipes/shipped.toml [--data data/corpus] [--out runs/shipped] [--threads 1]
+                                           [--models public/models] [--dry-run]
+
+A recipe is a list of `[[step]]` tables, each one `attt2m` command, run in order as its own process:
+- a train step: `train = "vq" | "gpt"`, `out` (the run folder, under --out), optional `vq` and `init`
+  (run folders under --out), `preset` (cpu by default) and `set` (a table of config fields: `--set key=value` each); the
+  command gets `--data` and `--threads` too. Train steps resume from their checkpoint, so the whole
+  recipe can be run again after a crash and goes on where it stopped;
+- `round_fp16 = [run folders]`: `python -m attt2m.export.round_fp16` on them;
+- `command = [argv...]`: any other `attt2m` subcommand (corpus, text-cache, evaluate, export);
+- `unless = PATH`: the step is skipped when PATH exists.
+Strings may hold {data}, {run}, {threads}, {models}, {temperature} (the app's default sampling
+temperature) and {training_data} (the corpus's description, from {data}/corpus.json)."""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+STEP_KINDS = ("train", "round_fp16", "command")
+TRAIN_KEYS = {"name", "train", "out", "vq", "init", "preset", "set", "unless"}
+
+
+def load_recipe(path) -> dict:
+    p = Path(path)
+    try:
+        recipe = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"recipe {p} not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"recipe {p}: not valid TOML ({e})") from None
+    steps = recipe.get("step")
+    if not isinstance(steps, list) or not steps:
+        raise ValueError(f"recipe {p}: no [[step]] tables")
+    for i, s in enumerate(steps, 1):
+        kinds = [k for k in STEP_KINDS if k in s]
+        if len(kinds) != 1:
+            raise ValueError(f"recipe {p}, step {i} ({s.get('name', '?')}): needs exactly one of {list(STEP_KINDS)}, "
+                             f"has {kinds or 'none'}")
+        if "train" in s:
+            extra = set(s) - TRAIN_KEYS
+            if s["train"] not in ("vq", "gpt") or "out" not in s or extra:
+                raise ValueError(f"recipe {p}, step {i} ({s.get('name', '?')}): a train step needs train = vq | gpt "
+                                 f"and out, and takes only {sorted(TRAIN_KEYS)}" + (f" (not {sorted(extra)})" if extra else ""))
+    return recipe
+
+
+def training_data(data: Path) -> str:
+    """The manifest's `training_data` for the built-in corpus at DATA."""
+    c = json.loads((data / "corpus.json").read_text())
+    return ("built-in corpus (attt2m corpus build --seed %d): %d motions (%d train), procedural body-part actions"
+            " and locomotion plus DeepMimic motion capture from the pybullet wheel retargeted to the t2m skeleton;"
+            " 3-4 grammar captions per motion" % (c["seed"], c["motions"], c["splits"]["train"]))
+
+
+class Values(dict):
+    """The {names} a recipe's strings may use; {training_data} is read only when a step uses it."""
+
+    def __missing__(self, key):
+        if key == "training_data":
+            data = Path(self["data"])
+            if self.get("dry_run") and not (data / "corpus.json").exists():
+                return f"<the description of {data}/corpus.json>"
+            return training_data(data)
+        raise ValueError(f"recipe: unknown name {{{key}}} (known: data, run, threads, models, temperature, training_data)")
+
+
+def fill(text, values: Values) -> str:
+    return str(text).format_map(values)
+
+
+def set_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return str(v)
+
+
+def step_argv(step: dict, values: Values) -> list[str]:
+    """One step -> the argv after the Python interpreter."""
+    run = Path(values["run"])
+    if "train" in step:
+        argv = ["-m", "attt2m.cli", "train", step["train"], "--data", values["data"], "--out", str(run / step["out"])]
+        if "vq" in step:
+            argv += ["--vq", str(run / step["vq"])]
+        if "init" in step:
+            argv += ["--init", str(run / step["init"])]
+        if "preset" in step:
+            argv += ["--preset", step["preset"]]
+        argv += ["--threads", values["threads"]]
+        for k, v in step.get("set", {}).items():
+            argv += ["--set", f"{k}={fill(set_value(v), values)}"]
+        return argv
+    if "round_fp16" in step:
+        return ["-m", "attt2m.export.round_fp16", *(str(run / r) for r in step["round_fp16"])]
+    return ["-m", "attt2m.cli", *(fill(a, values) for a in step["command"])]
+
+
+def plan(recipe: dict, values: Values) -> list[tuple[str, str | None, list[str]]]:
+    """-> (name, unless path or None, argv) per step."""
+    out = []
+    for i, s in enumerate(recipe["step"], 1):
+        unless = fill(s["unless"], values) if "unless" in s else None
+        out.append((s.get("name", f"step {i}"), unless, step_argv(s, values)))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    from attt2m.models.sample import DEFAULT_SAMPLING
+
+    ap = argparse.ArgumentParser(prog="attt2m recipe", description="run a chain of runs written as data")
+    sub = ap.add_subparsers(dest="action", required=True)
+    r = sub.add_parser("run", help="run (or go on with) every step of a recipe")
+    r.add_argument("recipe", help="a recipe file, e.g. recipes/shipped.toml")
+    r.add_argument("--data", default="data/corpus", help="the dataset folder (default data/corpus)")
+    r.add_argument("--out", default=None, help="the folder of the runs (default runs/NAME, NAME the recipe's)")
+    r.add_argument("--threads", type=int, default=1, help="torch threads per step (default 1)")
+    r.add_argument("--models", default="public/models", help="where an export step writes (default public/models)")
+    r.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    a = ap.parse_args(argv)
+    recipe = load_recipe(a.recipe)
+    values = Values(data=a.data, run=a.out or f"runs/{recipe.get('name', Path(a.recipe).stem)}",
+                    threads=str(a.threads), models=a.models, temperature=str(DEFAULT_SAMPLING["temperature"]),
+                    dry_run=a.dry_run)
+    n = len(recipe["step"])
+    for i, s in enumerate(recipe["step"], 1):
+        name, unless, cmd = plan({"step": [s]}, values)[0]   # one at a time: {training_data} needs the corpus built
+        name = s.get("name", f"step {i}")
+        if unless and Path(unless).exists():
+            print(f"[recipe] {i}/{n} {name}: skipped ({unless} exists)", file=sys.stderr)
+            continue
+        print(f"[recipe] {i}/{n} {name}: python {' '.join(cmd)}", file=sys.stderr, flush=True)
+        if a.dry_run:
+            print(json.dumps(cmd))
+            continue
+        rc = subprocess.run([sys.executable, *cmd]).returncode
+        if rc:
+            print(f"[recipe] step {i} ({name}) failed with exit code {rc}; run the recipe again to go on", file=sys.stderr)
+            return rc
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
