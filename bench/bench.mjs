@@ -1,5 +1,6 @@
 // `npm run bench`: times the production build in headless Chromium against Python onnxruntime
-// (same graphs) and the PyTorch sampler, for a fixed-length 196-frame motion (49 codes).
+// (same graphs) and the PyTorch sampler, for a fixed-length 196-frame motion (49 codes). The PyTorch
+// row needs the training runs (not in git): on a clone without them it is not timed, and says so.
 // Writes bench/results.json and the table between the markers in docs/bench.md (docs/bench.md).
 //
 // env: BENCH_PUBLIC_DIR  folder holding models/ (default public/), served through ATTT2M_PUBLIC_DIR
@@ -71,7 +72,7 @@ const pct = (xs) => {
 const r1 = (x) => Math.round(x * 10) / 10;
 
 // ---------- Python: onnxruntime on the same graphs, and the PyTorch sampler ----------
-console.log(`bench: Python onnxruntime + PyTorch (${nPrompts} prompts, ${CODES} codes, 1 thread)…`);
+console.log(`bench: Python onnxruntime${existsSync(path.join(ckpt, "gpt", "ckpt.pt")) ? " + PyTorch" : ` (no PyTorch row: ${path.relative(root, ckpt) || ckpt}/gpt/ckpt.pt not found)`} (${nPrompts} prompts, ${CODES} codes, 1 thread)…`);
 const py = path.join(root, ".venv/bin/python");
 let python;
 try {
@@ -257,7 +258,7 @@ const results = {
   onnxruntime: python.onnxruntime,
   ...(python.onnxruntime_unguided ? { onnxruntime_unguided: python.onnxruntime_unguided } : {}),
   torch: python.torch,
-  ratios: { browser_over_onnxruntime: b1 / python.onnxruntime.total_ms.p50, browser_over_torch: b1 / python.torch.total_ms.p50 },
+  ratios: { browser_over_onnxruntime: b1 / python.onnxruntime.total_ms.p50, browser_over_torch: python.torch.skipped ? null : b1 / python.torch.total_ms.p50 },
   memory: memoryResult,
   generations_started_while_redrawing: notStill,
 };
@@ -275,14 +276,14 @@ const table = [
   row("browser, ORT wasm, 1 thread", browserResults.threads1),
   row("browser, ORT wasm, 2 threads", browserResults.threads2),
   row("Python onnxruntime, 1 thread", python.onnxruntime),
-  row("PyTorch (KV cache), 1 thread", python.torch),
+  python.torch.skipped ? `| PyTorch (KV cache), 1 thread | not timed: the training runs are not in this clone (BENCH_CKPT) | | | | |` : row("PyTorch (KV cache), 1 thread", python.torch),
   ...(browserResults.threads1_unguided ? [row("browser, 1 thread, guidance off", browserResults.threads1_unguided)] : []),
   ...(python.onnxruntime_unguided ? [row("Python onnxruntime, 1 thread, guidance off", python.onnxruntime_unguided)] : []),
   "",
   manifest.sampling.guidance !== 1
     ? `Guidance ${manifest.sampling.guidance} (the manifest's) runs two batch rows per generator step (the caption and the empty caption); the rows "guidance off" are the app's "Guided" switch off (one row).`
     : "The manifest's guidance is 1: one batch row per generator step (a generator trained with cond_drop samples guided in two; a distilled one has the guidance in its weights).",
-  `Ratios (total p50, browser 1 thread): browser / onnxruntime = **${results.ratios.browser_over_onnxruntime.toFixed(2)}**, browser / PyTorch = **${results.ratios.browser_over_torch.toFixed(2)}**.`,
+  `Ratios (total p50, browser 1 thread): browser / onnxruntime = **${results.ratios.browser_over_onnxruntime.toFixed(2)}**, browser / PyTorch = ${results.ratios.browser_over_torch === null ? "not timed (no training runs)" : `**${results.ratios.browser_over_torch.toFixed(2)}**`}.`,
   `Opening the app (1 thread): the page is usable (DOMContentLoaded) after ${r1(browserResults.threads1.dom_content_loaded_ms)} ms; the model is ready (Generate enabled) after ${browserResults.threads1.interactive_ms} ms on a first visit (files ${r1(browserResults.threads1.load_files_ms)} ms, sessions ${r1(browserResults.threads1.load_sessions_ms)} ms) and ${cachedInteractiveMs} ms on a return visit (the same browser profile: files from the Cache API ${r1(browserResults.threads1.load_cached_files_ms)} ms, ORT's WASM from Chrome's code cache); in an incognito context, which keeps no compiled WASM, ${browserResults.threads1.interactive_first_incognito_ms} ms on a first visit and ${browserResults.threads1.interactive_cached_incognito_ms} ms on a return visit.`,
   `Memory over ${memoryRuns} generations in one page (after GC): page JS heap ${mib(memoryResult.start.page_js_heap_bytes)} → ${mib(memoryResult.end.page_js_heap_bytes)} MiB, worker JS heap ${mib(memoryResult.start.worker_js_heap_bytes)} → ${mib(memoryResult.end.worker_js_heap_bytes)} MiB, WASM memory ${mib(memoryResult.start.wasm_bytes)} → ${mib(memoryResult.end.wasm_bytes)} MiB.`,
 ].join("\n");

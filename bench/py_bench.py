@@ -1,6 +1,7 @@
 """Python side of `npm run bench`: the same prompts, seeds and fixed length (min = max codes) through
 Python onnxruntime on the shipped graphs (attt2m.runtime.onnx_backend) and through the PyTorch sampler
-(attt2m.runtime.generate.TorchBackend). Prints one JSON object on stdout.
+(attt2m.runtime.generate.TorchBackend), when the training runs under --ckpt exist. Prints one JSON
+object on stdout; a skipped PyTorch row is {"torch": {"skipped": reason}}.
 
     .venv/bin/python bench/py_bench.py --models public/models --ckpt runs/shipped --codes 49 \
         --prompts-json '["a person walks", ...]' --seed 0 --warmup 2
@@ -59,20 +60,28 @@ def main(argv: list[str] | None = None) -> int:
 
     prompts = json.loads(a.prompts_json)
     ckpt = Path(a.ckpt)
-    for sub in ("gpt", "vq"):
-        if not (ckpt / sub / "ckpt.pt").is_file():
-            print(f"py_bench: {ckpt / sub / 'ckpt.pt'} not found (set BENCH_CKPT to a folder with gpt/ and vq/ runs)", file=sys.stderr)
-            return 2
+    # The PyTorch row needs the training runs, which are not in git: without them it is skipped (the
+    # reason goes into the output), and the onnxruntime rows are timed as always.
+    missing = [ckpt / sub / "ckpt.pt" for sub in ("gpt", "vq") if not (ckpt / sub / "ckpt.pt").is_file()]
+    skip_torch = (f"{', '.join(map(str, missing))} not found: the PyTorch row needs the training runs "
+                  "(`attt2m recipe run recipes/shipped.toml`, or rebuilt from the graphs: docs/export.md, "
+                  "\"PyTorch checkpoints back from the shipped graphs\"; BENCH_CKPT names another folder)"
+                  if missing else None)
+    if skip_torch:
+        print(f"py_bench: PyTorch row skipped: {skip_torch}", file=sys.stderr)
     t0 = time.perf_counter()
     onnx = OnnxBackend(a.models, threads=a.threads)
     onnx_load = (time.perf_counter() - t0) * 1e3
-    t0 = time.perf_counter()
-    tb = TorchBackend(ckpt / "gpt", ckpt / "vq")
-    torch_load = (time.perf_counter() - t0) * 1e3
     with torch.no_grad():
-        out = {"onnxruntime": {"load_ms": onnx_load, "threads": a.threads, **time_backend(onnx, prompts, a.seed, a.codes, a.warmup)},
-               "torch": {"load_ms": torch_load, "threads": a.threads, "checkpoint": str(ckpt),
-                         **time_backend(tb, prompts, a.seed, a.codes, a.warmup)}}
+        out = {"onnxruntime": {"load_ms": onnx_load, "threads": a.threads, **time_backend(onnx, prompts, a.seed, a.codes, a.warmup)}}
+        if skip_torch:
+            out["torch"] = {"skipped": skip_torch}
+        else:
+            t0 = time.perf_counter()
+            tb = TorchBackend(ckpt / "gpt", ckpt / "vq")
+            torch_load = (time.perf_counter() - t0) * 1e3
+            out["torch"] = {"load_ms": torch_load, "threads": a.threads, "checkpoint": str(ckpt),
+                            **time_backend(tb, prompts, a.seed, a.codes, a.warmup)}
         if onnx.sampling["guidance"] != 1:     # the same graphs unguided (the app's "Guided" off)
             out["onnxruntime_unguided"] = {"threads": a.threads, "guidance": 1.0,
                                            **time_backend(onnx, prompts, a.seed, a.codes, a.warmup, guidance=1.0)}

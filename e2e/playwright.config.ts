@@ -1,7 +1,14 @@
 import { defineConfig } from "@playwright/test";
+import { fileURLToPath } from "node:url";
 
 // Runs against the production build (vite build + vite preview), with Debian's Chromium.
-const port = Number(process.env.E2E_PORT ?? 4173);
+// The build and its server are the tests' own, so that `npm test` runs while `npm run demo`
+// serves web/dist on 4173: the build goes to test-results/e2e-dist (not web/dist, which the demo
+// serves), the server listens on E2E_PORT (default 4174, not the demo's 4173), and neither takes
+// Vite's per-project process lock (vite preview refuses a second preview of the same config
+// while the demo's runs; the lock guards web/dist, which this build does not touch).
+const port = Number(process.env.E2E_PORT ?? 4174);
+const outDir = fileURLToPath(new URL("../test-results/e2e-dist", import.meta.url));
 const vite = "node node_modules/vite/bin/vite.js";
 
 export default defineConfig({
@@ -25,7 +32,8 @@ export default defineConfig({
     },
   },
   webServer: {
-    command: `${vite} build --config web/vite.config.ts --logLevel warn && ${vite} preview --config web/vite.config.ts --port ${port} --strictPort`,
+    // Playwright empties outputDir (test-results/) before it starts this, so the build is fresh
+    command: `${vite} build --config web/vite.config.ts --logLevel warn --bypass-lock --outDir "${outDir}" && ${vite} preview --config web/vite.config.ts --bypass-lock --outDir "${outDir}" --port ${port} --strictPort`,
     cwd: "..",
     url: `http://localhost:${port}`,
     reuseExistingServer: false, // always a fresh build; a busy port fails loudly (set E2E_PORT)

@@ -67,6 +67,9 @@ test(`${COUNT} random prompts (seed ${SEED}): a motion or a clear message each, 
   });
   await openReady(page);
   await page.getByTestId("length").selectOption("2"); // 10 codes: the text path is what is under test
+  // a fixed camera: the follow camera eases towards each new motion's root for about a second, a
+  // redraw per frame (software WebGL here) that would hold up the next prompt
+  await page.getByTestId("follow").uncheck();
   const r = mulberry32(SEED);
   const outcomes = { motion: 0, message: 0 };
   const messages = new Map<string, number>(); // message (seed/prompt-specific parts kept) -> count
@@ -77,12 +80,14 @@ test(`${COUNT} random prompts (seed ${SEED}): a motion or a clear message each, 
     await page.evaluate(() => {
       window.__attt2m.last = null;
       document.querySelector<HTMLElement>('[data-testid="status"]')!.dataset.kind = "test-pending";
-      const play = document.querySelector('[data-testid="play"]');
-      if (play?.getAttribute("aria-label") === "Pause") (play as HTMLElement).click();
     });
     await page.getByTestId("generate").click();
     await page.waitForFunction(() => window.__attt2m.last !== null || document.querySelector('[data-testid="status"]')?.getAttribute("data-kind") === "error", null, { timeout: 60_000, polling: 20 });
     const got = await page.evaluate(() => {
+      // playback starts with each result; paused at once, so that the page's render loop (software
+      // WebGL here) does not hold up the next prompt's typing and click
+      const play = document.querySelector('[data-testid="play"]');
+      if (play?.getAttribute("aria-label") === "Pause") (play as HTMLElement).click();
       const l = window.__attt2m.last;
       const status = document.querySelector('[data-testid="status"]')!.textContent ?? "";
       return l ? { tokens: l.tokens.length, frames: l.joints.length, finite: l.joints.every((f) => f.every((j) => j.every(Number.isFinite))), status } : { tokens: -1, frames: 0, finite: false, status };

@@ -260,3 +260,27 @@ def test_shipped_models_verify_and_reproduce_their_golden_file():
         g = b.generate(case["text"], case["seed"], guidance=case["guidance"])
         assert g.codes == case["tokens"], case["text"]
         assert len(g.features) == case["frames"]
+
+
+def test_bench_times_the_torch_row_only_when_the_runs_exist(exported, tmp_path, capsys):
+    """bench/py_bench.py (`npm run bench`'s Python side): without training runs under --ckpt (a fresh
+    clone) the PyTorch row is skipped with the reason and onnxruntime is timed; with them, both."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("py_bench", REPO / "bench" / "py_bench.py")
+    py_bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(py_bench)
+    models, vq, gpt = exported
+    assert vq.parent == gpt.parent and {vq.name, gpt.name} == {"vq", "gpt"}
+    codes = json.loads((models / "manifest.json").read_text())["generator"]["max_codes"]   # min = max: a fixed length
+    args = ["--models", str(models), "--codes", str(codes), "--prompts-json", '["a person walks", "a person jumps"]',
+            "--warmup", "0"]
+    assert py_bench.main(args + ["--ckpt", str(tmp_path / "no_runs")]) == 0
+    cap = capsys.readouterr()
+    out = json.loads(cap.out.strip().splitlines()[-1])
+    assert set(out["torch"]) == {"skipped"} and "gpt/ckpt.pt" in out["torch"]["skipped"]
+    assert "PyTorch row skipped" in cap.err
+    assert out["onnxruntime"]["total_ms"]["p50"] > 0
+    assert py_bench.main(args + ["--ckpt", str(vq.parent)]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert "skipped" not in out["torch"] and out["torch"]["total_ms"]["p50"] > 0
