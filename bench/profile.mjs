@@ -1,4 +1,4 @@
-// A new, empty Chromium profile on disk for one benchmark context (docs/bench.md "Opening the app
+// A new, empty Chromium profile on disk for one benchmark context (docs/journal.md "Opening the app
 // again"): unlike an incognito context (Playwright's newContext) it keeps V8's code cache, so a
 // return visit finds ORT's compiled WebAssembly as a person's browser does. The app is opened
 // `settleMs` after the browser starts: a newly started Chromium keeps a core busy with its own

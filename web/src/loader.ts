@@ -96,7 +96,7 @@ export async function loadFile(base: URL, f: FileEntry, signal: AbortSignal, onP
     );
   }
   // Not awaited: writing 24 MB to the Cache API is the browser's work, and the session for this
-  // file can be created meanwhile (docs/bench.md, "What was tried").
+  // file can be created meanwhile (docs/bench.md, "What the app does for speed").
   cache
     ?.put(key, new Response(data.slice(0), { headers: { "content-type": "application/octet-stream" } }))
     .catch(() => undefined); // quota exceeded: the app still works, it just downloads again next time

@@ -154,7 +154,7 @@ function onWorker(m: FromWorker): void {
     case "manifest":
       // the three.js player (WebGL context, scene, skeleton) is built while the worker loads the
       // files and opens the sessions, on the other core; a still scene is not redrawn, so it
-      // costs nothing after that (docs/bench.md "Opening the app"). The worker posts this before
+      // costs nothing after that (docs/bench.md, "What the app does for speed"). The worker posts this before
       // any "ready", so onReady finds the player built.
       mainPlayer ??= new Player(ui.canvas, m.manifest.skeleton);
       break;

@@ -78,7 +78,7 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   };
   // Each graph's session is created as soon as its file is verified, while the larger files are
   // still downloading (the first one also starts ORT's WebAssembly). One at a time: ORT's WASM
-  // runs on this thread. Measured in docs/bench.md ("What was tried").
+  // runs on this thread. Measured: docs/bench.md, "What the app does for speed".
   const sessions: Partial<Record<GraphKey, Promise<ort.InferenceSession>>> = {};
   let queue: Promise<unknown> = Promise.resolve();
   const abort = new AbortController(); // the first failure stops the other downloads
