@@ -1,4 +1,4 @@
-"""attt2m viz: a PNG contact sheet of the expected size from the real clip; clear errors."""
+"""attt2m viz: a PNG contact sheet that shows the real clip (eight bodies twice, the trajectory); clear errors."""
 import json
 import re
 import struct
