@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from attt2m.evaluation import evaluator as ev
+from png_helpers import C, per_panel, read_png
 
 D = 263
 TINY = ev.EvaluatorConfig(text_hidden=16, movement_hidden=16, movement_latent=16, motion_hidden=16,
@@ -185,8 +186,16 @@ def trained_evaluator(dataset, tmp_path_factory):
 
 def test_train_evaluator_writes_checkpoint_log_and_plot(trained_evaluator):
     run = trained_evaluator.parent
-    assert trained_evaluator.exists() and (run / "curves.png").stat().st_size > 1000
+    assert trained_evaluator.exists()
     recs = [json.loads(line) for line in open(run / "metrics.jsonl")]
+    # curves.png: the loss's two curves (matched C0, mismatched C1) left; val top-1 / top-3 right,
+    # drawn only when the data has a val split with R-precision (this tiny folder has none)
+    img = read_png(run / "curves.png")
+    assert img.shape[:2] == (350, 1000)
+    (loss0, val0), (loss1, val1) = per_panel(img, C[0], 1, 2)[0], per_panel(img, C[1], 1, 2)[0]
+    assert loss0 > 30 and loss1 > 30
+    has_val = any("val_top1" in r for r in recs)
+    assert (val0 > 10) == has_val and (val1 > 10) == has_val
     assert recs[0]["meta"]["train_items"] == 40
     losses = [r["loss"] for r in recs if "loss" in r]
     assert len(losses) == 3 and all(np.isfinite(losses))
@@ -332,7 +341,11 @@ def test_results_page_states_agreement(tmp_path):
     assert "reconstruction: the paper has BPST lower; ours is lower too (agrees)" in md
     assert "commitment: the paper has BPST lower; ours is **not lower (disagrees)**" in md
     assert "reduced budget**: proof run" in md and "reps = 2 (field: 20)" in md
-    assert (tmp_path / "docs" / "results" / "ablation.png").stat().st_size > 1000
+    # ablation.png: ours (top row, a colour per split) and the paper's (bottom row, C3), top-3 and FID
+    img = read_png(tmp_path / "docs" / "results" / "ablation.png")
+    ours, paper = per_panel(img, C[0], 2, 2), per_panel(img, C[3], 2, 2)
+    assert (ours[0] > 200).all() and (ours[1] < 20).all(), ours
+    assert (paper[1] > 200).all() and (paper[0] < 20).all(), paper
 
 
 def test_evaluator_of_another_dataset_is_refused(dataset, trained_evaluator, tmp_path):

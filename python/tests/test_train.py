@@ -14,6 +14,7 @@ import torch
 
 from attt2m.training import checkpoint, cli, loop
 from attt2m.data.readers import read_mean_std
+from png_helpers import C, per_panel, read_png
 from train_helpers import write_dataset
 
 torch.set_num_threads(1)
@@ -48,7 +49,16 @@ def test_vq_run_outputs(vq_run):
     tr = losses(vq_run)
     assert [s for s, _ in tr] == [1, 2, 3, 4, 5, 6]
     assert len(losses(vq_run, "val")) == 2                      # eval_every 3
-    assert (vq_run / "curves.png").stat().st_size > 1000
+    # curves.png: one panel per logged metric, its train curve (C0) in each, val points (C1) where logged
+    recs = loop.read_jsonl(vq_run / "metrics.jsonl")
+    keys = sorted({k for m in recs for k in m if k not in ("step", "split", "time", "lr") and isinstance(m[k], (int, float))})
+    assert "loss" in keys and "rec" in keys
+    img = read_png(vq_run / "curves.png")
+    assert img.shape[:2] == (224, round(3.2 * len(keys) * 80))
+    train, val = per_panel(img, C[0], 1, len(keys))[0], per_panel(img, C[1], 1, len(keys))[0]
+    for k, n_train, n_val in zip(keys, train, val):
+        assert n_train > 30, (k, train)
+        assert (n_val > 10) == any(m["split"] == "val" and k in m for m in recs), (k, val)
     cfg = json.loads((vq_run / "config.json").read_text())
     assert cfg["stage"] == "vq" and cfg["model"]["codebook_size"] == 32
 

@@ -8,6 +8,7 @@ import pytest
 
 from attt2m.motion import viz
 from attt2m.cli import main as cli_main
+from png_helpers import clusters_in_band, colour_mask, read_png
 
 
 def png_size(path):
@@ -16,37 +17,21 @@ def png_size(path):
     return struct.unpack(">II", head[16:24])
 
 
-def colour_mask(img, hex_colour, tol=0.12):
-    """(H, W) bool: pixels within tol of the colour (RGB in 0..1)."""
-    c = np.array([int(hex_colour[i:i + 2], 16) / 255 for i in (1, 3, 5)])
-    return np.abs(img[..., :3] - c).max(-1) < tol
-
-
-def figures_in_band(limbs, top, bottom):
-    """Left/right-limb pixel clusters along x in rows top..bottom: one per drawn body."""
-    cols = limbs[top:bottom].any(0).astype(int)
-    starts = np.flatnonzero(np.diff(np.r_[0, cols, 0]) == 1)
-    ends = np.flatnonzero(np.diff(np.r_[0, cols, 0]) == -1)
-    return list(zip(starts, ends))
-
-
 def test_sheet_from_real_features(humanml3d_dir, tmp_path, capsys):
-    import matplotlib.image as mpimg
-
     out = tmp_path / "sheets" / "sheet.png"
     assert cli_main(["viz", str(humanml3d_dir / "new_joint_vecs" / "000000.npy"), "--out", str(out)]) == 0
     assert png_size(out) == (1600, 900)
     # what the sheet must show: eight bodies in the front row and eight in the side row, each drawn
     # with its left (blue) and right (red) limbs, and the root trajectory below with start and end
-    img = mpimg.imread(out)
+    img = read_png(out)
     left, right = colour_mask(img, "#1f5fbf"), colour_mask(img, "#c8322d")
     for top, bottom in [(0, 300), (300, 600)]:        # the front row, the side row
-        bodies = figures_in_band(left | right, top, bottom)
+        bodies = clusters_in_band(left | right, top, bottom)
         assert len(bodies) == viz.N_FRAMES, bodies
         for a, b in bodies:
             assert left[top:bottom, a:b].sum() > 50 and right[top:bottom, a:b].sum() > 50, (top, a, b)
     start, end = colour_mask(img, "#2a9d3f"), right    # markers: one in the plot, one in the legend
-    assert len(figures_in_band(start, 600, 900)) == 2 and len(figures_in_band(end, 600, 900)) == 2
+    assert len(clusters_in_band(start, 600, 900)) == 2 and len(clusters_in_band(end, 600, 900)) == 2
     assert colour_mask(img, "#444444", tol=0.05)[600:].sum() > 100  # the trajectory's line
     m = viz.load_motion(humanml3d_dir / "new_joint_vecs" / "000000.npy")
     assert m.title == "a man kicks something or someone with his left leg."  # from ../texts
