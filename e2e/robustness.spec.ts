@@ -1,5 +1,6 @@
 import { test, expect } from "@playwright/test";
-import { generate, openReady, watch } from "./helpers";
+import { readFileSync } from "node:fs";
+import { generate, golden, openReady, watch } from "./helpers";
 
 test("bad prompts give a clear message or a graceful motion, and run no script", async ({ page }) => {
   const w = watch(page);
@@ -97,6 +98,39 @@ test("no WebAssembly: the page says so", async ({ page }) => {
   await page.goto("/");
   await expect(page.getByTestId("status")).toContainText("WebAssembly");
   await expect(page.getByTestId("status")).toHaveAttribute("data-kind", "error");
+});
+
+test("no WebGL: a message in the player's place; generating, the heatmap, compare and downloads still work", async ({ page }) => {
+  const w = watch(page);
+  await page.addInitScript(() => {
+    // a browser that gives the page no WebGL context (WebGL off or blocked)
+    const get = HTMLCanvasElement.prototype.getContext;
+    HTMLCanvasElement.prototype.getContext = function (this: HTMLCanvasElement, kind: string, ...rest: unknown[]) {
+      return /webgl/i.test(kind) ? null : (get as (...a: unknown[]) => unknown).call(this, kind, ...rest);
+    } as typeof HTMLCanvasElement.prototype.getContext;
+  });
+  await openReady(page);
+  const msg = page.getByTestId("stage-msg");
+  await expect(msg).toBeVisible();
+  await expect(msg).toHaveAttribute("data-kind", "error");
+  await expect(msg).toContainText("needs WebGL");
+  const g = (await golden(page)).cases[0];
+  const r = await generate(page, g.text, g.seed);
+  expect(r.tokens).toEqual(g.tokens); // the same motion as with a player
+  await expect(msg).toContainText("needs WebGL"); // still in the player's place after the motion
+  await expect(page.getByTestId("heatmap").locator("[data-word]").first()).toBeVisible();
+  const [dj] = await Promise.all([page.waitForEvent("download"), page.getByTestId("download-json").click()]);
+  expect(JSON.parse(readFileSync((await dj.path())!, "utf8")).tokens).toEqual(g.tokens);
+  // the compare view: both motions, a note in each player's place
+  await page.getByTestId("prompt").fill("a person waves with the left hand");
+  await page.evaluate(() => (window.__attt2m.last = null));
+  await page.getByTestId("swap").click();
+  await page.waitForFunction(() => window.__attt2m.last !== null && window.__attt2m.results.length === 2);
+  const compare = page.getByTestId("compare");
+  await expect(compare.locator(".compare-cell")).toHaveCount(2);
+  await expect(compare.locator("canvas")).toHaveCount(0);
+  await expect(compare.locator(".compare-cell", { hasText: "No WebGL" })).toHaveCount(2);
+  expect(w.errors).toEqual([]);
 });
 
 test("second visit loads the model from the browser cache", async ({ page }) => {

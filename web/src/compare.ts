@@ -1,6 +1,6 @@
 // The word-swap view: one captioned player per prompt, the words that differ highlighted
 // (prompt k against the first; the first against any other). All players follow one Timeline.
-import { Player, type SkeletonSpec } from "./player";
+import { Player, webglAvailable, type SkeletonSpec } from "./player";
 import { diffWords } from "./swaps";
 import type { Motion } from "./protocol";
 
@@ -14,7 +14,8 @@ export function renderCompare(root: HTMLElement, motions: Motion[], skel: Skelet
     root.append(p);
     return [];
   }
-  return motions.map((m, k) => {
+  const gl = webglAvailable(); // without WebGL each cell says so in its player's place
+  return motions.flatMap((m, k) => {
     const cell = document.createElement("figure");
     cell.className = "compare-cell";
     const cap = document.createElement("figcaption");
@@ -28,14 +29,21 @@ export function renderCompare(root: HTMLElement, motions: Motion[], skel: Skelet
     });
     const wrap = document.createElement("div");
     wrap.className = "canvas-wrap";
+    cell.append(cap, wrap);
+    root.append(cell);
+    if (!gl) {
+      const p = document.createElement("p");
+      p.className = "empty";
+      p.textContent = "No WebGL: the 3D player cannot be shown here.";
+      wrap.append(p);
+      return [];
+    }
     const canvas = document.createElement("canvas");
     canvas.dataset.testid = `compare-player-${k}`;
     wrap.append(canvas);
-    cell.append(cap, wrap);
-    root.append(cell);
     const p = new Player(canvas, skel);
     p.follow = follow;
     p.setMotion(m);
-    return p;
+    return [p];
   });
 }

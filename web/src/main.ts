@@ -2,7 +2,7 @@
 // share/export buttons. Nothing here blocks on inference: the worker answers with messages.
 import type { Manifest } from "./manifest";
 import type { FromWorker, Motion, PhaseTimings, ToWorker } from "./protocol";
-import { Player } from "./player";
+import { Player, webglAvailable } from "./player";
 import { Timeline } from "./timeline";
 import { Heatmap } from "./heatmap";
 import { piecesToWords, wordsAsTyped } from "./text";
@@ -105,6 +105,11 @@ let requestCodes: number | null = null; // the fixed length of the newest reques
 let motionCodes: number | null = null; // ... of the motions shown
 let timeline = new Timeline(20);
 let mainPlayer: Player | null = null;
+// Without WebGL there is no 3D player: a message takes its place, and generating, the heatmap and
+// the downloads work as always.
+const noWebGL = !webglAvailable();
+const NO_WEBGL_TITLE = "The 3D player needs WebGL, which this browser does not give the page";
+const NO_WEBGL_DETAIL = "Turn on WebGL (or hardware acceleration) and reload. Generating, the heatmap and the BVH / JSON downloads still work.";
 let comparePlayers: Player[] = [];
 const heatmap = new Heatmap(ui.heatmap);
 
@@ -156,7 +161,8 @@ function onWorker(m: FromWorker): void {
       // files and opens the sessions, on the other core; a still scene is not redrawn, so it
       // costs nothing after that (docs/bench.md, "What the app does for speed"). The worker posts this before
       // any "ready", so onReady finds the player built.
-      mainPlayer ??= new Player(ui.canvas, m.manifest.skeleton);
+      if (noWebGL) stageMessage(NO_WEBGL_TITLE, NO_WEBGL_DETAIL, "error");
+      else mainPlayer ??= new Player(ui.canvas, m.manifest.skeleton);
       break;
     case "ready":
       window.__attt2m.filesMs = m.filesMs;
@@ -199,7 +205,7 @@ function onReady(mf: Manifest, fromCache: boolean, ms: number): void {
   progress(null);
   ui.modelInfo.textContent = `model ${mf.model_version} · ${mf.skeleton.name} ${mf.skeleton.n_joints} joints @ ${mf.skeleton.fps} fps`;
   ui.modelInfo.title = `trained on: ${mf.training_data}`;
-  stageMessage("Type a prompt and press Generate", "or pick one of the examples");
+  if (!noWebGL) stageMessage("Type a prompt and press Generate", "or pick one of the examples");
   fillSelect(ui.hmLayer, mf.generator.n_layer_local, "layer");
   fillSelect(ui.hmHead, mf.generator.n_head, "head");
   ui.guidancePick.hidden = mf.sampling.guidance === 1; // a model without guidance has nothing to switch
@@ -381,7 +387,7 @@ function showMotions(): void {
     ui.hmPrompt.replaceChildren(...shown.map((m, k) => new Option(`${k + 1}: ${m.text.slice(0, 40)}`, String(k))));
   }
   mainPlayer?.setMotion(motions[0] ?? null);
-  if (motions.length) stageMessage(null);
+  if (motions.length && !noWebGL) stageMessage(null);
   showHeatmap();
 }
 

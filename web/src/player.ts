@@ -1,7 +1,9 @@
-// three.js renderer for one motion: bones and joints of the skeleton, ground grid with shadow,
-// the root trajectory on the ground, and an orbit camera that follows the root.
+// three.js renderer for one motion: bones and joints of the skeleton, ground grid (1 m squares)
+// with shadow, the root trajectory on the ground, and an orbit camera that follows the root or, with
+// Follow off, frames the whole motion.
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
+import { frameMotion } from "./stage";
 
 export interface SkeletonSpec {
   parents: number[];
@@ -17,10 +19,46 @@ export interface PlayerMotion {
 const FOLLOW_TAU = 0.13; // s: the follow camera's time constant (0.12 of the gap per frame at 60 fps)
 const CHAIN_COLOURS = [0xe07a3f, 0x3f8fe0, 0xb8bcc6, 0xf0a35e, 0x6cb0f0]; // right leg, left leg, spine, right arm, left arm
 
+/** The browser cannot give this page a WebGL context (WebGL off, blocked, or no GPU driver). */
+export class NoWebGL extends Error {}
+
+/** Whether a canvas can get a WebGL context here (asked on a scratch canvas). */
+export function webglAvailable(): boolean {
+  try {
+    const c = document.createElement("canvas");
+    return !!(c.getContext("webgl2") ?? c.getContext("webgl"));
+  } catch {
+    return false;
+  }
+}
+
+const FLOOR_M = 60; // the floor's side, in metres: one grid square per metre
+
+/** One 1 m floor tile: the floor colour with a lighter line along two edges. */
+function gridTexture(): THREE.Texture {
+  const px = 128;
+  const c = document.createElement("canvas");
+  c.width = c.height = px;
+  const g = c.getContext("2d");
+  if (g) {
+    g.fillStyle = "#20252f";
+    g.fillRect(0, 0, px, px);
+    g.fillStyle = "#4a5366";
+    g.fillRect(0, 0, px, 3);
+    g.fillRect(0, 0, 3, px);
+  }
+  const t = new THREE.CanvasTexture(c);
+  t.wrapS = t.wrapT = THREE.RepeatWrapping;
+  t.repeat.set(FLOOR_M, FLOOR_M);
+  t.anisotropy = 8;
+  t.colorSpace = THREE.SRGBColorSpace;
+  return t;
+}
+
 export class Player {
   static renders = 0; // frames drawn by all players (a still scene is not redrawn)
   readonly canvas: HTMLCanvasElement;
-  follow = true;
+  private followRoot = true;
   private readonly renderer: THREE.WebGLRenderer;
   private readonly scene = new THREE.Scene();
   private readonly camera = new THREE.PerspectiveCamera(40, 1, 0.05, 200);
@@ -36,7 +74,9 @@ export class Player {
   private readonly resize: ResizeObserver;
   private dirty = true;
 
+  /** Throws NoWebGL when the browser gives no WebGL context. */
   constructor(canvas: HTMLCanvasElement, private readonly skel: SkeletonSpec) {
+    if (!webglAvailable()) throw new NoWebGL("this browser gives the page no WebGL context");
     this.canvas = canvas;
     this.J = skel.parents.length;
     this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
@@ -54,13 +94,12 @@ export class Player {
     Object.assign(this.sun.shadow.camera, { left: -3, right: 3, top: 3, bottom: -3, near: 0.5, far: 20 });
     this.scene.add(this.sun, this.sun.target);
 
-    const ground = new THREE.Mesh(new THREE.PlaneGeometry(60, 60), new THREE.MeshStandardMaterial({ color: 0x20252f, roughness: 1 }));
+    // the floor: 60 m square, its 1 m grid drawn into a repeated texture (mipmapped, so far lines
+    // fade instead of flickering)
+    const ground = new THREE.Mesh(new THREE.PlaneGeometry(FLOOR_M, FLOOR_M), new THREE.MeshStandardMaterial({ color: 0xffffff, map: gridTexture(), roughness: 1 }));
     ground.rotation.x = -Math.PI / 2;
     ground.receiveShadow = true;
     this.scene.add(ground);
-    const grid = new THREE.GridHelper(60, 60, 0x4a5365, 0x2c3340);
-    grid.position.y = 0.001;
-    this.scene.add(grid);
 
     const chainOf = new Array<number>(this.J).fill(2);
     skel.kinematic_chain.forEach((chain, c) => chain.slice(1).forEach((j) => (chainOf[j] = c)));
@@ -123,14 +162,40 @@ export class Player {
     if (m) for (let t = 0; t < m.frames; t++) pts.push(new THREE.Vector3(m.joints[t * this.J * 3], 0.004, m.joints[t * this.J * 3 + 2]));
     this.trajectory.geometry.dispose();
     this.trajectory.geometry = new THREE.BufferGeometry().setFromPoints(pts);
-    if (m) {
+    if (m && this.followRoot) {
       // start framed on the first pose
       const [x, z] = [m.joints[0], m.joints[2]];
       const d = new THREE.Vector3(x - this.controls.target.x, 0, z - this.controls.target.z);
       this.controls.target.add(d);
       this.camera.position.add(d);
-    }
+    } else this.frameWhole();
     this.setFrame(0);
+  }
+
+  /** On: the camera follows the root. Off: it frames the whole motion, from where it looks now. */
+  get follow(): boolean {
+    return this.followRoot;
+  }
+
+  set follow(on: boolean) {
+    this.followRoot = on;
+    if (!on) this.frameWhole();
+  }
+
+  private frameWhole(): void {
+    const m = this.motion;
+    if (!m) return;
+    const dir = this.camera.position.clone().sub(this.controls.target);
+    const f = frameMotion(m.joints, m.frames, this.J, [dir.x, dir.y, dir.z], this.camera.fov, this.camera.aspect);
+    this.controls.target.set(...f.target);
+    this.camera.position.set(...f.position);
+    const d = this.camera.position.distanceTo(this.controls.target);
+    this.controls.maxDistance = Math.max(15, 1.5 * d);
+    const fog = this.scene.fog as THREE.Fog; // the fog starts behind the whole motion
+    fog.near = Math.max(12, 1.5 * d);
+    fog.far = Math.max(30, 3 * d);
+    this.controls.update();
+    this.dirty = true;
   }
 
   get frames(): number {
@@ -181,7 +246,7 @@ export class Player {
     const m = this.motion;
     const dt = this.lastRender ? Math.min(0.1, (now - this.lastRender) / 1000) : 0;
     this.lastRender = now;
-    if (m && this.follow && this.frame >= 0) {
+    if (m && this.followRoot && this.frame >= 0) {
       // the camera eases towards the root (time constant FOLLOW_TAU s, whatever the frame rate) and
       // snaps within 1 mm: once paused, the scene is still again within ~1 s and is not redrawn
       const o = this.frame * this.J * 3;
