@@ -63,6 +63,23 @@ test("heatmap: one row per typed word; hover moves the time marker; playhead col
   const words = await rows.evaluateAll((els) => els.map((e) => (e as HTMLElement).dataset.word));
   expect(words).toEqual(["A", "person", "walks", "forward", ",", "then", "turns", "LEFT", "counterclockwise", "."]);
   await expect(rows.first().locator(".hm-cell")).toHaveCount(last.tokens.length);
+  // the time axis: one tick slot per token, labelled in seconds at the token holding each whole second
+  // (a token is frames_per_code / fps = 0.2 s), and the colour legend up to the strongest cell
+  const ticks = page.getByTestId("heatmap-axis").locator(".hm-tick");
+  await expect(ticks).toHaveCount(last.tokens.length);
+  const labels = await ticks.evaluateAll((els) => els.map((e, k) => [k, e.textContent] as const).filter(([, t]) => t));
+  const spt = await page.evaluate(() => {
+    const m = window.__attt2m.manifest as { generator: { frames_per_code: number }; skeleton: { fps: number } };
+    return m.generator.frames_per_code / m.skeleton.fps;
+  });
+  const secs = last.tokens.length * spt;
+  const step = [1, 2, 5, 10, 20].find((s) => secs / s <= 8)!;
+  expect(labels).toEqual(Array.from({ length: Math.ceil(secs / step - 1e-9) }, (_, n) => [Math.floor((n * step) / spt + 1e-9), `${n * step} s`]));
+  const legend = page.getByTestId("heatmap-legend");
+  await expect(legend).toBeVisible();
+  const top = await rows.evaluateAll((els) => Math.max(...els.flatMap((r) => [...r.querySelectorAll<HTMLElement>(".hm-cell")].map((c) => Number(c.title.split(": ").pop())))));
+  const shown = Number((await legend.locator("span").nth(2).textContent()) ?? "NaN");
+  expect(Math.abs(shown - top)).toBeLessThan(0.006); // the cells' titles round to 3 decimals, the legend to 2
   // layers and heads: every option re-renders the same rows
   const layers = await page.getByTestId("hm-layer").locator("option").count();
   const heads = await page.getByTestId("hm-head").locator("option").count();
@@ -141,4 +158,37 @@ test("share link reproduces the motion; BVH and JSON downloads", async ({ page, 
   }
   expect(w.errors).toEqual([]);
   expect(w2.errors).toEqual([]);
+});
+
+test("on a phone: controls of at least 24 px, and the player scrolls into view after Generate", async ({ browser }) => {
+  const context = await browser.newContext({ viewport: { width: 390, height: 844 }, isMobile: true, hasTouch: true });
+  const page = await context.newPage();
+  const w = watch(page);
+  await openReady(page);
+  await generate(page, "a person jumps up and down", 2);
+  const small = await page.evaluate(() =>
+    [...document.querySelectorAll<HTMLElement>("button, input, select, textarea, summary, a")]
+      .filter((e) => e.offsetParent !== null)
+      .map((e) => ({ what: e.id || e.dataset.testid || (e.textContent ?? "").slice(0, 30), box: e.getBoundingClientRect() }))
+      .filter(({ box }) => box.width < 24 || box.height < 24)
+      .map(({ what, box }) => `${what}: ${Math.round(box.width)} x ${Math.round(box.height)}`),
+  );
+  expect(small).toEqual([]);
+  await expect.poll(async () => {
+    const b = (await page.getByTestId("player").boundingBox())!;
+    return b.y >= 0 && b.y + b.height <= 844 + 1;
+  }, { message: "the player is in view after Generate" }).toBe(true);
+  expect(await page.evaluate(() => scrollY)).toBeGreaterThan(0);
+  expect(w.errors).toEqual([]);
+  await context.close();
+});
+
+test("the page has a favicon", async ({ page }) => {
+  await page.goto("/");
+  const href = await page.locator('link[rel="icon"]').getAttribute("href");
+  expect(href).toBeTruthy();
+  const res = await page.request.get(new URL(href!, page.url()).href);
+  expect(res.ok()).toBe(true);
+  expect(res.headers()["content-type"]).toContain("image/svg+xml");
+  expect((await res.text()).startsWith("<svg")).toBe(true);
 });

@@ -10,6 +10,7 @@ export interface HeatmapData {
   nHead: number;
   M: number;
   N: number;
+  secondsPerToken: number; // frames_per_code / fps: the time axis
 }
 
 /** (M, W) word-level attention for layer l / head h (-1 = average), pieces of a word summed. */
@@ -28,6 +29,49 @@ export function wordAttention(d: HeatmapData, layer: number, head: number): Floa
     });
   }
   return out;
+}
+
+/** Tick labels under the token columns, in seconds: every 1, 2, 5 or 10 s, whichever leaves room. */
+function timeAxis(M: number, secondsPerToken: number): HTMLElement {
+  const axis = document.createElement("div");
+  axis.className = "hm-row hm-axis";
+  axis.dataset.testid = "heatmap-axis";
+  const title = document.createElement("span");
+  title.className = "hm-word";
+  title.textContent = "time";
+  const ticks = document.createElement("span");
+  ticks.className = "hm-cells";
+  const total = M * secondsPerToken;
+  const step = [1, 2, 5, 10, 20].find((s) => total / s <= 8) ?? 30;
+  const tickAt = new Map<number, number>(); // token -> the time it holds: token k spans [k, k + 1) * secondsPerToken
+  for (let t = 0; t < total; t += step) tickAt.set(Math.floor(t / secondsPerToken + 1e-9), t);
+  for (let k = 0; k < M; k++) {
+    const t = document.createElement("span");
+    t.className = "hm-tick";
+    const at = tickAt.get(k);
+    if (at !== undefined) t.textContent = `${at} s`;
+    ticks.append(t);
+  }
+  axis.append(title, document.createElement("span"), ticks);
+  return axis;
+}
+
+/** The colour scale: a cell's colour is its attention relative to the strongest cell shown. */
+function legend(max: number): HTMLElement {
+  const el = document.createElement("div");
+  el.className = "hm-legend";
+  el.dataset.testid = "heatmap-legend";
+  const lo = document.createElement("span");
+  lo.textContent = "0";
+  const ramp = document.createElement("span");
+  ramp.className = "hm-ramp";
+  const hi = document.createElement("span");
+  hi.textContent = max.toFixed(2);
+  const what = document.createElement("span");
+  what.className = "hm-legend-what";
+  what.textContent = "attention of a token to a word (its word pieces summed); each row's bar: the word's share over the whole motion";
+  el.append(lo, ramp, hi, what);
+  return el;
 }
 
 export class Heatmap {
@@ -99,10 +143,7 @@ export class Heatmap {
       row.append(label, bar, cells);
       grid.append(row);
     });
-    const axis = document.createElement("div");
-    axis.className = "hm-axis";
-    axis.textContent = `${data.M} motion tokens →`;
-    grid.append(axis);
+    grid.append(timeAxis(data.M, data.secondsPerToken), legend(max));
     grid.addEventListener("pointerover", (ev) => {
       const k = (ev.target as HTMLElement).dataset.token;
       if (k === undefined) return;

@@ -39,6 +39,7 @@ const ui = {
   share: $<HTMLButtonElement>("share"),
   bvh: $<HTMLButtonElement>("dl-bvh"),
   json: $<HTMLButtonElement>("dl-json"),
+  views: $("views"),
   viewSingle: $("view-single"),
   viewCompare: $("view-compare"),
   canvas: $<HTMLCanvasElement>("player"),
@@ -296,6 +297,8 @@ function onResult(ms: Motion[], elapsed: number): void {
   setStatus(`Generated ${ms.length > 1 ? `${ms.length} motions` : `${ms[0].tokens.length} tokens, ${secs} s`} in ${(elapsed / 1000).toFixed(1)} s${notes.length ? `; note: ${notes.join("; ")}` : ""}`, notes.length ? "info" : "ok");
   for (const b of [ui.share, ui.bvh, ui.json]) b.disabled = false;
   showMotions();
+  // one column (a phone): the controls are above the player, so bring the motion into view
+  if (matchMedia("(max-width: 860px)").matches) ui.views.scrollIntoView({ block: "nearest", behavior: "smooth" });
   timeline.reset(Math.max(...ms.map((m) => m.frames)));
   if (!timeline.playing) timeline.toggle();
 }
@@ -400,7 +403,7 @@ function showHeatmap(): void {
   const m = motions[k];
   const words = wordsAsTyped(m.text, piecesToWords(m.pieces));
   const g = manifest.generator;
-  heatmap.set({ words, attention: m.attention, nLayer: g.n_layer_local, nHead: g.n_head, M: m.tokens.length, N: m.pieces.length }, Number(ui.hmLayer.value), Number(ui.hmHead.value));
+  heatmap.set({ words, attention: m.attention, nLayer: g.n_layer_local, nHead: g.n_head, M: m.tokens.length, N: m.pieces.length, secondsPerToken: g.frames_per_code / manifest.skeleton.fps }, Number(ui.hmLayer.value), Number(ui.hmHead.value));
 }
 
 // ---------- playback ----------
