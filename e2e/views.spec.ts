@@ -192,3 +192,20 @@ test("the page has a favicon", async ({ page }) => {
   expect(res.headers()["content-type"]).toContain("image/svg+xml");
   expect((await res.text()).startsWith("<svg")).toBe(true);
 });
+
+test("words the model was not trained on are named under the prompt, in the status and in the heatmap", async ({ page }) => {
+  const w = watch(page);
+  await openReady(page);
+  const note = page.getByTestId("vocab-note");
+  await page.getByTestId("prompt").fill("a person walks forward");
+  await expect(note).toBeHidden();
+  await page.getByTestId("prompt").fill("a person picks up a box");
+  await expect(note).toHaveText("The model has not seen 'picks' or 'box'; it will guess.");
+  await generate(page, "a person picks up a box", 1);
+  await expect(page.getByTestId("status")).toContainText("the model has not seen 'picks' or 'box'; it will guess");
+  const unseen = await page.getByTestId("heatmap").locator(".hm-word.hm-unseen").allTextContents();
+  expect(unseen).toEqual(["picks", "box"]);
+  await page.getByTestId("prompt").fill("一个人在跳舞 🕺");
+  await expect(note).toHaveText("No word of this prompt is one the model was trained on (English motion captions): it will guess.");
+  expect(w.errors).toEqual([]);
+});

@@ -22,9 +22,11 @@ def exported(tmp_path_factory):
     from attt2m.export.run import export
     from attt2m.export.random_init import write_random_checkpoints
 
+    from train_helpers import write_dataset
+
     d = tmp_path_factory.mktemp("backend")
     vq, gpt = write_random_checkpoints(d / "runs", "tiny", seed=1)
-    export(vq, gpt, d / "models", training_data="random init (test)")
+    export(vq, gpt, d / "models", training_data="random init (test)", vocabulary_from=write_dataset(d / "data"))
     return d / "models", vq, gpt
 
 
@@ -284,3 +286,20 @@ def test_bench_times_the_torch_row_only_when_the_runs_exist(exported, tmp_path, 
     assert py_bench.main(args + ["--ckpt", str(vq.parent)]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert "skipped" not in out["torch"] and out["torch"]["total_ms"]["p50"] > 0
+
+
+def test_generate_names_the_words_the_model_was_not_trained_on(exported, tmp_path, capsys):
+    """The export writes the training captions' word forms (text.vocabulary); `attt2m generate` says
+    on stderr which words of a prompt are not among them, and nothing when all are."""
+    from attt2m.data.vocabulary import training_vocabulary
+    from attt2m.runtime.generate import main
+
+    manifest = json.loads((exported[0] / "manifest.json").read_text())
+    vocab = manifest["text"]["vocabulary"]
+    assert vocab == training_vocabulary(exported[0].parent / "data") and "person" in vocab
+    out = str(tmp_path / "m.json")
+    assert main(["a person juggles", "--models", str(exported[0]), "--out", out]) == 0
+    assert "attt2m generate: note: the model has not seen 'juggles'; it will guess" in capsys.readouterr().err
+    known = " ".join(vocab[:3])
+    assert main([known, "--models", str(exported[0]), "--out", out]) == 0
+    assert "note:" not in capsys.readouterr().err

@@ -1,7 +1,7 @@
 // Attention heatmap: words (word pieces merged back to words, as typed) x generated motion tokens,
 // for one cross-attention layer/head or their average; a bar per word shows its overall weight.
 // Hovering a cell or column previews that token's time in the player; clicking seeks there.
-import type { Word } from "./text";
+import { promptWords, type Word } from "./text";
 
 export interface HeatmapData {
   words: Word[];
@@ -11,6 +11,7 @@ export interface HeatmapData {
   M: number;
   N: number;
   secondsPerToken: number; // frames_per_code / fps: the time axis
+  unseen?: readonly string[]; // word forms the model was not trained on (underlined)
 }
 
 /** (M, W) word-level attention for layer l / head h (-1 = average), pieces of a word summed. */
@@ -123,6 +124,10 @@ export class Heatmap {
       label.className = "hm-word";
       label.textContent = word.text;
       label.title = `${word.text}: ${(weight[w] * 100).toFixed(1)}% of the attention`;
+      if (promptWords(word.text).some((f) => data.unseen?.includes(f))) {
+        label.classList.add("hm-unseen");
+        label.title += " (a word the model was not trained on)";
+      }
       const bar = document.createElement("span");
       bar.className = "hm-bar";
       const fill = document.createElement("span");

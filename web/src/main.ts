@@ -5,7 +5,7 @@ import type { FromWorker, Motion, PhaseTimings, ToWorker } from "./protocol";
 import { Player, webglAvailable } from "./player";
 import { Timeline } from "./timeline";
 import { Heatmap } from "./heatmap";
-import { piecesToWords, wordsAsTyped } from "./text";
+import { piecesToWords, vocabularyNote, wordsAsTyped } from "./text";
 import { applySwap, findSwaps } from "./swaps";
 import { renderCompare } from "./compare";
 import { installShortcuts } from "./shortcuts";
@@ -40,6 +40,7 @@ const ui = {
   bvh: $<HTMLButtonElement>("dl-bvh"),
   json: $<HTMLButtonElement>("dl-json"),
   views: $("views"),
+  vocabNote: $("vocab-note"),
   viewSingle: $("view-single"),
   viewCompare: $("view-compare"),
   canvas: $<HTMLCanvasElement>("player"),
@@ -228,6 +229,7 @@ function onReady(mf: Manifest, fromCache: boolean, ms: number): void {
     if (s.view) setView(s.view);
     refreshSwaps();
   }
+  refreshVocabNote();
 }
 
 function fillSelect(sel: HTMLSelectElement, n: number, what: string): void {
@@ -293,6 +295,8 @@ function onResult(ms: Motion[], elapsed: number): void {
   const notes: string[] = [];
   if (ms.some((m) => m.truncated)) notes.push(`the prompt was cut to the first ${manifest.text.max_tokens - 2} word pieces`);
   if (ms.some((m) => m.pieces.includes("[UNK]"))) notes.push("some characters were not recognised ([UNK])");
+  const vocab = vocabularyNote(ms[0].text, manifest.text.vocabulary);
+  if (vocab) notes.push(vocab.text);
   const secs = (ms[0].frames / manifest.skeleton.fps).toFixed(1);
   setStatus(`Generated ${ms.length > 1 ? `${ms.length} motions` : `${ms[0].tokens.length} tokens, ${secs} s`} in ${(elapsed / 1000).toFixed(1)} s${notes.length ? `; note: ${notes.join("; ")}` : ""}`, notes.length ? "info" : "ok");
   for (const b of [ui.share, ui.bvh, ui.json]) b.disabled = false;
@@ -346,6 +350,13 @@ function renderVariants(): void {
     }),
   );
   ui.addVariant.disabled = variants.length >= 3;
+}
+
+/** Says which of the prompt's words the model has never seen (the manifest's text.vocabulary). */
+function refreshVocabNote(): void {
+  const n = manifest ? vocabularyNote(ui.prompt.value, manifest.text.vocabulary) : null;
+  ui.vocabNote.hidden = !n;
+  ui.vocabNote.textContent = n ? n.text[0].toUpperCase() + n.text.slice(1) + "." : "";
 }
 
 function refreshSwaps(): void {
@@ -403,7 +414,7 @@ function showHeatmap(): void {
   const m = motions[k];
   const words = wordsAsTyped(m.text, piecesToWords(m.pieces));
   const g = manifest.generator;
-  heatmap.set({ words, attention: m.attention, nLayer: g.n_layer_local, nHead: g.n_head, M: m.tokens.length, N: m.pieces.length, secondsPerToken: g.frames_per_code / manifest.skeleton.fps }, Number(ui.hmLayer.value), Number(ui.hmHead.value));
+  heatmap.set({ words, attention: m.attention, nLayer: g.n_layer_local, nHead: g.n_head, M: m.tokens.length, N: m.pieces.length, secondsPerToken: g.frames_per_code / manifest.skeleton.fps, unseen: vocabularyNote(m.text, manifest.text.vocabulary)?.unseen }, Number(ui.hmLayer.value), Number(ui.hmHead.value));
 }
 
 // ---------- playback ----------
@@ -435,7 +446,7 @@ ui.newSample.addEventListener("click", () => {
   ui.seed.value = String(crypto.getRandomValues(new Uint32Array(1))[0]);
   generate();
 });
-ui.prompt.addEventListener("input", refreshSwaps);
+ui.prompt.addEventListener("input", () => (refreshSwaps(), refreshVocabNote()));
 ui.prompt.addEventListener("keydown", (e) => {
   if (e.key === "Enter" && (e.ctrlKey || e.metaKey)) {
     e.preventDefault();
@@ -524,6 +535,7 @@ for (const ex of EXAMPLES) {
   b.addEventListener("click", () => {
     ui.prompt.value = ex;
     refreshSwaps();
+    refreshVocabNote();
     if (manifest) generate();
   });
   li.append(b);

@@ -6,7 +6,7 @@
 // of another version is refused as such.
 
 /** The manifest version this app reads (the schema's `version.const`; docs/contract.md "Versions"). */
-export const MANIFEST_VERSION = 5;
+export const MANIFEST_VERSION = 6;
 
 export interface FileEntry {
   path: string;
@@ -42,6 +42,7 @@ export interface Manifest {
     pad_id: number;
     unk_id: number;
     lowercase: boolean;
+    vocabulary?: string[]; // the training captions' word forms (absent: the export was not told them)
     files: { tokenizer: string; tokenizer_config: string };
   };
   generator: {
@@ -177,6 +178,10 @@ export function parseManifest(m: Json): Manifest {
   numArray(m, "normalisation.std", D);
   for (const k of ["max_tokens", "dim", "cls_id", "sep_id", "pad_id", "unk_id"]) int(m, `text.${k}`);
   if (int(m, "text.max_tokens", 3) > 512) throw new ManifestError(`manifest.json: "text.max_tokens" is implausibly large`);
+  const vocab = (at(m, "text") as Record<string, Json>).vocabulary; // optional
+  if (vocab !== undefined && !(Array.isArray(vocab) && vocab.every((w) => typeof w === "string" && w.length > 0))) {
+    throw new ManifestError(`manifest.json: "text.vocabulary" must be a list of words`);
+  }
   const K = int(m, "generator.codebook_size", 1);
   if (int(m, "generator.end_id") !== K) {
     throw new ManifestError(`manifest.json: "generator.end_id" must equal codebook_size (${K})`);

@@ -117,3 +117,22 @@ export function wordsAsTyped(prompt: string, words: readonly Word[]): Word[] {
   if (pending.length) fillUnk(chars.length);
   return out;
 }
+
+/** The prompt's words for the vocabulary check: runs of Unicode letters, lowercased (the twin of
+ * attt2m.data.vocabulary.words). */
+export function promptWords(text: string): string[] {
+  return (text.match(/\p{L}+/gu) ?? []).map((w) => w.toLowerCase());
+}
+
+/** What to tell a person about the prompt's words (the twin of attt2m.data.vocabulary.note), or
+ * null when the model knows them all, or when the manifest lists no vocabulary. */
+export function vocabularyNote(prompt: string, vocabulary: readonly string[] | undefined): { text: string; unseen: string[] } | null {
+  if (!vocabulary) return null;
+  const known = new Set(vocabulary);
+  const words = promptWords(prompt);
+  const unseen = [...new Set(words.filter((w) => !known.has(w)))];
+  if (!unseen.length) return null;
+  if (!words.some((w) => known.has(w))) return { text: "no word of this prompt is one the model was trained on (English motion captions): it will guess", unseen };
+  const q = unseen.map((w) => `'${w}'`);
+  return { text: `the model has not seen ${q.length === 1 ? q[0] : `${q.slice(0, -1).join(", ")} or ${q[q.length - 1]}`}; it will guess`, unseen };
+}

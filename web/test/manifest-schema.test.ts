@@ -130,7 +130,7 @@ function differences(a: Shape, b: Shape, at = "(manifest)"): string[] {
 
 // ---- a validator of the schema's keywords -----------------------------------------------------
 const ANNOTATIONS = new Set(["$schema", "$id", "title", "description"]);
-const KEYWORDS = new Set(["$ref", "$defs", "type", "const", "enum", "properties", "required", "additionalProperties", "items", "minItems", "maxItems", "minLength", "pattern", "minimum", "maximum", "exclusiveMinimum", "minProperties", "if", "then", "else"]);
+const KEYWORDS = new Set(["$ref", "$defs", "type", "const", "enum", "properties", "required", "additionalProperties", "items", "minItems", "maxItems", "uniqueItems", "minLength", "pattern", "minimum", "maximum", "exclusiveMinimum", "minProperties", "if", "then", "else"]);
 
 const typeOk = (t: string, x: Json) =>
   t === "null" ? x === null : t === "array" ? Array.isArray(x) : t === "object" ? x !== null && typeof x === "object" && !Array.isArray(x) : t === "integer" ? Number.isInteger(x) : t === "number" ? typeof x === "number" && Number.isFinite(x) : typeof x === t;
@@ -156,6 +156,7 @@ function validate(x: Json, s0: Schema, at = "(manifest)"): string[] {
   if (Array.isArray(x)) {
     if (typeof s.minItems === "number" && x.length < s.minItems) out.push(`${at}: fewer than ${s.minItems} items`);
     if (typeof s.maxItems === "number" && x.length > s.maxItems) out.push(`${at}: more than ${s.maxItems} items`);
+    if (s.uniqueItems === true && new Set(x.map(key)).size !== x.length) out.push(`${at}: items not unique`);
     if (s.items) x.forEach((v, i) => out.push(...validate(v, s.items as Schema, sub(i))));
   }
   if (x !== null && typeof x === "object" && !Array.isArray(x)) {

@@ -1,7 +1,7 @@
 import { describe, expect, it } from "vitest";
 import { readFileSync, readdirSync, existsSync } from "node:fs";
 import { join } from "node:path";
-import { PromptTokenizer, piecesToWords, wordsAsTyped } from "../src/text";
+import { PromptTokenizer, piecesToWords, promptWords, vocabularyNote, wordsAsTyped } from "../src/text";
 
 const py = JSON.parse(readFileSync(new URL("./fixtures/python.json", import.meta.url), "utf8"));
 
@@ -66,5 +66,21 @@ describe.skipIf(!hasGolden)("golden.json ids (the shipped tokenizer files)", () 
     const tok = new PromptTokenizer(read("tokenizer"), read("tokenizer_config"), manifest.text);
     const golden = JSON.parse(readFileSync(new URL("golden.json", models), "utf8"));
     for (const c of golden.cases) expect(tok.encode(c.text).ids, c.text).toEqual(c.ids);
+  });
+});
+
+describe("vocabularyNote: the twin of attt2m.data.vocabulary.note", () => {
+  const cases = JSON.parse(readFileSync(new URL("../../python/tests/vocabulary_cases.json", import.meta.url), "utf8")) as {
+    vocabulary: string[];
+    cases: { prompt: string; words: string[]; note: string | null }[];
+  };
+  for (const c of cases.cases) {
+    it(JSON.stringify(c.prompt), () => {
+      expect(promptWords(c.prompt)).toEqual(c.words);
+      expect(vocabularyNote(c.prompt, cases.vocabulary)?.text ?? null).toBe(c.note);
+    });
+  }
+  it("says nothing without a vocabulary in the manifest", () => {
+    expect(vocabularyNote("a person juggles", undefined)).toBeNull();
   });
 });

@@ -1,7 +1,7 @@
 """Export trained checkpoints to what the web app serves (docs/contract.md, docs/export.md):
 
     .venv/bin/python -m attt2m.export --vq runs/vq --gpt runs/gpt --out public/models \
-        [--eval runs/eval/results.json] [--training-data "..."] [--model-version V]
+        [--eval runs/eval/results.json] [--training-data "..."] [--vocabulary DATA] [--model-version V]
 
 writes text_encoder.onnx (int8 weights), word_kv.onnx, generator_step.onnx, vq_decoder.onnx, tokenizer.json,
 tokenizer_config.json, golden.json and manifest.json (sizes + sha256 of every file) into --out.
@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from attt2m import manifest as manifest_mod
+from attt2m.data.vocabulary import training_vocabulary
 from attt2m.models.sample import DEFAULT_SAMPLING, check_guidance, default_guidance
 
 from . import golden as golden_mod
@@ -81,7 +82,8 @@ def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARIT
 
 
 def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluation: str | Path | None = None,
-           training_data: str | None = None, model_version: str | None = None,
+           training_data: str | None = None, vocabulary_from: str | Path | None = None,
+           model_version: str | None = None,
            temperature: float = DEFAULT_SAMPLING["temperature"], top_k: int = DEFAULT_SAMPLING["top_k"],
            min_codes: int = DEFAULT_SAMPLING["min_codes"], guidance: float | None = None,
            max_bytes: int = MAX_BYTES,
@@ -99,6 +101,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     evaluation_dict = manifest_mod.read_evaluation(Path(evaluation) if evaluation else None)
+    vocabulary = training_vocabulary(vocabulary_from) if vocabulary_from else None  # read first: a bad path fails fast
     gpt_model, gpt_meta = load_gpt(gpt)
     vq = vq or gpt_meta.get("vq")
     if not vq:
@@ -146,7 +149,8 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     common = dict(
         out=out, skel=skel, mean=mean, std=std,
         text={"max_tokens": te.MAX_TOKENS, "dim": te.DIM, **te.special_ids(out / FILES["tokenizer"]),
-              "lowercase": True, "files": {"tokenizer": FILES["tokenizer"],
+              "lowercase": True, **({"vocabulary": vocabulary} if vocabulary else {}),
+              "files": {"tokenizer": FILES["tokenizer"],
                                            "tokenizer_config": FILES["tokenizer_config"]}},
         generator={"codebook_size": cfg.codebook_size, "end_id": cfg.end_id, "pad_id": cfg.pad_id,
                    "max_codes": cfg.max_codes, "frames_per_code": vq_model.frames_per_code,
@@ -190,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="public/models", help="output folder (default public/models)")
     ap.add_argument("--eval", default=None, help="results.json of `attt2m evaluate run` (else evaluation: null)")
     ap.add_argument("--training-data", default=None, help="description of the training data for the manifest")
+    ap.add_argument("--vocabulary", default=None, metavar="DATA",
+                    help="the training dataset: its train captions' word forms go into the manifest (text.vocabulary)")
     ap.add_argument("--model-version", default=None, help="default: attt2m-<sha256 of the graphs, 12 hex>")
     ap.add_argument("--temperature", type=float, default=DEFAULT_SAMPLING["temperature"],
                     help="sampling default for the web (attt2m.models.sample.DEFAULT_SAMPLING; 1 = the paper)")
@@ -217,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torch\.onnx")
     warnings.filterwarnings("ignore", message=".*legacy TorchScript-based ONNX export.*")
     transformers.logging.set_verbosity_error()
-    report = export(a.vq, a.gpt, a.out, evaluation=a.eval, training_data=a.training_data,
+    report = export(a.vq, a.gpt, a.out, evaluation=a.eval, training_data=a.training_data, vocabulary_from=a.vocabulary,
                     model_version=a.model_version, temperature=a.temperature, top_k=a.top_k,
                     min_codes=a.min_codes, guidance=a.guidance, max_bytes=a.max_bytes, graph_weights=a.graph_weights,
                     text_matmul=a.text_matmul)

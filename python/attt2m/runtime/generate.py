@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from attt2m.models.sample import DEFAULT_SAMPLING, check_guidance, default_guidance, sample_tokens, settings
+from attt2m.data.vocabulary import note
 
 
 @dataclass
@@ -154,6 +155,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: the model's; 1 = none)")
     a = ap.parse_args(argv)
     backend = make_backend(a)
+    vocabulary = (getattr(backend, "manifest", None) or {}).get("text", {}).get("vocabulary")
+    said = vocabulary and note(a.prompt, vocabulary)      # an exported model knows its training words
+    if said:
+        print(f"attt2m generate: note: {said}", file=sys.stderr)
     r = run(backend, a.prompt, a.seed, a.out, temperature=a.temperature, top_k=a.top_k, min_codes=a.min_codes,
             guidance=a.guidance)
     print(json.dumps({"text": r["text"], "seed": r["seed"], "codes": len(r["tokens"]), "frames": r["frames"],
