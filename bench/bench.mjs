@@ -161,6 +161,25 @@ async function generate(page, prompt, seed, waitStill = true) {
   return last.timings;
 }
 
+/** The samples view: one prompt, seeds seed..seed+3 as one batch. -> ms from the click until the
+ * four motions are in, and the worker's code generation time for the batch. */
+async function generateSamples(page, prompt, seed) {
+  await page.evaluate(() => {
+    window.__attt2m.last = null;
+    const play = document.querySelector('[data-testid="play"]');
+    if (play?.getAttribute("aria-label") === "Pause") play.click();
+  });
+  if (!(await untilStill(page)).still) notStill++;
+  await page.fill('[data-testid="prompt"]', prompt);
+  await page.fill('[data-testid="seed"]', String(seed));
+  const t0 = await page.evaluate(() => performance.now());
+  await page.click('[data-testid="generate"]');
+  await page.waitForFunction(() => window.__attt2m.last !== null && window.__attt2m.results.length === 4, null, { timeout: 120_000, polling: 10 });
+  const r = await page.evaluate((t) => ({ ms: performance.now() - t, seeds: window.__attt2m.results.map((m) => m.seed), tokens: window.__attt2m.results.map((m) => m.tokens.length), generate: window.__attt2m.last.timings.generate_ms }), t0);
+  if (r.tokens.some((n) => n !== CODES)) die(`samples of ${JSON.stringify(prompt)} gave ${r.tokens} codes, expected ${CODES} each`);
+  return r;
+}
+
 /** After GC: the page's JS heap (CDP), the worker's JS + WASM memory (measureUserAgentSpecificMemory,
  * needs crossOriginIsolated) and ORT's WASM memory as the worker reports it. */
 async function memory(page, cdp) {
@@ -211,6 +230,19 @@ for (const threads of [1, 2]) {
     }
     browserResults.threads1_unguided = { guidance: 1, encode_ms: pct(u.encode), generate_ms: pct(u.generate), decode_ms: pct(u.decode), total_ms: pct(u.total) };
     await page.check('[data-testid="guidance"]');
+  }
+  if (threads === 1) {
+    // the samples view: four seeds of one prompt, one batch (wall time from the click, in the page)
+    await page.click('[data-testid="tab-samples"]');
+    const sw = [], sg = [];
+    for (let k = 0; k < WARMUP + prompts.length; k++) {
+      const m = await generateSamples(page, k < WARMUP ? prompts[k] : prompts[k - WARMUP], SEED);
+      if (k < WARMUP) continue;
+      sw.push(m.ms);
+      sg.push(m.generate);
+    }
+    browserResults.threads1_samples = { samples: 4, click_to_motions_ms: pct(sw), generate_ms: pct(sg) };
+    await page.click('[data-testid="tab-single"]');
   }
   if (threads === 1) {
     // the benchmark page stays open, paused and still (it would otherwise redraw its playing motion
@@ -285,6 +317,7 @@ const table = [
     : "The manifest's guidance is 1: one batch row per generator step (a generator trained with cond_drop samples guided in two; a distilled one has the guidance in its weights).",
   `Ratios (total p50, browser 1 thread): browser / onnxruntime = **${results.ratios.browser_over_onnxruntime.toFixed(2)}**, browser / PyTorch = ${results.ratios.browser_over_torch === null ? "not timed (no training runs)" : `**${results.ratios.browser_over_torch.toFixed(2)}**`}.`,
   `Opening the app (1 thread): the page is usable (DOMContentLoaded) after ${r1(browserResults.threads1.dom_content_loaded_ms)} ms; the model is ready (Generate enabled) after ${browserResults.threads1.interactive_ms} ms on a first visit (files ${r1(browserResults.threads1.load_files_ms)} ms, sessions ${r1(browserResults.threads1.load_sessions_ms)} ms) and ${cachedInteractiveMs} ms on a return visit (the same browser profile: files from the Cache API ${r1(browserResults.threads1.load_cached_files_ms)} ms, ORT's WASM from Chrome's code cache); in an incognito context, which keeps no compiled WASM, ${browserResults.threads1.interactive_first_incognito_ms} ms on a first visit and ${browserResults.threads1.interactive_cached_incognito_ms} ms on a return visit.`,
+  `Samples view (${browserResults.threads1_samples.samples} seeds of one prompt as one batch, 1 thread): ${r1(browserResults.threads1_samples.click_to_motions_ms.p50)} ms p50 from the click until all four motions are in (code generation ${r1(browserResults.threads1_samples.generate_ms.p50)} ms p50), against ${r1(browserResults.threads1.total_ms.p50)} ms for one motion.`,
   `Memory over ${memoryRuns} generations in one page (after GC): page JS heap ${mib(memoryResult.start.page_js_heap_bytes)} → ${mib(memoryResult.end.page_js_heap_bytes)} MiB, worker JS heap ${mib(memoryResult.start.worker_js_heap_bytes)} → ${mib(memoryResult.end.worker_js_heap_bytes)} MiB, WASM memory ${mib(memoryResult.start.wasm_bytes)} → ${mib(memoryResult.end.wasm_bytes)} MiB.`,
 ].join("\n");
 console.log("\n" + table + "\n");

@@ -209,3 +209,32 @@ test("words the model was not trained on are named under the prompt, in the stat
   await expect(note).toHaveText("No word of this prompt is one the model was trained on (English motion captions): it will guess.");
   expect(w.errors).toEqual([]);
 });
+
+test("samples view: four seeds of one prompt side by side; one becomes the main motion, its seed in the URL", async ({ page }) => {
+  const w = watch(page);
+  await openReady(page);
+  await page.getByTestId("prompt").fill("a person waves with the right hand");
+  await page.getByTestId("seed").fill("20");
+  await page.getByTestId("tab-samples").click();
+  await page.evaluate(() => (window.__attt2m.last = null));
+  await page.getByTestId("generate").click();
+  await page.waitForFunction(() => window.__attt2m.last !== null && window.__attt2m.results.length === 4);
+  const results = await page.evaluate(() => window.__attt2m.results);
+  expect(results.map((r) => r.seed)).toEqual([20, 21, 22, 23]);
+  expect(new Set(results.map((r) => r.text))).toEqual(new Set(["a person waves with the right hand"]));
+  const compare = page.getByTestId("compare");
+  await expect(compare.locator("canvas")).toHaveCount(4);
+  await expect(page.getByTestId("sample-caption-2")).toContainText("seed 22");
+  expect(new URL(page.url()).searchParams.get("view")).toBe("samples");
+  // each sample is the motion that seed gives alone (the batch is bit for bit the single runs)
+  await page.getByTestId("sample-pick-2").click();
+  await expect(page.getByTestId("seed")).toHaveValue("22");
+  await expect(page.getByTestId("player")).toBeVisible();
+  const url = new URL(page.url());
+  expect([url.searchParams.get("seed"), url.searchParams.get("view")]).toEqual(["22", "single"]);
+  const picked = await page.evaluate(() => window.__attt2m.last);
+  expect(picked!.tokens).toEqual(results[2].tokens);
+  const alone = await generate(page, "a person waves with the right hand", 22);
+  expect(alone.tokens).toEqual(results[2].tokens);
+  expect(w.errors).toEqual([]);
+});

@@ -4,7 +4,9 @@ import { Player, webglAvailable, type SkeletonSpec } from "./player";
 import { diffWords } from "./swaps";
 import type { Motion } from "./protocol";
 
-export function renderCompare(root: HTMLElement, motions: Motion[], skel: SkeletonSpec, follow: boolean): Player[] {
+/** pool: players of the previous render, reused (a new WebGL context per cell costs hundreds of ms in
+ * a software renderer); the ones not reused are the caller's to dispose. */
+export function renderCompare(root: HTMLElement, motions: Motion[], skel: SkeletonSpec, follow: boolean, pool: Player[] = []): Player[] {
   root.replaceChildren();
   root.dataset.count = String(Math.max(2, motions.length));
   if (motions.length < 2) {
@@ -38,12 +40,20 @@ export function renderCompare(root: HTMLElement, motions: Motion[], skel: Skelet
       wrap.append(p);
       return [];
     }
-    const canvas = document.createElement("canvas");
-    canvas.dataset.testid = `compare-player-${k}`;
-    wrap.append(canvas);
-    const p = new Player(canvas, skel);
-    p.follow = follow;
-    p.setMotion(m);
-    return [p];
+    return [placePlayer(wrap, `compare-player-${k}`, skel, follow, m, pool)];
   });
+}
+
+/** A player for one cell: one from the pool (its canvas moved here) or a new one. */
+export function placePlayer(wrap: HTMLElement, testid: string, skel: SkeletonSpec, follow: boolean, m: Motion, pool: Player[]): Player {
+  const reused = pool.shift();
+  const p = reused ?? new Player(wrap.appendChild(document.createElement("canvas")), skel);
+  if (reused) {
+    wrap.append(p.canvas);
+    p.reparent();
+  }
+  p.canvas.dataset.testid = testid;
+  p.follow = follow;
+  p.setMotion(m);
+  return p;
 }

@@ -8,6 +8,7 @@ import { Heatmap } from "./heatmap";
 import { piecesToWords, vocabularyNote, wordsAsTyped } from "./text";
 import { applySwap, findSwaps } from "./swaps";
 import { renderCompare } from "./compare";
+import { renderSamples, SAMPLES } from "./samples";
 import { installShortcuts } from "./shortcuts";
 import { readShare, writeShare, MAX_PROMPT_CHARS, type View } from "./share";
 import { download, fileStem, motionBvh, motionJson } from "./export";
@@ -239,7 +240,7 @@ function fillSelect(sel: HTMLSelectElement, n: number, what: string): void {
 // ---------- generation ----------
 function prompts(): string[] {
   const main = ui.prompt.value;
-  return view === "compare" ? [main, ...variants] : [main];
+  return view === "compare" ? [main, ...variants] : view === "samples" ? Array.from({ length: SAMPLES }, () => main) : [main];
 }
 
 function lengthCodes(): number | null {
@@ -275,7 +276,9 @@ function generate(): void {
   requestCodes = lengthCodes();
   requestPrompts = ps.length;
   const guided = ui.guidancePick.hidden || ui.guidance.checked;
-  send({ type: "generate", id: requestId, prompts: ps.map((p) => p.slice(0, MAX_PROMPT_CHARS)), seed, codes: requestCodes, guidance: guided ? null : 1 });
+  // the samples view: one prompt, seeds s..s+3 (one batch)
+  const seeds = view === "samples" ? ps.map((_, k) => seed + k) : undefined;
+  send({ type: "generate", id: requestId, prompts: ps.map((p) => p.slice(0, MAX_PROMPT_CHARS)), seed, seeds, codes: requestCodes, guidance: guided ? null : 1 });
   setStatus("Generating…", "busy");
   history.replaceState(null, "", writeShare({ prompts: ps, seed, length: ui.length.value, view, guided }));
 }
@@ -312,9 +315,9 @@ function setView(v: View): void {
   view = v;
   document.querySelectorAll<HTMLButtonElement>(".tabs [data-view]").forEach((b) => b.setAttribute("aria-selected", String(b.dataset.view === v)));
   ui.viewSingle.hidden = v !== "single";
-  ui.viewCompare.hidden = v !== "compare";
+  ui.viewCompare.hidden = v === "single"; // the compare and the samples views share this grid
   ui.comparePrompts.hidden = v !== "compare";
-  ui.hmPromptPick.hidden = v !== "compare";
+  ui.hmPromptPick.hidden = v === "single";
   document.body.dataset.view = v;
   if (v === "compare" && variants.length === 0) {
     const s = findSwaps(ui.prompt.value)[0];
@@ -392,17 +395,39 @@ function refreshSwaps(): void {
 function showMotions(): void {
   if (!manifest) return;
   const skel = manifest.skeleton;
-  comparePlayers.forEach((p) => p.dispose());
+  const pool = comparePlayers; // reused by the new cells; the rest disposed below
   comparePlayers = [];
   ui.viewCompare.replaceChildren();
   if (view === "compare") {
     const shown = motions.length > 1 ? motions : [];
-    comparePlayers = renderCompare(ui.viewCompare, shown, skel, ui.follow.checked);
+    comparePlayers = renderCompare(ui.viewCompare, shown, skel, ui.follow.checked, pool);
     ui.hmPrompt.replaceChildren(...shown.map((m, k) => new Option(`${k + 1}: ${m.text.slice(0, 40)}`, String(k))));
+  } else if (view === "samples") {
+    const shown = motions.length > 1 ? motions : [];
+    comparePlayers = renderSamples(ui.viewCompare, shown, skel, ui.follow.checked, pickSample, pool);
+    ui.hmPrompt.replaceChildren(...shown.map((m, k) => new Option(`seed ${m.seed}`, String(k))));
   }
+  pool.forEach((p) => p.dispose());
   mainPlayer?.setMotion(motions[0] ?? null);
   if (motions.length && !noWebGL) stageMessage(null);
   showHeatmap();
+}
+
+/** The samples view's "Use this one": that sample becomes the main motion, its seed in the URL. */
+function pickSample(k: number): void {
+  const m = motions[k];
+  if (!m || !manifest) return;
+  ui.seed.value = String(m.seed);
+  motions = [m];
+  const r = window.__attt2m.results[k];
+  window.__attt2m.results = r ? [r] : [];
+  window.__attt2m.last = r ?? null;
+  setView("single");
+  timeline.reset(m.frames);
+  if (!timeline.playing) timeline.toggle();
+  const guided = ui.guidancePick.hidden || ui.guidance.checked;
+  history.replaceState(null, "", writeShare({ prompts: [m.text], seed: m.seed, length: ui.length.value, view: "single", guided }));
+  setStatus(`The sample with seed ${m.seed} is now the main motion`, "ok");
 }
 
 function showHeatmap(): void {
@@ -410,7 +435,7 @@ function showHeatmap(): void {
     heatmap.set(null, -1, -1);
     return;
   }
-  const k = view === "compare" ? Math.min(Number(ui.hmPrompt.value || 0), motions.length - 1) : 0;
+  const k = view !== "single" ? Math.min(Number(ui.hmPrompt.value || 0), motions.length - 1) : 0;
   const m = motions[k];
   const words = wordsAsTyped(m.text, piecesToWords(m.pieces));
   const g = manifest.generator;
@@ -492,7 +517,7 @@ ui.share.addEventListener("click", async () => {
   }
 });
 const current = (): Motion | undefined => {
-  const k = view === "compare" ? Math.min(Number(ui.hmPrompt.value || 0), motions.length - 1) : 0;
+  const k = view !== "single" ? Math.min(Number(ui.hmPrompt.value || 0), motions.length - 1) : 0;
   return motions[k];
 };
 ui.bvh.addEventListener("click", () => {

@@ -52,18 +52,24 @@ export class MotionGenerator {
   }
 
   /**
-   * Several prompts with the same seed (the compare view). Prompts with the same number of word
+   * Several prompts with the same seed (the compare view), or with a seed each (`seed` an array:
+   * the samples view, one prompt with seeds s..s+3). Prompts with the same number of word
    * pieces run as one batch through word_kv and generator_step (rows of a batch equal the
    * prompt run alone bit for bit: measured in onnxruntime-web, docs/bench.md); prompts of other
    * lengths run in their own batches, since padding the words changes the attention's rounding.
    */
-  async generateMany(texts: readonly string[], seed: number, codes: number | null, hooks: RunHooks = {}, guidance: number | null = null): Promise<Motion[] | null> {
+  async generateMany(texts: readonly string[], seed: number | readonly number[], codes: number | null, hooks: RunHooks = {}, guidance: number | null = null): Promise<Motion[] | null> {
+    const seeds = typeof seed === "number" ? texts.map(() => seed) : [...seed];
+    if (seeds.length !== texts.length) throw new Error(`${seeds.length} seeds for ${texts.length} prompts`);
     const g = guidance ?? this.manifest.sampling.guidance;
     if (!(g >= 0)) throw new Error(`guidance must be a number >= 0, got ${guidance}`);
     const stop = hooks.shouldStop ?? (() => false);
     const enc: Encoded[] = [];
+    const seen = new Map<string, Encoded>(); // a prompt given twice (the samples view) is encoded once
     for (const t of texts) {
-      enc.push(await this.encode(t));
+      const e = seen.get(t) ?? (await this.encode(t));
+      seen.set(t, e);
+      enc.push(e);
       if (stop()) return null;
     }
     const groups = new Map<number, number[]>(); // N -> prompt indices, in order
@@ -71,13 +77,13 @@ export class MotionGenerator {
     const out: Motion[] = new Array(texts.length);
     for (const idx of [...groups.values()].sort((a, b) => a[0] - b[0])) {
       const t1 = performance.now();
-      const res = await this.sampleBatch(idx.map((k) => enc[k]), seed, codes, g, stop, (step) => hooks.onStep?.(step, idx[0]));
+      const res = await this.sampleBatch(idx.map((k) => enc[k]), idx.map((k) => seeds[k]), codes, g, stop, (step) => hooks.onStep?.(step, idx[0]));
       if (res === null) return null;
       const generateMs = performance.now() - t1;
       for (let j = 0; j < idx.length; j++) {
         const e = enc[idx[j]];
-        if (res[j].tokens.length === 0) throw new Error(`the model ended at once for this prompt (seed ${seed}): try another seed or set a length`);
-        out[idx[j]] = await this.finish(e, seed, g, res[j].tokens, res[j].rows, generateMs);
+        if (res[j].tokens.length === 0) throw new Error(`the model ended at once for this prompt (seed ${seeds[idx[j]]}): try another seed or set a length`);
+        out[idx[j]] = await this.finish(e, seeds[idx[j]], g, res[j].tokens, res[j].rows, generateMs);
         if (stop()) return null;
       }
     }
@@ -105,12 +111,12 @@ export class MotionGenerator {
   /**
    * The KV-cache step loop for B prompts of the same word-piece count N at once: word_kv once,
    * then one generator_step run per position for all rows, each row driven by its own sampler
-   * (the same seed). A row that has ended is fed a dummy code until the others end. With
+   * (seeds[b]). A row that has ended is fed a dummy code until the others end. With
    * classifier-free guidance (guidance != 1) the batch has B more rows, the
    * empty caption (zero features, the same N) of each prompt, stepped with that prompt's codes.
    * -> per row the codes and the cross-attention rows (code k over the pieces, (nL, H, N) each).
    */
-  private async sampleBatch(items: Encoded[], seed: number, codes: number | null, guidance: number, stop: () => boolean, onStep: (step: number) => void): Promise<{ tokens: number[]; rows: Float32Array[] }[] | null> {
+  private async sampleBatch(items: Encoded[], seeds: readonly number[], codes: number | null, guidance: number, stop: () => boolean, onStep: (step: number) => void): Promise<{ tokens: number[]; rows: Float32Array[] }[] | null> {
     const { ort, manifest: mf } = this;
     const g = mf.generator;
     const E = mf.text.dim;
@@ -188,7 +194,7 @@ export class MotionGenerator {
     const opts = { endId: g.end_id, minCodes: codes ?? mf.sampling.min_codes, maxCodes: codes ?? g.max_codes, temperature: mf.sampling.temperature, topK: mf.sampling.top_k, guidance };
     const tokens = await Promise.all(
       items.map((_, b) =>
-        sampleTokens(seed, (i, prev) => new Promise<Float32Array>((resolve, reject) => ((waiting[b] = { i, prev, resolve, reject }), flush())), opts, stop).finally(() => {
+        sampleTokens(seeds[b], (i, prev) => new Promise<Float32Array>((resolve, reject) => ((waiting[b] = { i, prev, resolve, reject }), flush())), opts, stop).finally(() => {
           active.delete(b);
           flush();
         }),

@@ -145,6 +145,13 @@ export class Player {
     this.fit();
   }
 
+  /** After its canvas moved to another element (a player reused in a new cell): size to the new one. */
+  reparent(): void {
+    this.resize.disconnect();
+    this.resize.observe(this.canvas.parentElement ?? this.canvas);
+    this.fit();
+  }
+
   private fit(): void {
     const el = this.canvas.parentElement ?? this.canvas;
     const w = Math.max(1, el.clientWidth);

@@ -6,6 +6,7 @@ export interface GenerateRequest {
   id: number;
   prompts: string[]; // one per view (compare view: 2-4), all with the same seed
   seed: number;
+  seeds?: number[]; // a seed per prompt instead (the samples view: one prompt, seeds s..s+3)
   codes: number | null; // fixed number of codes (min = max), null = the model decides
   guidance: number | null; // classifier-free guidance scale, null = the manifest's (1 = none: one batch row, faster)
 }

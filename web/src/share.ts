@@ -1,8 +1,9 @@
 // The page URL holds the prompt(s), seed, length, view and guidance: ?p=...&p=...&seed=7&len=4&view=compare
+// (view=samples: one prompt, its samples with seeds seed..seed+3)
 // (&guide=0 when guidance is switched off)
 // Opening such a URL regenerates the same motion (same prompt + seed -> same tokens).
 
-export type View = "single" | "compare";
+export type View = "single" | "compare" | "samples";
 
 export interface ShareState {
   prompts: string[]; // [0] = main prompt; compare view: 2-4
@@ -24,7 +25,7 @@ export function readShare(search: string): Partial<ShareState> {
   const len = q.get("len");
   if (len !== null && (len === "auto" || /^\d+(\.\d+)?$/.test(len))) out.length = len;
   const view = q.get("view");
-  if (view === "single" || view === "compare") out.view = view;
+  if (view === "single" || view === "compare" || view === "samples") out.view = view;
   const guide = q.get("guide");
   if (guide === "0" || guide === "1") out.guided = guide === "1";
   return out;

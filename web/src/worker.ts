@@ -127,7 +127,7 @@ async function pump(): Promise<void> {
       if (!model) throw new Error("the model is not loaded yet");
       // the compare view's prompts as batches (src/pipeline.ts generateMany)
       const motions: Motion[] =
-        (await model.generator.generateMany(req.prompts, req.seed, req.codes, {
+        (await model.generator.generateMany(req.prompts, req.seeds ?? req.seed, req.codes, {
           shouldStop: () => latest !== req.id,
           onStep: (step, prompt) => post({ type: "step", id: req.id, prompt, step }),
         }, req.guidance)) ?? [];

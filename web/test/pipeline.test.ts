@@ -90,4 +90,19 @@ describe.skipIf(!present(dir) || !present(models))(`MotionGenerator on ${label} 
     let steps = 0;
     expect(await gen.generateMany(prompts, 3, null, { onStep: () => steps++, shouldStop: () => steps >= 3 })).toBeNull();
   }, 120_000);
+
+  it("the samples view's batch (one prompt, seeds s..s+3) equals each seed run alone, bit for bit", async () => {
+    const { gen } = await setup();
+    const p = "a person walks forward and waves with the left hand";
+    const seeds = [7, 8, 9, 10];
+    const many = (await gen.generateMany(seeds.map(() => p), seeds, null))!;
+    expect(many.map((m) => m.seed)).toEqual(seeds);
+    for (const [k, s] of seeds.entries()) {
+      const one = (await gen.generate(p, s, null))!;
+      expect(many[k].tokens, `seed ${s}`).toEqual(one.tokens);
+      expect(Array.from(many[k].joints), `seed ${s}: joints`).toEqual(Array.from(one.joints));
+    }
+    expect(new Set(many.map((m) => m.tokens.join())).size, "four seeds gave four motions").toBeGreaterThan(1);
+    await expect(gen.generateMany([p, p], [1], null)).rejects.toThrow("1 seeds for 2 prompts");
+  }, 120_000);
 });
