@@ -1,6 +1,6 @@
 // The samples view: one prompt with seeds s..s+3, side by side on one clock; "Use this one" makes a
 // sample the main motion.
-import { placePlayer } from "./compare";
+import { emptyGrid, mountCell } from "./cells";
 import { type Player, webglAvailable, type SkeletonSpec } from "./player";
 import type { Motion } from "./protocol";
 
@@ -11,16 +11,11 @@ export function renderSamples(root: HTMLElement, motions: Motion[], skel: Skelet
   root.replaceChildren();
   root.dataset.count = String(SAMPLES);
   if (motions.length < 2) {
-    const p = document.createElement("p");
-    p.className = "empty";
-    p.textContent = `Press Generate to see ${SAMPLES} samples of the prompt (seeds s to s+${SAMPLES - 1}) side by side.`;
-    root.append(p);
+    emptyGrid(root, `Press Generate to see ${SAMPLES} samples of the prompt (seeds s to s+${SAMPLES - 1}) side by side.`);
     return [];
   }
   const gl = webglAvailable();
   return motions.flatMap((m, k) => {
-    const cell = document.createElement("figure");
-    cell.className = "compare-cell";
     const cap = document.createElement("figcaption");
     cap.className = "sample-caption";
     cap.dataset.testid = `sample-caption-${k}`;
@@ -33,17 +28,6 @@ export function renderSamples(root: HTMLElement, motions: Motion[], skel: Skelet
     pick.title = `Make the sample with seed ${m.seed} the main motion`;
     pick.addEventListener("click", () => onPick(k));
     cap.append(label, pick);
-    const wrap = document.createElement("div");
-    wrap.className = "canvas-wrap";
-    cell.append(cap, wrap);
-    root.append(cell);
-    if (!gl) {
-      const p = document.createElement("p");
-      p.className = "empty";
-      p.textContent = "No WebGL: the 3D player cannot be shown here.";
-      wrap.append(p);
-      return [];
-    }
-    return [placePlayer(wrap, `sample-player-${k}`, skel, follow, m, pool)];
+    return mountCell(root, cap, `sample-player-${k}`, m, skel, follow, pool, gl);
   });
 }
