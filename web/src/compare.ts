@@ -1,7 +1,7 @@
 // The word-swap view: one captioned player per prompt, the words that differ highlighted
 // (prompt k against the first; the first against any other). All players follow one Timeline.
 import { emptyGrid, mountCell } from "./cells";
-import { type Player, webglAvailable, type SkeletonSpec } from "./player";
+import type { Player, SkeletonSpec } from "./player";
 import { diffWords } from "./swaps";
 import type { Motion } from "./protocol";
 
@@ -13,7 +13,6 @@ export function renderCompare(root: HTMLElement, motions: Motion[], skel: Skelet
     emptyGrid(root, "Press Generate to play all prompts side by side with the same seed.");
     return [];
   }
-  const gl = webglAvailable(); // without WebGL each cell says so in its player's place
   return motions.flatMap((m, k) => {
     const cap = document.createElement("figcaption");
     cap.dataset.testid = `compare-caption-${k}`;
@@ -24,7 +23,7 @@ export function renderCompare(root: HTMLElement, motions: Motion[], skel: Skelet
       s.textContent = part.text;
       cap.append(s);
     });
-    return mountCell(root, cap, `compare-player-${k}`, m, skel, follow, pool, gl);
+    return mountCell(root, cap, `compare-player-${k}`, m, skel, follow, pool);
   });
 }
 

@@ -108,9 +108,8 @@ let requestCodes: number | null = null; // the fixed length of the newest reques
 let motionCodes: number | null = null; // ... of the motions shown
 let timeline = new Timeline(20);
 let mainPlayer: Player | null = null;
-// Without WebGL there is no 3D player: a message takes its place, and generating, the heatmap and
-// the downloads work as always.
-const noWebGL = !webglAvailable();
+// Without WebGL (webglAvailable) there is no 3D player: a message takes its place, and generating,
+// the heatmap and the downloads work as always.
 const NO_WEBGL_TITLE = "The 3D player needs WebGL, which this browser does not give the page";
 const NO_WEBGL_DETAIL = "Turn on WebGL (or hardware acceleration) and reload. Generating, the heatmap and the BVH / JSON downloads still work.";
 let comparePlayers: Player[] = [];
@@ -164,7 +163,7 @@ function onWorker(m: FromWorker): void {
       // files and opens the sessions, on the other core; a still scene is not redrawn, so it
       // costs nothing after that (docs/bench.md, "What the app does for speed"). The worker posts this before
       // any "ready", so onReady finds the player built.
-      if (noWebGL) stageMessage(NO_WEBGL_TITLE, NO_WEBGL_DETAIL, "error");
+      if (!webglAvailable()) stageMessage(NO_WEBGL_TITLE, NO_WEBGL_DETAIL, "error");
       else mainPlayer ??= new Player(ui.canvas, m.manifest.skeleton);
       break;
     case "ready":
@@ -208,7 +207,7 @@ function onReady(mf: Manifest, fromCache: boolean, ms: number): void {
   progress(null);
   ui.modelInfo.textContent = `model ${mf.model_version} · ${mf.skeleton.name} ${mf.skeleton.n_joints} joints @ ${mf.skeleton.fps} fps`;
   ui.modelInfo.title = `trained on: ${mf.training_data}`;
-  if (!noWebGL) stageMessage("Type a prompt and press Generate", "or pick one of the examples");
+  if (webglAvailable()) stageMessage("Type a prompt and press Generate", "or pick one of the examples");
   fillSelect(ui.hmLayer, mf.generator.n_layer_local, "layer");
   fillSelect(ui.hmHead, mf.generator.n_head, "head");
   ui.guidancePick.hidden = mf.sampling.guidance === 1; // a model without guidance has nothing to switch
@@ -243,6 +242,11 @@ function prompts(): string[] {
   return view === "compare" ? [main, ...variants] : view === "samples" ? Array.from({ length: SAMPLES }, () => main) : [main];
 }
 
+/** Classifier-free guidance on: the switch, or a model without one (guidance 1 samples one row). */
+function guidedOn(): boolean {
+  return ui.guidancePick.hidden || ui.guidance.checked;
+}
+
 function lengthCodes(): number | null {
   if (!manifest || ui.length.value === "auto") return null;
   const g = manifest.generator;
@@ -275,7 +279,7 @@ function generate(): void {
   requestId += 1;
   requestCodes = lengthCodes();
   requestPrompts = ps.length;
-  const guided = ui.guidancePick.hidden || ui.guidance.checked;
+  const guided = guidedOn();
   // the samples view: one prompt, seeds s..s+3 (one batch)
   const seeds = view === "samples" ? ps.map((_, k) => seed + k) : undefined;
   send({ type: "generate", id: requestId, prompts: ps.map((p) => p.slice(0, MAX_PROMPT_CHARS)), seed, seeds, codes: requestCodes, guidance: guided ? null : 1 });
@@ -409,8 +413,15 @@ function showMotions(): void {
   }
   pool.forEach((p) => p.dispose());
   mainPlayer?.setMotion(motions[0] ?? null);
-  if (motions.length && !noWebGL) stageMessage(null);
+  if (motions.length && webglAvailable()) stageMessage(null);
   showHeatmap();
+}
+
+/** The motion the heatmap and the downloads are about: the heatmap's prompt pick in the compare and
+ * samples views, else the one shown. */
+function current(): Motion | undefined {
+  const k = view !== "single" ? Math.min(Number(ui.hmPrompt.value || 0), motions.length - 1) : 0;
+  return motions[k];
 }
 
 /** The samples view's "Use this one": that sample becomes the main motion, its seed in the URL. */
@@ -425,8 +436,7 @@ function pickSample(k: number): void {
   setView("single");
   timeline.reset(m.frames);
   if (!timeline.playing) timeline.toggle();
-  const guided = ui.guidancePick.hidden || ui.guidance.checked;
-  history.replaceState(null, "", writeShare({ prompts: [m.text], seed: m.seed, length: ui.length.value, view: "single", guided }));
+  history.replaceState(null, "", writeShare({ prompts: [m.text], seed: m.seed, length: ui.length.value, view: "single", guided: guidedOn() }));
   setStatus(`The sample with seed ${m.seed} is now the main motion`, "ok");
 }
 
@@ -435,8 +445,7 @@ function showHeatmap(): void {
     heatmap.set(null, -1, -1);
     return;
   }
-  const k = view !== "single" ? Math.min(Number(ui.hmPrompt.value || 0), motions.length - 1) : 0;
-  const m = motions[k];
+  const m = current()!;
   const words = wordsAsTyped(m.text, piecesToWords(m.pieces));
   const g = manifest.generator;
   heatmap.set({ words, attention: m.attention, nLayer: g.n_layer_local, nHead: g.n_head, M: m.tokens.length, N: m.pieces.length, secondsPerToken: g.frames_per_code / manifest.skeleton.fps, unseen: vocabularyNote(m.text, manifest.text.vocabulary)?.unseen }, Number(ui.hmLayer.value), Number(ui.hmHead.value));
@@ -516,10 +525,6 @@ ui.share.addEventListener("click", async () => {
     setStatus(`Copy this link: ${url}`, "info");
   }
 });
-const current = (): Motion | undefined => {
-  const k = view !== "single" ? Math.min(Number(ui.hmPrompt.value || 0), motions.length - 1) : 0;
-  return motions[k];
-};
 ui.bvh.addEventListener("click", () => {
   const m = current();
   if (!m || !manifest) return;

@@ -19,17 +19,21 @@ export interface PlayerMotion {
 const FOLLOW_TAU = 0.13; // s: the follow camera's time constant (0.12 of the gap per frame at 60 fps)
 const CHAIN_COLOURS = [0xe07a3f, 0x3f8fe0, 0xb8bcc6, 0xf0a35e, 0x6cb0f0]; // right leg, left leg, spine, right arm, left arm
 
-/** The browser cannot give this page a WebGL context (WebGL off, blocked, or no GPU driver). */
-export class NoWebGL extends Error {}
+let webgl: boolean | null = null;
 
-/** Whether a canvas can get a WebGL context here (asked on a scratch canvas). */
+/** Whether this page can get a WebGL context (WebGL may be off, blocked, or have no driver): asked
+ * once, on a scratch canvas whose context is given back at once. A Player needs it. */
 export function webglAvailable(): boolean {
-  try {
-    const c = document.createElement("canvas");
-    return !!(c.getContext("webgl2") ?? c.getContext("webgl"));
-  } catch {
-    return false;
+  if (webgl === null) {
+    try {
+      const gl = document.createElement("canvas").getContext("webgl2");
+      gl?.getExtension("WEBGL_lose_context")?.loseContext();
+      webgl = !!gl;
+    } catch {
+      webgl = false;
+    }
   }
+  return webgl;
 }
 
 const FLOOR_M = 60; // the floor's side, in metres: one grid square per metre
@@ -73,9 +77,8 @@ export class Player {
   private readonly resize: ResizeObserver;
   private dirty = true;
 
-  /** Throws NoWebGL when the browser gives no WebGL context. */
+  /** Needs WebGL (webglAvailable). */
   constructor(canvas: HTMLCanvasElement, private readonly skel: SkeletonSpec) {
-    if (!webglAvailable()) throw new NoWebGL("this browser gives the page no WebGL context");
     this.canvas = canvas;
     this.J = skel.parents.length;
     this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });

@@ -1,7 +1,7 @@
 // The samples view: one prompt with seeds s..s+3, side by side on one clock; "Use this one" makes a
 // sample the main motion.
 import { emptyGrid, mountCell } from "./cells";
-import { type Player, webglAvailable, type SkeletonSpec } from "./player";
+import type { Player, SkeletonSpec } from "./player";
 import type { Motion } from "./protocol";
 
 export const SAMPLES = 4;
@@ -14,7 +14,6 @@ export function renderSamples(root: HTMLElement, motions: Motion[], skel: Skelet
     emptyGrid(root, `Press Generate to see ${SAMPLES} samples of the prompt (seeds s to s+${SAMPLES - 1}) side by side.`);
     return [];
   }
-  const gl = webglAvailable();
   return motions.flatMap((m, k) => {
     const cap = document.createElement("figcaption");
     cap.className = "sample-caption";
@@ -28,6 +27,6 @@ export function renderSamples(root: HTMLElement, motions: Motion[], skel: Skelet
     pick.title = `Make the sample with seed ${m.seed} the main motion`;
     pick.addEventListener("click", () => onPick(k));
     cap.append(label, pick);
-    return mountCell(root, cap, `sample-player-${k}`, m, skel, follow, pool, gl);
+    return mountCell(root, cap, `sample-player-${k}`, m, skel, follow, pool);
   });
 }
