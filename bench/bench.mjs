@@ -138,10 +138,9 @@ async function open(context, threads) {
 }
 
 let notStill = 0; // generations started while the page still redrew (after 3 s of waiting)
-/** One generation with the page otherwise idle: the previous motion's playback is paused and the
- * players have stopped redrawing (bench/still.mjs; headless Chromium renders with SwiftShader on
- * the same 2 cores; docs/bench.md). */
-async function generate(page, prompt, seed, waitStill = true) {
+/** Before a timed generation: the previous motion paused, the page still (unless waitStill is
+ * false), the prompt and seed typed. */
+async function prepare(page, prompt, seed, waitStill) {
   await page.evaluate(() => {
     window.__attt2m.last = null;
     const play = document.querySelector('[data-testid="play"]');
@@ -150,6 +149,13 @@ async function generate(page, prompt, seed, waitStill = true) {
   if (waitStill && !(await untilStill(page)).still) notStill++;
   await page.fill('[data-testid="prompt"]', prompt);
   await page.fill('[data-testid="seed"]', String(seed));
+}
+
+/** One generation with the page otherwise idle: the previous motion's playback is paused and the
+ * players have stopped redrawing (bench/still.mjs; headless Chromium renders with SwiftShader on
+ * the same 2 cores; docs/bench.md). */
+async function generate(page, prompt, seed, waitStill = true) {
+  await prepare(page, prompt, seed, waitStill);
   await page.click('[data-testid="generate"]');
   await page.waitForFunction(() => window.__attt2m.last !== null || document.querySelector('[data-testid="status"]')?.getAttribute("data-kind") === "error", null, { timeout: 120_000, polling: 10 });
   const last = await page.evaluate(() => {
@@ -164,14 +170,7 @@ async function generate(page, prompt, seed, waitStill = true) {
 /** The samples view: one prompt, seeds seed..seed+3 as one batch. -> ms from the click until the
  * four motions are in, and the worker's code generation time for the batch. */
 async function generateSamples(page, prompt, seed) {
-  await page.evaluate(() => {
-    window.__attt2m.last = null;
-    const play = document.querySelector('[data-testid="play"]');
-    if (play?.getAttribute("aria-label") === "Pause") play.click();
-  });
-  if (!(await untilStill(page)).still) notStill++;
-  await page.fill('[data-testid="prompt"]', prompt);
-  await page.fill('[data-testid="seed"]', String(seed));
+  await prepare(page, prompt, seed, true);
   const t0 = await page.evaluate(() => performance.now());
   await page.click('[data-testid="generate"]');
   await page.waitForFunction(() => window.__attt2m.last !== null && window.__attt2m.results.length === 4, null, { timeout: 120_000, polling: 10 });
