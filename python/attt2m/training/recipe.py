@@ -100,13 +100,15 @@ def step_argv(step: dict, values: Values) -> list[str]:
     return ["-m", "attt2m.cli", *(fill(a, values) for a in step["command"])]
 
 
+def plan_step(i: int, step: dict, values: Values) -> tuple[str, str | None, list[str]]:
+    """Step i (from 1) -> (name, unless path or None, argv)."""
+    unless = fill(step["unless"], values) if "unless" in step else None
+    return step.get("name", f"step {i}"), unless, step_argv(step, values)
+
+
 def plan(recipe: dict, values: Values) -> list[tuple[str, str | None, list[str]]]:
     """-> (name, unless path or None, argv) per step."""
-    out = []
-    for i, s in enumerate(recipe["step"], 1):
-        unless = fill(s["unless"], values) if "unless" in s else None
-        out.append((s.get("name", f"step {i}"), unless, step_argv(s, values)))
-    return out
+    return [plan_step(i, s, values) for i, s in enumerate(recipe["step"], 1)]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -128,8 +130,7 @@ def main(argv: list[str] | None = None) -> int:
                     dry_run=a.dry_run)
     n = len(recipe["step"])
     for i, s in enumerate(recipe["step"], 1):
-        name, unless, cmd = plan({"step": [s]}, values)[0]   # one at a time: {training_data} needs the corpus built
-        name = s.get("name", f"step {i}")
+        name, unless, cmd = plan_step(i, s, values)   # one at a time: {training_data} needs the corpus built
         if unless and Path(unless).exists():
             print(f"[recipe] {i}/{n} {name}: skipped ({unless} exists)", file=sys.stderr)
             continue
