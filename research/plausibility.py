@@ -2,8 +2,10 @@
 generations against the corpus's own clips for the same captions?
 
 For the first N whole clips (40-199 frames) of a split, the exported ONNX model (what the app and
-`attt2m generate` run) generates the clip's first caption (seed = the clip's index in SPLIT.txt), and
-both motions are read as the app shows them (`motion_joints`: recovery, then foot grounding).
+`attt2m generate` run) generates the clip's first caption (seed = the clip's index in SPLIT.txt).
+Three motions per clip: the corpus clip as it is (`recover_joints` of its features: the real
+motion), the generation as the app shows it (`motion_joints`: the rigid skeleton and the foot lock)
+and the generation's raw joints (`recover_joints` + `ground_feet`, what was shown before the rig).
 Per motion, then the mean over motions:
 
 - bone length: for each bone, its mean |length - mean length| / mean length over the frames, and its
@@ -14,7 +16,10 @@ Per motion, then the mean over motions:
   the four joints;
 - floor penetration: the depth of the lowest joint below the floor (y = 0): its mean over all frames,
   and over the frames where a joint is below;
-- jerk: the mean magnitude of the joints' third time derivative (m/s^3).
+- jerk: the mean magnitude of the joints' third time derivative (m/s^3);
+- and how far the shown joints are from the raw ones (mean, 95th percentile, largest; m), with the
+  road not taken: forward kinematics of the features' own rotations (rot6d, HumanML3D's
+  `recover_from_rot`) from the recovered root, grounded.
 
     .venv/bin/python research/plausibility.py --data data/corpus --split test -n 100
 """
@@ -25,7 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-from attt2m.motion.features import motion_joints
+from scipy.spatial.transform import Rotation
+
+from attt2m.motion.features import forward_kinematics, ground_feet, motion_joints, recover_joints, recover_root
+from attt2m.motion.quaternion import cont6d_to_matrix
 from attt2m.motion.skeleton import T2M, Skeleton
 from attt2m.runtime.onnx_backend import OnnxBackend
 
@@ -60,6 +68,14 @@ def jerk(j: np.ndarray, fps: float) -> float:
     return float(np.linalg.norm(np.diff(j, n=3, axis=0), axis=-1).mean() * fps ** 3)
 
 
+def rot6d_joints(f: np.ndarray, skel: Skeleton) -> np.ndarray:
+    """Features (T, D) -> joints by forward kinematics of their rot6d rotations from the recovered root."""
+    r_rot, r_pos = recover_root(f, skel)
+    m = cont6d_to_matrix(f[:, skel.layout["rot6d"]].reshape(len(f), skel.n_joints - 1, 6))
+    q = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_quat().reshape(len(f), -1, 4)[..., [3, 0, 1, 2]]
+    return forward_kinematics(np.concatenate([r_rot[:, None], q], 1), r_pos, skel)
+
+
 def measures(j: np.ndarray, skel: Skeleton) -> dict[str, float]:
     below, below_where = penetration(j)
     return {**bone_lengths(j, skel), "skating ratio": skating(j, skel), "floor penetration (m)": below,
@@ -76,7 +92,10 @@ def main(argv: list[str] | None = None) -> int:
     be = OnnxBackend(a.models, threads=1)
     root = Path(a.data)
     names = [line.strip() for line in open(root / f"{a.split}.txt") if line.strip()]
-    rows: dict[str, list[dict[str, float]]] = {"corpus": [], "generated": []}
+    kinds = ("corpus", "generated", "generated raw")
+    rows: dict[str, list[dict[str, float]]] = {k: [] for k in kinds}
+    offset: list[np.ndarray] = []
+    rot6d: list[tuple[np.ndarray, float]] = []
     for seed, name in enumerate(names):
         if a.n and len(rows["corpus"]) >= a.n:
             break
@@ -86,16 +105,29 @@ def main(argv: list[str] | None = None) -> int:
         caption = (root / "texts" / f"{name}.txt").read_text(encoding="utf-8").splitlines()[0].split("#")[0]
         text = be.text(caption)
         codes, _ = be.sample(text, seed)
-        rows["corpus"].append(measures(motion_joints(x), T2M))
-        rows["generated"].append(measures(motion_joints(be.decode(codes, text.sentence)), T2M))
+        f = be.decode(codes, text.sentence)
+        shown, raw = motion_joints(f), ground_feet(recover_joints(f), f)
+        rows["corpus"].append(measures(recover_joints(x), T2M))
+        rows["generated"].append(measures(shown, T2M))
+        rows["generated raw"].append(measures(raw, T2M))
+        offset.append(np.linalg.norm(shown - raw, axis=-1).reshape(-1))
+        by_rot = ground_feet(rot6d_joints(f, T2M), f)
+        rot6d.append((np.linalg.norm(by_rot - raw, axis=-1).reshape(-1), skating(by_rot, T2M)))
     n = len(rows["corpus"])
     print(f"{a.split}: {n} whole clips of {root}, model {be.manifest.get('model_version', '?')} "
-          f"(its default sampling), mean over motions")
-    print(f"  {'measure':<24} {'corpus':>10} {'generated':>10} {'ratio':>7}")
+          f"(its default sampling), mean over motions; ratio = generated / corpus")
+    print(f"  {'measure':<24} {'corpus':>10} {'generated':>10} {'ratio':>7} {'raw':>10} {'ratio':>7}")
     for k in rows["corpus"][0] if n else []:
-        c, g = (float(np.mean([r[k] for r in rows[t]])) for t in ("corpus", "generated"))
-        ratio = f"{g / c:.2f}" if c > 1e-4 else "-"
-        print(f"  {k:<24} {c:>10.4f} {g:>10.4f} {ratio:>7}")
+        c, g, r = (float(np.mean([row[k] for row in rows[t]])) for t in kinds)
+        ratio = lambda v: f"{v / c:.2f}" if c > 1e-4 else "-"
+        print(f"  {k:<24} {c:>10.4f} {g:>10.4f} {ratio(g):>7} {r:>10.4f} {ratio(r):>7}")
+    if n:
+        d = np.concatenate(offset)
+        print(f"  shown - raw joints (m): mean {d.mean():.4f}, 95th percentile {np.quantile(d, 0.95):.4f}, "
+              f"largest {d.max():.4f}")
+        r = np.concatenate([e for e, _ in rot6d])
+        print(f"  rot6d forward kinematics - raw joints (m): mean {r.mean():.4f}, 95th percentile "
+              f"{np.quantile(r, 0.95):.4f}; its skating ratio {np.mean([k for _, k in rot6d]):.4f}")
     return 0
 
 

@@ -179,6 +179,17 @@ def _semantic_errors(m: dict):
                f"contact_dims {len(g['contact_dims'])}")
     if any(d >= D for d in g["contact_dims"]):
         yield f"field skeleton.grounding.contact_dims = {g['contact_dims']} names a dim >= feature_dim {D}"
+    rig = sk["rig"]
+    if rig is not None:
+        if len(rig["rest_offsets"]) != J:
+            yield f"field skeleton.rig.rest_offsets has {len(rig['rest_offsets'])} entries, n_joints is {J}"
+        if len(rig["smoothing"]) % 2 != 1:
+            yield f"field skeleton.rig.smoothing has {len(rig['smoothing'])} weights, an odd number is needed"
+        used = [j for f in rig["frames"] for j in f] + [j for leg in rig["legs"] for j in leg]
+        if any(j >= J for j in used):
+            yield f"field skeleton.rig names a joint >= n_joints {J}"
+        elif any(j not in g["foot_joints"] for leg in rig["legs"] for j in leg[2:]):
+            yield "field skeleton.rig.legs: each leg's ankle and toe must be in grounding.foot_joints"
     for key in ("mean", "std"):
         if len(m["normalisation"][key]) != D:
             yield f"field normalisation.{key} has {len(m['normalisation'][key])} entries, feature_dim is {D}"

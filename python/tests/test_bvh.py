@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from attt2m.motion.bvh import bvh_positions, read_bvh, write_bvh
+from attt2m.motion.rigid import T2M_RIG, rigid_joints
 from attt2m.motion.skeleton import KIT, T2M
 
 BLENDER = shutil.which("blender")
@@ -42,7 +43,10 @@ def test_roundtrip_on_a_real_clip(humanml3d_dir, tmp_path):
     bone = np.linalg.norm(b["offsets"][1:], axis=1)
     np.testing.assert_allclose(sorted(bone), sorted(T2M.bone_lengths[1:]), atol=1e-6)
     pos = bvh_positions(b)
-    np.testing.assert_allclose(pos, j[:, ordered(b, T2M)], atol=1e-4)      # the clip has the skeleton's bones
+    # the file is the rigid skeleton of the clip: the rig's rest offsets, the clip's rotations
+    np.testing.assert_allclose(pos, rigid_joints(j, T2M_RIG, T2M.parents)[:, ordered(b, T2M)], atol=1e-4)
+    # ... which differs from the clip only where the rig's pelvis and chest are stiffer than the clip's
+    assert np.abs(pos - j[:, ordered(b, T2M)]).max() < 0.05
 
 
 def test_bone_directions_exact_for_other_lengths(tmp_path):
@@ -92,9 +96,10 @@ def test_blender_imports_it(humanml3d_dir, tmp_path):
     assert sorted(res["bones"]) == sorted(T2M.joint_names)
     assert res["fps"] == pytest.approx(20.0)
     assert res["range"][1] - res["range"][0] + 1 == 116
+    rigid = rigid_joints(j, T2M_RIG, T2M.parents)
     for f in frames:                                   # Blender is z up: (x, y, z) -> (x, -z, y)
         for name, h in res["heads"][str(f)].items():
-            x, y, z = j[f, T2M.joint_names.index(name)]
+            x, y, z = rigid[f, T2M.joint_names.index(name)]
             np.testing.assert_allclose(h, [x, -z, y], atol=1e-4, err_msg=f"{name} frame {f}")
 
 
@@ -140,7 +145,8 @@ def test_three_bvhloader_reads_it(humanml3d_dir, tmp_path):
     assert sorted(real) == sorted(T2M.joint_names)
     assert res["frames"] == 116
     assert res["frameTime"] == pytest.approx(0.05, abs=1e-6)
+    rigid = rigid_joints(j, T2M_RIG, T2M.parents)
     for f in frames:
         for name in T2M.joint_names:
-            np.testing.assert_allclose(res["heads"][str(f)][name], j[f, T2M.joint_names.index(name)],
+            np.testing.assert_allclose(res["heads"][str(f)][name], rigid[f, T2M.joint_names.index(name)],
                                        atol=1e-4, err_msg=f"{name} frame {f}")

@@ -246,8 +246,10 @@ def test_ground_feet_removes_jitter_where_feet_are_in_contact():
     np.testing.assert_allclose(got, want, atol=1e-5)
     feet = list(T2M.feet_left) + list(T2M.feet_right)
     np.testing.assert_allclose(got[:, feet, 1].min(axis=1), 0.0, atol=1e-6)
-    # motion_joints is recovery + grounding
-    np.testing.assert_array_equal(F.motion_joints(jittered), got)
+    # motion_joints (rigid, grounded, feet locked): the feet of a still pose do not move at all
+    shown = F.motion_joints(jittered)
+    assert np.ptp(shown[:, feet], axis=0).max() < 1e-6
+    assert np.abs(shown[:, feet, 1]).min() < 1e-6
 
 
 def test_ground_feet_keeps_a_jump_whose_feet_read_in_contact():

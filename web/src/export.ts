@@ -1,6 +1,7 @@
 // Downloads: the motion as BVH (an armature Blender imports) and as JSON joint positions
 // ({text, seed, fps, tokens, joints}, like the Python generate JSON).
 import { Euler, Matrix4, Quaternion, Vector3 } from "three";
+import { jointRotations, type Rig } from "./kinematics";
 
 export interface ExportMotion {
   text: string;
@@ -26,66 +27,20 @@ export function motionJson(m: ExportMotion, meta: JsonMeta): string {
 }
 
 /**
- * BVH with the first frame's pose (mean bone lengths) as the rest pose. Each joint's rotation
- * turns its rest child directions onto the current ones: a swing for one child, a two-vector
- * frame (TRIAD) for joints with several children; leaves keep their parent's orientation.
+ * BVH of the motion. With the skeleton's rig (t2m): the rig's rest offsets and the rigid skeleton's
+ * rotations (kinematics.ts jointRotations), so re-reading the file gives the joints back (Python's
+ * attt2m.motion.bvh does the same). Without one: the first frame's pose (mean bone lengths) as the
+ * rest pose, each joint's rotation turning its rest child directions onto the current ones (a
+ * swing for one child, a two-vector frame for several; leaves keep their parent's orientation).
+ * Channels: root position, then Z, Y, X rotations (intrinsic, degrees) for every joint.
  */
-export function motionBvh(m: ExportMotion, fps: number, parents: number[], names: string[]): string {
+export function motionBvh(m: ExportMotion, fps: number, parents: number[], names: string[], rig: Rig | null = null): string {
   const J = parents.length;
   const T = m.frames;
   const pos = (t: number, j: number, v = new Vector3()): Vector3 => v.fromArray(m.joints, (t * J + j) * 3);
   const children: number[][] = Array.from({ length: J }, () => []);
   parents.forEach((p, j) => p >= 0 && children[p].push(j));
-  const subtree = (j: number): number => 1 + children[j].reduce((s, c) => s + subtree(c), 0);
-  for (const c of children) c.sort((a, b) => subtree(b) - subtree(a)); // primary child first
-
-  // rest offsets: frame-0 directions, mean lengths
-  const rest: Vector3[] = parents.map((p, j) => {
-    if (p < 0) return new Vector3();
-    let len = 0;
-    for (let t = 0; t < T; t++) len += pos(t, j).sub(pos(t, p)).length() / T;
-    const d = pos(0, j).sub(pos(0, p));
-    return d.lengthSq() > 1e-12 ? d.normalize().multiplyScalar(len) : new Vector3(0, len, 0);
-  });
-
-  // the second direction of the two-vector frame: the child least parallel to the primary one
-  const second = children.map((ch) => {
-    let best = ch[1] ?? -1;
-    let score = -1;
-    for (const c of ch.slice(1)) {
-      const s = rest[c].clone().normalize().cross(rest[ch[0]].clone().normalize()).length();
-      if (s > score + 1e-9) [best, score] = [c, s];
-    }
-    return best;
-  });
-  const frame = (a: Vector3, b: Vector3): Matrix4 => {
-    const e1 = a.clone().normalize();
-    const e2 = a.clone().cross(b).normalize();
-    const e3 = e1.clone().cross(e2);
-    return new Matrix4().makeBasis(e1, e2, e3);
-  };
-  const globalRot = (t: number): Quaternion[] => {
-    const G: Quaternion[] = new Array(J);
-    const visit = (j: number): void => {
-      const ch = children[j];
-      if (ch.length === 0) G[j] = parents[j] < 0 ? new Quaternion() : G[parents[j]].clone();
-      else {
-        const v0 = pos(t, ch[0]).sub(pos(t, j));
-        if (ch.length === 1 || v0.lengthSq() < 1e-12) {
-          G[j] = new Quaternion().setFromUnitVectors(rest[ch[0]].clone().normalize(), v0.normalize());
-        } else {
-          const c1 = second[j];
-          const v1 = pos(t, c1).sub(pos(t, j));
-          const Fr = frame(rest[ch[0]], rest[c1]);
-          const Fv = frame(v0, v1);
-          G[j] = new Quaternion().setFromRotationMatrix(Fv.multiply(Fr.transpose()));
-        }
-      }
-      ch.forEach(visit);
-    };
-    visit(0);
-    return G;
-  };
+  const { rest, globalRot } = rig ? rigRotations(m, parents, rig) : fittedRotations(m, parents, children, pos);
 
   const f = (v: number): string => (Math.abs(v) < 5e-7 ? "0" : v.toFixed(6));
   const lines: string[] = ["HIERARCHY"];
@@ -95,7 +50,7 @@ export function motionBvh(m: ExportMotion, fps: number, parents: number[], names
     order.push(j);
     const o = rest[j];
     lines.push(`${ind}${depth === 0 ? "ROOT" : "JOINT"} ${names[j] ?? `joint${j}`}`, `${ind}{`, `${ind}  OFFSET ${f(o.x)} ${f(o.y)} ${f(o.z)}`);
-    lines.push(`${ind}  CHANNELS ${depth === 0 ? "6 Xposition Yposition Zposition" : "3"} Zrotation Xrotation Yrotation`);
+    lines.push(`${ind}  CHANNELS ${depth === 0 ? "6 Xposition Yposition Zposition" : "3"} Zrotation Yrotation Xrotation`);
     if (children[j].length === 0) {
       const tip = rest[j].clone().normalize().multiplyScalar(0.05);
       lines.push(`${ind}  End Site`, `${ind}  {`, `${ind}    OFFSET ${f(tip.x)} ${f(tip.y)} ${f(tip.z)}`, `${ind}  }`);
@@ -116,12 +71,83 @@ export function motionBvh(m: ExportMotion, fps: number, parents: number[], names
     for (const j of order) {
       q.copy(G[j]);
       if (parents[j] >= 0) q.premultiply(G[parents[j]].clone().invert());
-      e.setFromQuaternion(q, "ZXY");
-      vals.push(f(e.z * deg), f(e.x * deg), f(e.y * deg));
+      e.setFromQuaternion(q, "ZYX");
+      vals.push(f(e.z * deg), f(e.y * deg), f(e.x * deg));
     }
     lines.push(vals.join(" "));
   }
   return lines.join("\n") + "\n";
+}
+
+type Rotations = { rest: Vector3[]; globalRot: (t: number) => Quaternion[] };
+
+/** The rig's rest offsets and the rigid skeleton's global rotations. */
+function rigRotations(m: ExportMotion, parents: number[], rig: Rig): Rotations {
+  const J = parents.length;
+  const G = jointRotations(m.joints, m.frames, parents, rig);
+  const mat = new Matrix4();
+  return {
+    rest: rig.rest_offsets.map((o) => new Vector3(o[0], o[1], o[2])),
+    globalRot: (t) => Array.from({ length: J }, (_, j) => {
+      const r = G.subarray((t * J + j) * 9, (t * J + j + 1) * 9);
+      mat.set(r[0], r[1], r[2], 0, r[3], r[4], r[5], 0, r[6], r[7], r[8], 0, 0, 0, 0, 1);
+      return new Quaternion().setFromRotationMatrix(mat);
+    }),
+  };
+}
+
+/** Without a rig: the first frame's directions with mean lengths, and rotations fitted to them. */
+function fittedRotations(m: ExportMotion, parents: number[], children: number[][], pos: (t: number, j: number, v?: Vector3) => Vector3): Rotations {
+  const T = m.frames;
+  const J = parents.length;
+  const subtree = (j: number): number => 1 + children[j].reduce((s, c) => s + subtree(c), 0);
+  const primary = children.map((c) => [...c].sort((a, b) => subtree(b) - subtree(a))); // primary child first
+  const rest: Vector3[] = parents.map((p, j) => {
+    if (p < 0) return new Vector3();
+    let len = 0;
+    for (let t = 0; t < T; t++) len += pos(t, j).sub(pos(t, p)).length() / T;
+    const d = pos(0, j).sub(pos(0, p));
+    return d.lengthSq() > 1e-12 ? d.normalize().multiplyScalar(len) : new Vector3(0, len, 0);
+  });
+  // the second direction of the two-vector frame: the child least parallel to the primary one
+  const second = primary.map((ch) => {
+    let best = ch[1] ?? -1;
+    let score = -1;
+    for (const c of ch.slice(1)) {
+      const s = rest[c].clone().normalize().cross(rest[ch[0]].clone().normalize()).length();
+      if (s > score + 1e-9) [best, score] = [c, s];
+    }
+    return best;
+  });
+  const frame = (a: Vector3, b: Vector3): Matrix4 => {
+    const e1 = a.clone().normalize();
+    const e2 = a.clone().cross(b).normalize();
+    const e3 = e1.clone().cross(e2);
+    return new Matrix4().makeBasis(e1, e2, e3);
+  };
+  const globalRot = (t: number): Quaternion[] => {
+    const G: Quaternion[] = new Array(J);
+    const visit = (j: number): void => {
+      const ch = primary[j];
+      if (ch.length === 0) G[j] = parents[j] < 0 ? new Quaternion() : G[parents[j]].clone();
+      else {
+        const v0 = pos(t, ch[0]).sub(pos(t, j));
+        if (ch.length === 1 || v0.lengthSq() < 1e-12) {
+          G[j] = new Quaternion().setFromUnitVectors(rest[ch[0]].clone().normalize(), v0.normalize());
+        } else {
+          const c1 = second[j];
+          const v1 = pos(t, c1).sub(pos(t, j));
+          const Fr = frame(rest[ch[0]], rest[c1]);
+          const Fv = frame(v0, v1);
+          G[j] = new Quaternion().setFromRotationMatrix(Fv.multiply(Fr.transpose()));
+        }
+      }
+      ch.forEach(visit);
+    };
+    visit(0);
+    return G;
+  };
+  return { rest, globalRot };
 }
 
 export function download(name: string, text: string, type: string): void {

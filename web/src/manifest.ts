@@ -6,7 +6,9 @@
 // of another version is refused as such.
 
 /** The manifest version this app reads (the schema's `version.const`; docs/contract.md "Versions"). */
-export const MANIFEST_VERSION = 6;
+export const MANIFEST_VERSION = 7;
+
+import type { Rig } from "./kinematics";
 
 export interface FileEntry {
   path: string;
@@ -32,6 +34,8 @@ export interface Manifest {
     feet_left: number[];
     feet_right: number[];
     grounding: Grounding;
+    /** the rigid skeleton and the foot lock (kinematics.ts); null: recovery and grounding only */
+    rig: Rig | null;
   };
   normalisation: { mean: number[]; std: number[]; applied_in_decoder: true };
   text: {
@@ -171,6 +175,30 @@ export function parseManifest(m: Json): Manifest {
   if (num(m, "skeleton.grounding.gate") < 0) throw new ManifestError(`manifest.json: "skeleton.grounding.gate" must be >= 0`);
   const q = num(m, "skeleton.grounding.floor_quantile");
   if (q < 0 || q > 1) throw new ManifestError(`manifest.json: "skeleton.grounding.floor_quantile" must be in [0, 1]`);
+  const rig = at(m, "skeleton.rig");
+  if (rig !== null) {
+    const offsets = at(m, "skeleton.rig.rest_offsets");
+    if (!Array.isArray(offsets) || offsets.length !== J) throw new ManifestError(`manifest.json: "skeleton.rig.rest_offsets" must list ${J} offsets`);
+    offsets.forEach((_, j) => numArray(m, `skeleton.rig.rest_offsets.${j}`, 3));
+    const joints = (path: string, n: number): void => {
+      const v = at(m, path);
+      if (!Array.isArray(v)) throw new ManifestError(`manifest.json: "${path}" must be a list`);
+      v.forEach((_, i) => {
+        if (numArray(m, `${path}.${i}`, n).some((j) => !Number.isInteger(j) || j < 0 || j >= J)) {
+          throw new ManifestError(`manifest.json: "${path}.${i}" must list ${n} joints below ${J}`);
+        }
+      });
+    };
+    joints("skeleton.rig.frames", 5);
+    joints("skeleton.rig.legs", 4);
+    for (const leg of at(m, "skeleton.rig.legs") as number[][]) {
+      if (!leg.slice(2).every((j) => feet.includes(j))) throw new ManifestError(`manifest.json: "skeleton.rig.legs": each ankle and toe must be in grounding.foot_joints`);
+    }
+    int(m, "skeleton.rig.blend_frames");
+    int(m, "skeleton.rig.blend_height_frames");
+    if (num(m, "skeleton.rig.hold_height") < 0 || num(m, "skeleton.rig.hold_radius") < 0) throw new ManifestError(`manifest.json: "skeleton.rig.hold_height" and "hold_radius" must be >= 0`);
+    if (numArray(m, "skeleton.rig.smoothing").length % 2 !== 1) throw new ManifestError(`manifest.json: "skeleton.rig.smoothing" must have an odd number of weights`);
+  }
   if (at(m, "normalisation.applied_in_decoder") !== true) {
     throw new ManifestError(`manifest.json: "normalisation.applied_in_decoder" must be true (vq_decoder.onnx de-normalises; the app does not)`);
   }

@@ -5,6 +5,7 @@
 // root-relative joint positions (in the root's facing frame), then rotations and velocities
 // (unused here) and the foot contacts (the manifest's skeleton.grounding.contact_dims, read by groundFeet).
 
+import { groundedMask, lockFeet, rigidJoints, smooth } from "./kinematics";
 import type { Grounding, Manifest } from "./manifest";
 
 export type Joints = Float32Array; // (T, J, 3) flattened
@@ -57,45 +58,25 @@ export function recoverJoints(features: ArrayLike<number>, T: number, D: number,
   return out;
 }
 
-/** numpy.quantile's default (linear) of an unsorted array, 0 <= q <= 1. */
-function quantile(values: Float64Array, q: number): number {
-  const a = Float64Array.from(values).sort();
-  const pos = q * (a.length - 1);
-  const lo = Math.floor(pos);
-  const hi = Math.min(lo + 1, a.length - 1);
-  const t = pos - lo;
-  // numpy's _lerp: a + (b - a) t, from the upper end when t >= 0.5
-  return t >= 0.5 ? a[hi] - (a[hi] - a[lo]) * (1 - t) : a[lo] + (a[hi] - a[lo]) * t;
-}
-
 /**
  * The twin of Python's attt2m.motion.features.ground_feet: shifts each frame in y so that its lowest
  * grounded foot joint (contact channel > threshold, within `gate` of the clip's floor) stands at
  * y = 0; frames without one get the shift interpolated between their neighbours (held at the
  * ends). No grounded frame at all: the joints are returned unchanged. Returns a new array.
  */
-export function groundFeet(joints: Joints, features: ArrayLike<number>, T: number, D: number, J: number, g: Grounding): Joints {
+export function groundFeet(joints: ArrayLike<number>, features: ArrayLike<number>, T: number, D: number, J: number, g: Grounding): Joints {
   if (joints.length !== T * J * 3 || features.length !== T * D) {
     throw new Error(`groundFeet: got ${joints.length} joint values and ${features.length} features for T = ${T}`);
   }
   const out = Float32Array.from(joints);
   if (T === 0) return out;
   const F = g.foot_joints.length;
-  const lowestFoot = new Float64Array(T);
-  for (let t = 0; t < T; t++) {
-    let m = Infinity;
-    for (let i = 0; i < F; i++) m = Math.min(m, joints[(t * J + g.foot_joints[i]) * 3 + 1]);
-    lowestFoot[t] = m;
-  }
-  const ceiling = quantile(lowestFoot, g.floor_quantile) + g.gate;
+  const down = groundedMask(joints, features, T, D, J, g);
   const frames: number[] = [];
   const heights: number[] = [];
   for (let t = 0; t < T; t++) {
     let m = Infinity;
-    for (let i = 0; i < F; i++) {
-      const h = joints[(t * J + g.foot_joints[i]) * 3 + 1];
-      if (features[t * D + g.contact_dims[i]] > g.contact_threshold && h <= ceiling) m = Math.min(m, h);
-    }
+    for (let i = 0; i < F; i++) if (down[t * F + i]) m = Math.min(m, joints[(t * J + g.foot_joints[i]) * 3 + 1]);
     if (m !== Infinity) {
       frames.push(t);
       heights.push(m);
@@ -119,9 +100,14 @@ export function groundFeet(joints: Joints, features: ArrayLike<number>, T: numbe
   return out;
 }
 
-/** Decoded features -> the joints a motion is shown with: recovery, then foot grounding
- *  (Python's attt2m.motion.features.motion_joints). */
+/** Decoded features -> the joints a motion is shown, downloaded and judged with (Python's
+ *  attt2m.motion.features.motion_joints): recovery, smoothing, the rigid skeleton, foot grounding,
+ *  then the feet locked where they are down. A skeleton without a rig: recovery and grounding. */
 export function motionJoints(features: ArrayLike<number>, T: number, D: number, skel: Manifest["skeleton"]): Joints {
   const J = skel.n_joints;
-  return groundFeet(recoverJoints(features, T, D, J), features, T, D, J, skel.grounding);
+  const raw = recoverJoints(features, T, D, J);
+  const rig = skel.rig;
+  if (!rig || T === 0) return groundFeet(raw, features, T, D, J, skel.grounding);
+  const body = rigidJoints(smooth(raw, T, rig.smoothing), T, skel.parents, rig);
+  return lockFeet(groundFeet(body, features, T, D, J, skel.grounding), features, T, D, J, rig, skel.grounding);
 }

@@ -1,4 +1,5 @@
 import { describe, expect, it } from "vitest";
+import { readFileSync } from "node:fs";
 import { Euler, Quaternion, Vector3 } from "three";
 import { motionBvh, motionJson, fileStem } from "../src/export";
 
@@ -65,7 +66,7 @@ function forwardKinematics(bvh: string): { names: string[]; positions: Vector3[]
         else if (ch === "Zposition") pos.z = v;
         else rot[ch[0]] = (v * Math.PI) / 180;
       }
-      const local = new Quaternion().setFromEuler(new Euler(rot.X, rot.Y, rot.Z, "ZXY"));
+      const local = new Quaternion().setFromEuler(new Euler(rot.X, rot.Y, rot.Z, "ZYX")); // channels Z, Y, X
       if (n.parent < 0) {
         P[k] = pos.add(n.offset);
         G[k] = local;
@@ -103,6 +104,29 @@ describe("motionBvh", () => {
     expect(worst).toBeLessThan(1e-4);
     expect(sum).toBeGreaterThan(0);
   });
+});
+
+describe("motionBvh with the rig (the app's t2m motions)", () => {
+  const py = JSON.parse(readFileSync(new URL("./fixtures/python.json", import.meta.url), "utf8"));
+  const t2mNames = ["pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2", "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar", "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist"];
+  for (const c of py.motion.cases) {
+    it(`re-reading it gives the joints back within 1 mm: ${c.text}`, () => {
+      const Tc = c.shape[0];
+      const jc = Float32Array.from(c.joints);
+      const bvh = motionBvh({ text: c.text, seed: c.seed, tokens: [], frames: Tc, joints: jc }, 20, parents, t2mNames, py.motion.rig);
+      const fk = forwardKinematics(bvh);
+      let worst = 0;
+      for (let t = 0; t < Tc; t++) fk.names.forEach((n, k) => {
+        const j = t2mNames.indexOf(n);
+        worst = Math.max(worst, fk.positions[t][k].distanceTo(new Vector3(jc[(t * J + j) * 3], jc[(t * J + j) * 3 + 1], jc[(t * J + j) * 3 + 2])));
+      });
+      expect(worst).toBeLessThan(1e-3);
+      // the offsets are the rig's rest offsets (the skeleton's bone lengths)
+      expect(bvh).toContain(`JOINT left_knee\n`);
+      const knee = py.motion.rig.rest_offsets[4].map((v: number) => (Math.abs(v) < 5e-7 ? "0" : v.toFixed(6))).join(" ");
+      expect(bvh).toContain(`OFFSET ${knee}`);
+    });
+  }
 });
 
 describe("motionJson", () => {

@@ -8,6 +8,9 @@
 - tokens: MiniLM tokenizer ids, pieces and word_ids (what the heatmap rows group by)
 - recovery: attt2m.motion.features.recover_joints on smooth synthetic features (T=24, t2m), and
   ground_feet on them (contacts on and off, some beyond the height gate)
+- motion: attt2m.motion.features.motion_joints (the rigid skeleton and the foot lock) and
+  rigid.joint_rotations on the shipped model's decoded features for two prompts (a walk, a kick),
+  features and joints as float32 (shortest decimals), rotations of three frames
 (golden.json from the export checks the same on the shipped model.)
 """
 import json
@@ -87,10 +90,25 @@ feats[:4, contact] = 0.0  # no contact at the start: the first grounded shift is
 joints = recover_joints(feats, T2M)
 grounded = ground_feet(joints, feats, T2M)
 
+from attt2m.motion.features import motion_joints
+from attt2m.motion.rigid import T2M_RIG, joint_rotations
+from attt2m.runtime.onnx_backend import OnnxBackend
+
+backend = OnnxBackend(threads=1)
+motion = []
+for prompt, seed in [("a person walks forward and then turns around", 0), ("a man kicks with his right leg", 3)]:
+    f = backend.generate(prompt, seed).features.astype(np.float32)[:100]  # (T, D)
+    j = motion_joints(f, T2M)
+    f32 = lambda a: [float(np.format_float_positional(v, unique=True)) for v in a.reshape(-1)]  # shortest decimals that read back as float32
+    frames = [0, len(j) // 3, len(j) - 1]
+    motion.append(dict(text=prompt, seed=seed, shape=list(f.shape), features=f32(f), joints=f32(j),
+                       rotation_frames=frames, rotations=joint_rotations(j, T2M_RIG, T2M.parents)[frames].reshape(-1).tolist()))
+
 OUT.parent.mkdir(exist_ok=True)
 OUT.write_text(json.dumps(dict(
     draws=draws, choose=choose_cases, choose_guided=guided_cases, runs=dict(K=K, table=table.tolist(), cases=runs),
     tokens=tokens, recovery=dict(features=feats.tolist(), joints=joints.tolist(), grounded=grounded.tolist(),
                   grounding=T2M.grounding()),
+    motion=dict(rig=T2M_RIG.to_dict(), grounding=T2M.grounding(), cases=motion),
 )))
 print(f"wrote {OUT} ({OUT.stat().st_size // 1024} KB)")

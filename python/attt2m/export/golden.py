@@ -1,7 +1,7 @@
 """`golden.json`: what the web tests compare against (docs/contract.md), computed by running the
 exported files through `attt2m.runtime.onnx_backend` (the same path the browser takes: int8 text encoder,
 generator_step with its KV cache, the Mulberry32 sampler, vq_decoder) and
-`attt2m.motion.features.motion_joints` (recovery, then foot grounding)."""
+`attt2m.motion.features.motion_joints` (recovery, the rigid skeleton, grounding, the foot lock)."""
 from __future__ import annotations
 
 import json
@@ -54,13 +54,16 @@ def build_golden(backend, skel, prompts=PROMPTS) -> dict:
     feats = next((backend.decode(c["tokens"], backend.text(c["text"]).sentence) for c in cases if c["tokens"]), None)
     if feats is None:
         raise ValueError("golden: every golden prompt ended at once (no codes), no recovery fixture")
+    from attt2m.motion.features import motion_joints
+
     feats = feats[:RECOVERY_FRAMES]
     joints = recover_joints(feats, skel)
     return {"model_version": backend.manifest["model_version"],
             "sampling": backend.manifest["sampling"], "cases": cases,
             "recovery": {"features": feats.astype(float).tolist(),
                          "joints": joints.astype(float).tolist(),
-                         "grounded": ground_feet(joints, feats, skel).astype(float).tolist()}}
+                         "grounded": ground_feet(joints, feats, skel).astype(float).tolist(),
+                         "motion": motion_joints(feats, skel).astype(float).tolist()}}
 
 
 def write_golden(golden: dict, out: Path) -> Path:

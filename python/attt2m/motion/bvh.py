@@ -1,14 +1,15 @@
-"""BVH from joint positions (T, J, 3), metres, y up: rotations by inverse kinematics, offsets from
-the skeleton (`raw_offsets * bone_lengths`, rest pose = the skeleton's raw offset directions).
+"""BVH from joint positions (T, J, 3), metres, y up.
 
-IK per joint j with children: a joint with one child gets the smallest rotation (relative to its
-parent's frame) that turns the rest direction of its bone into the observed one; a joint with
-several children (pelvis, spine3) gets the rotation that best aligns all its child bones (Kabsch /
-`Rotation.align_vectors`). A BVH joint has one rotation for all its children, so the rest
-directions of those children (hips + spine1, neck + collars) are fitted to the clip (their mean
-direction in the joint's frame; lengths stay the skeleton's); where the clip's child bones of one
-joint do not keep fixed angles to each other they are placed approximately. Every single-child
-bone direction is exact.
+A skeleton with a rig (t2m, `rigid.py`): the joints' rotations are `rigid.joint_rotations`, the
+offsets the rig's `rest_offsets` (rest pose: faces +z, left is +x). Forward kinematics of the file
+gives `rigid.rigid_joints(joints)`, so for the joints the app and `attt2m generate` produce (already
+rigid) re-reading the file gives them back within float error.
+
+A skeleton without a rig (KIT): rotations by inverse kinematics, offsets `raw_offsets *
+bone_lengths`. A joint with one child gets the smallest rotation turning the rest direction of its
+bone into the observed one; a joint with several children the rotation that best aligns all its
+child bones (Kabsch / `Rotation.align_vectors`), their rest directions fitted to the clip (their
+mean direction in the joint's frame; lengths stay the skeleton's).
 
 Every skeleton joint is a ROOT/JOINT (J of them; leaves get an End Site), channels: root
 `Xposition Yposition Zposition Zrotation Yrotation Xrotation`, others `Zrotation Yrotation Xrotation`
@@ -99,8 +100,16 @@ def write_bvh(path, joints, skel, fps: float | None = None) -> Path:
     fps = float(fps or skel.fps)
     T, J, _ = joints.shape
     parents, children = list(skel.parents), _children(skel.parents)
-    G, rest = fit(joints, skel)
-    offsets = rest * np.asarray(skel.bone_lengths, np.float64)[:, None]
+    from .rigid import joint_rotations, rig_for
+
+    rig = rig_for(skel)
+    if rig is not None:
+        G = [Rotation.from_matrix(m) for m in np.moveaxis(joint_rotations(joints, rig, parents), 1, 0)]
+        offsets = np.asarray(rig.rest_offsets, np.float64)
+        rest = offsets / np.maximum(np.linalg.norm(offsets, axis=-1, keepdims=True), 1e-12)
+    else:
+        G, rest = fit(joints, skel)
+        offsets = rest * np.asarray(skel.bone_lengths, np.float64)[:, None]
     euler = np.zeros((T, J, 3))
     for j in range(J):
         local = G[j] if parents[j] < 0 else G[parents[j]].inv() * G[j]
@@ -123,8 +132,7 @@ def write_bvh(path, joints, skel, fps: float | None = None) -> Path:
         for c in children[j]:
             emit(c, depth + 1)
         if not children[j]:
-            d = np.asarray(skel.raw_offsets[j], np.float64)
-            d = d / np.linalg.norm(d) * END_SITE_LENGTH
+            d = rest[j] * END_SITE_LENGTH
             lines.extend([f"{ind}  End Site", f"{ind}  {{", f"{ind}    OFFSET {d[0]:.6f} {d[1]:.6f} {d[2]:.6f}", f"{ind}  }}"])
         lines.append(f"{ind}}}")
 

@@ -14,7 +14,9 @@ extract_features: joints (T, J, 3) -> features (T-1, D), HumanML3D's `process_fi
 recover_joints: features (T, D) -> joints (T, J, 3) from root velocities + ric (HumanML3D's
   `recover_from_ric`, what produced the released `new_joints`).
 ground_feet: joints + features -> joints stood on the floor where the features mark a foot in
-  contact (decoded motions only; the product's and the evaluation's joints are `motion_joints`).
+  contact (decoded motions only).
+motion_joints: decoded features -> the joints the product shows and the evaluation judges: rigid
+  bones and locked feet (`rigid.py`).
 
 See `skeleton.py` for the layout. Where this differs from HumanML3D, the docstring of the
 function says so.
@@ -211,6 +213,16 @@ def recover_joints(features, skel: Skeleton = T2M) -> np.ndarray:
     return np.concatenate([r_pos[:, None], joints], axis=1).astype(np.float32)
 
 
+def grounded_mask(joints, features, skel: Skeleton = T2M) -> np.ndarray:
+    """joints (T, J, 3), features (T, D) -> (T, 4) bool: foot joint i (feet_left then feet_right) is
+    down in frame t when its contact channel exceeds `skel.ground_contact` and it is within
+    `skel.ground_gate` of the clip's floor (the `skel.ground_quantile` quantile of the lowest foot
+    joint's height per frame)."""
+    h = np.asarray(joints, np.float64)[:, list(skel.feet_left) + list(skel.feet_right), 1]  # (T, 4)
+    floor = np.quantile(h.min(axis=1), skel.ground_quantile)
+    return (np.asarray(features)[:, skel.layout["foot_contact"]] > skel.ground_contact) & (h <= floor + skel.ground_gate)
+
+
 def ground_feet(joints, features, skel: Skeleton = T2M) -> np.ndarray:
     """joints (T, J, 3) recovered from `features` (T, D) -> the same joints, each frame shifted in y
     so that its lowest grounded foot joint stands at y = 0. A foot joint is grounded in a frame when
@@ -231,9 +243,7 @@ def ground_feet(joints, features, skel: Skeleton = T2M) -> np.ndarray:
         return j.astype(np.float32)
     feet = list(skel.feet_left) + list(skel.feet_right)
     h = j[:, feet, 1]  # (T, 4), in the order of the contact channels
-    floor = np.quantile(h.min(axis=1), skel.ground_quantile)
-    grounded = (f[:, skel.layout["foot_contact"]] > skel.ground_contact) & (h <= floor + skel.ground_gate)
-    lowest = np.where(grounded, h, np.inf).min(axis=1)  # (T,)
+    lowest = np.where(grounded_mask(j, f, skel), h, np.inf).min(axis=1)  # (T,)
     frames = np.flatnonzero(np.isfinite(lowest))
     if len(frames):
         j[..., 1] -= np.interp(np.arange(len(f)), frames, lowest[frames])[:, None]
@@ -241,9 +251,18 @@ def ground_feet(joints, features, skel: Skeleton = T2M) -> np.ndarray:
 
 
 def motion_joints(features, skel: Skeleton = T2M) -> np.ndarray:
-    """Decoded features (T, D) -> the joints (T, J, 3) a generated motion is shown and judged by:
-    `recover_joints`, then `ground_feet` (web/src/recovery.ts does the same, bit for bit)."""
-    return ground_feet(recover_joints(features, skel), features, skel)
+    """Decoded features (T, D) -> the joints (T, J, 3) float32 a generated motion is shown, written
+    and judged by (web/src/recovery.ts does the same, bit for bit): `recover_joints`, smoothed in
+    time, made rigid (`rigid.rigid_joints`), `ground_feet`, then the feet locked where they are
+    down (`rigid.lock_feet`). A skeleton without a rig (KIT) gets `recover_joints` + `ground_feet`."""
+    from .rigid import lock_feet, rig_for, rigid_joints, smooth
+
+    raw = recover_joints(features, skel)
+    rig = rig_for(skel)
+    if rig is None or len(raw) == 0:
+        return ground_feet(raw, features, skel)
+    body = rigid_joints(smooth(raw, rig.smoothing), rig, skel.parents)
+    return lock_feet(ground_feet(body, features, skel), features, rig, skel).astype(np.float32)
 
 
 FEAT_BIAS = 5.0  # HumanML3D: the root and foot-contact groups weigh 5x after normalisation

@@ -93,7 +93,14 @@ class Skeleton:
                 "parents": [int(p) for p in self.parents],
                 "kinematic_chain": [[int(j) for j in c] for c in self.kinematic_chain],
                 "feet_left": [int(j) for j in self.feet_left], "feet_right": [int(j) for j in self.feet_right],
-                "grounding": self.grounding()}
+                "grounding": self.grounding(), "rig": self.rig()}
+
+    def rig(self) -> dict | None:
+        """`rigid.rig_for(self)` as the manifest carries it (None: no rig)."""
+        from .rigid import rig_for
+
+        r = rig_for(self)
+        return None if r is None else r.to_dict()
 
     def grounding(self) -> dict:
         """`features.ground_feet`'s parameters as the manifest carries them (docs/contract.md)."""

@@ -1,8 +1,8 @@
 """`attt2m viz FILE --out sheet.png`: a motion as a PNG contact sheet (matplotlib, Agg).
 
 FILE is one of
-  - features `.npy` (T, 263) or (T, 251): joints from `features.motion_joints` (recovery, then
-    foot grounding, as the app shows a motion)
+  - features `.npy` (T, 263) or (T, 251): joints from `features.motion_joints` (as the app shows a
+    motion: rigid bones, grounded and locked feet)
     (the caption comes from ../texts/NAME.txt when FILE lies in a dataset's new_joint_vecs/);
   - joints `.npy` (T, 22, 3) or (T, 21, 3) (at the skeleton's fps);
   - the JSON that `attt2m generate` writes: {text, seed, fps, tokens, joints (T, J, 3)}.

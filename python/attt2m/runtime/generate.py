@@ -9,9 +9,10 @@ Backends (same three calls: `text(prompt)`, `sample(text, seed, ...)`, `decode(c
 Outputs, chosen by extension (several `--out` files at once):
 - .npy: joints (T, J, 3) float32, metres, y up, frame 0 facing +z (HumanML3D `new_joints`);
 - .json: {text, seed, fps, tokens, joints (T x J x 3), frames, skeleton, backend, sampling};
-- .bvh: rotations by IK from the joints, offsets from the skeleton (attt2m.motion.bvh).
-Joints are attt2m.motion.features.motion_joints of the de-normalised decoded features (recovery, then
-foot grounding on the contact channels).
+- .bvh: the rigid skeleton's rotations, the rig's offsets (attt2m.motion.bvh); re-read, it gives the
+  joints back.
+Joints are attt2m.motion.features.motion_joints of the de-normalised decoded features (the rigid
+skeleton, grounded, feet locked where the contact channels say they are down).
 Torch imports stay inside the torch backend.
 """
 from __future__ import annotations

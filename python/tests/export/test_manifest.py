@@ -100,6 +100,10 @@ def test_exported_and_shipped_manifests_validate_against_the_schema(manifest, ex
     (lambda m: m["skeleton"]["parents"].__setitem__(3, 7), r"field skeleton\.parents\.3 = 7 is not a valid parent"),
     (lambda m: m["skeleton"]["grounding"]["contact_dims"].pop(), r"field skeleton\.grounding\.foot_joints has 4 entries, contact_dims 3"),
     (lambda m: m.update(evaluation={}), r"field evaluation = \{\} must not be empty"),
+    (lambda m: m["skeleton"]["rig"]["rest_offsets"].pop(), r"field skeleton\.rig\.rest_offsets has 21 entries, n_joints is 22"),
+    (lambda m: m["skeleton"]["rig"]["legs"][0].__setitem__(3, 5), r"field skeleton\.rig\.legs: each leg's ankle and toe must be in grounding"),
+    (lambda m: m["skeleton"]["rig"]["smoothing"].append(0.0), r"field skeleton\.rig\.smoothing has 4 weights"),
+    (lambda m: m["skeleton"]["rig"].pop("hold_radius"), r"field skeleton\.rig\.hold_radius missing"),
 ])
 def test_validate_names_the_version_or_the_field(manifest, edit, message):
     m = copy.deepcopy(manifest)
