@@ -8,6 +8,9 @@
 //      BENCH_PROMPTS     prompts timed per thread count (default 20), BENCH_MEMORY_RUNS (default 200)
 //      BENCH_PORT        preview port (default 4175), CHROMIUM_PATH (default /usr/bin/chromium)
 //      BENCH_SETTLE_MS   wait after starting a browser before opening the app (default 4000)
+//      BENCH_ONLY=player only the player's frame times (body / skeleton / both), merged into
+//                        bench/results.json and their block in docs/bench.md; BENCH_FRAME_MS ms of
+//                        playback per round and view (default 1500)
 import { chromium } from "@playwright/test";
 import { untilStill } from "./still.mjs";
 import { newProfile } from "./profile.mjs";
@@ -49,6 +52,14 @@ const BASE_PROMPTS = [
   "a person walks slowly while looking around",
   "a person runs forward then stops suddenly",
 ];
+const playerOnly = env.BENCH_ONLY === "player";
+if (env.BENCH_ONLY && !playerOnly) {
+  console.error(`bench: BENCH_ONLY=${env.BENCH_ONLY}: the only part is "player"`);
+  process.exit(2);
+}
+const FRAME_MS = Number(env.BENCH_FRAME_MS ?? 1500); // playback timed per round and view
+const FRAME_ROUNDS = 6; // the views interleaved, round by round (a shared machine's load hits each alike)
+const SHOWS = ["body", "skeleton", "both"];
 const loadAtStart = os.loadavg()[0];
 const prompts = Array.from({ length: nPrompts }, (_, k) => BASE_PROMPTS[k % BASE_PROMPTS.length]);
 
@@ -72,18 +83,20 @@ const pct = (xs) => {
 const r1 = (x) => Math.round(x * 10) / 10;
 
 // ---------- Python: onnxruntime on the same graphs, and the PyTorch sampler ----------
-console.log(`bench: Python onnxruntime${existsSync(path.join(ckpt, "gpt", "ckpt.pt")) ? " + PyTorch" : ` (no PyTorch row: ${path.relative(root, ckpt) || ckpt}/gpt/ckpt.pt not found)`} (${nPrompts} prompts, ${CODES} codes, 1 thread)…`);
-const py = path.join(root, ".venv/bin/python");
 let python;
-try {
-  const out = execFileSync(py, [path.join(root, "bench/py_bench.py"), "--models", path.join(publicDir, "models"), "--ckpt", ckpt, "--codes", String(CODES), "--prompts-json", JSON.stringify(prompts), "--seed", String(SEED), "--warmup", String(WARMUP)], {
-    cwd: root,
-    env: { ...env, HF_HUB_OFFLINE: "1", OMP_NUM_THREADS: "1" },
-    stdio: ["ignore", "pipe", "inherit"],
-  });
-  python = JSON.parse(out.toString().trim().split("\n").pop());
-} catch (e) {
-  die(`bench/py_bench.py failed (${e.status ?? e.message})`);
+if (!playerOnly) {
+  console.log(`bench: Python onnxruntime${existsSync(path.join(ckpt, "gpt", "ckpt.pt")) ? " + PyTorch" : ` (no PyTorch row: ${path.relative(root, ckpt) || ckpt}/gpt/ckpt.pt not found)`} (${nPrompts} prompts, ${CODES} codes, 1 thread)…`);
+  const py = path.join(root, ".venv/bin/python");
+  try {
+    const out = execFileSync(py, [path.join(root, "bench/py_bench.py"), "--models", path.join(publicDir, "models"), "--ckpt", ckpt, "--codes", String(CODES), "--prompts-json", JSON.stringify(prompts), "--seed", String(SEED), "--warmup", String(WARMUP)], {
+      cwd: root,
+      env: { ...env, HF_HUB_OFFLINE: "1", OMP_NUM_THREADS: "1" },
+      stdio: ["ignore", "pipe", "inherit"],
+    });
+    python = JSON.parse(out.toString().trim().split("\n").pop());
+  } catch (e) {
+    die(`bench/py_bench.py failed (${e.status ?? e.message})`);
+  }
 }
 
 // ---------- the production build, served by vite preview ----------
@@ -195,6 +208,106 @@ async function memory(page, cdp) {
   return { page_js_heap_bytes: usedSize, worker_total_bytes: workerTotal, worker_js_heap_bytes: workerTotal - wasm, wasm_bytes: wasm };
 }
 
+const pause = (page) =>
+  page.evaluate(() => {
+    const play = document.querySelector('[data-testid="play"]');
+    if (play?.getAttribute("aria-label") === "Pause") play.click();
+  });
+
+/** The player's frame time while a motion plays (the app's own requestAnimationFrame loop: setFrame
+ * + render of every player on screen): for each view (body, skeleton, both) in turn, FRAME_ROUNDS
+ * rounds of FRAME_MS, after a warm-up round not counted. -> {view: {p50, p95}} over the rounds, in ms
+ * per drawn frame (every player drawn once), and the players drawn. */
+async function frameTimes(page) {
+  const t = Object.fromEntries(SHOWS.map((v) => [v, []]));
+  await page.evaluate(() => {
+    const play = document.querySelector('[data-testid="play"]');
+    if (play?.getAttribute("aria-label") === "Play") play.click();
+  });
+  let players = 0;
+  for (let r = 0; r <= FRAME_ROUNDS; r++)
+    for (const v of SHOWS) {
+      await page.selectOption('[data-testid="show"]', v);
+      await page.waitForTimeout(300); // this view's shaders compiled, its first frames drawn
+      const m = await page.evaluate(async (ms) => {
+        const players = [...document.querySelectorAll("canvas[data-show]")].filter((c) => c.offsetParent !== null).length; // the players on screen
+        const a = window.__attt2m.renders();
+        const t0 = performance.now();
+        await new Promise((ok) => setTimeout(ok, ms));
+        return { ms: performance.now() - t0, renders: window.__attt2m.renders() - a, players };
+      }, FRAME_MS);
+      players = m.players;
+      if (r > 0) t[v].push(m.ms / (m.renders / m.players));
+    }
+  await pause(page);
+  return { players, ms_per_frame: Object.fromEntries(SHOWS.map((v) => [v, pct(t[v])])) };
+}
+
+/** Frame times with one player (the Generate view) and with four (the samples view), each timed
+ * from a still page, its 196-frame motion(s) playing. */
+async function playerBench() {
+  console.log(`bench: player frame times (${FRAME_ROUNDS} rounds of ${FRAME_MS} ms of playback per view)…`);
+  const context = await browser.newContext({ viewport });
+  const { page, errors } = await open(context, 1);
+  await generate(page, BASE_PROMPTS[0], SEED);
+  await pause(page);
+  await untilStill(page);
+  const canvas = await page.evaluate(() => {
+    const c = document.querySelector('[data-testid="player"]');
+    return [c.width, c.height];
+  });
+  const one = await frameTimes(page);
+  await page.click('[data-testid="tab-samples"]');
+  await generateSamples(page, BASE_PROMPTS[0], SEED);
+  await pause(page);
+  await untilStill(page);
+  const cells = await page.evaluate(() => [...document.querySelectorAll('[data-testid^="sample-player-"]')].map((c) => [c.width, c.height]));
+  const four = await frameTimes(page);
+  await page.selectOption('[data-testid="show"]', "body");
+  if (errors.length) die(`page errors: ${errors.join(" | ")}`);
+  await context.close();
+  return { playback_ms_per_round: FRAME_MS, rounds: FRAME_ROUNDS, one_player: { canvas_px: canvas, players: one.players, ms_per_frame: one.ms_per_frame }, four_players: { canvas_px: cells, players: four.players, ms_per_frame: four.ms_per_frame } };
+}
+
+const playerText = (r, when) => {
+  const cell = (x) => `${r1(x.p50)} / ${r1(x.p95)}`;
+  const row = (name, p) => `| ${name} | ${SHOWS.map((v) => cell(p.ms_per_frame[v])).join(" | ")} |`;
+  return [
+    `Player frame time while a 196-frame motion plays, ms per drawn frame (every player on screen drawn once; p50 / p95 over ${r.rounds} rounds of ${r.playback_ms_per_round / 1000} s per view, the views interleaved round by round): ${when}.`,
+    "",
+    `| players on screen | ${SHOWS.join(" | ")} |`,
+    "|---|---|---|---|",
+    row(`one (Generate view, ${r.one_player.canvas_px.join(" × ")} px)`, r.one_player),
+    row(`four (Samples view, ${r.four_players.canvas_px[0]?.join(" × ") ?? "?"} px each)`, r.four_players),
+  ].join("\n");
+};
+
+const writeBlock = (name, text) => {
+  const docs = path.join(root, "docs/bench.md");
+  if (!existsSync(docs)) return false;
+  const s = readFileSync(docs, "utf8");
+  const a = s.indexOf(`<!-- ${name}:start -->`);
+  const z = s.indexOf(`<!-- ${name}:end -->`);
+  if (a < 0 || z < a) return false;
+  writeFileSync(docs, `${s.slice(0, a)}<!-- ${name}:start -->\n${text}\n${s.slice(z)}`);
+  return true;
+};
+
+const hostLine = () => `${os.cpus().length} × ${os.cpus()[0]?.model ?? "CPU"}, Chromium ${chromiumVersion}, ${new Date().toISOString().slice(0, 16)} UTC, 1-min load average ${loadAtStart.toFixed(2)} at the start, ${os.loadavg()[0].toFixed(2)} at the end`;
+
+if (playerOnly) {
+  const player = await playerBench();
+  await browser.close();
+  stopServer();
+  const file = path.join(root, "bench/results.json");
+  const old = existsSync(file) ? JSON.parse(readFileSync(file, "utf8")) : {};
+  writeFileSync(file, JSON.stringify({ ...old, player: { ...player, machine: { cpus: os.cpus().length, cpu_model: os.cpus()[0]?.model ?? "unknown", chromium: chromiumVersion, date: new Date().toISOString(), loadavg_1m_at_start: loadAtStart, loadavg_1m_at_end: os.loadavg()[0] } } }, null, 2) + "\n");
+  const text = playerText(player, hostLine());
+  console.log("\n" + text + "\n");
+  console.log(`bench: wrote bench/results.json's "player"${writeBlock("bench-player", text) ? " and its block in docs/bench.md" : ""}`);
+  process.exit(0);
+}
+
 const browserResults = {};
 let memoryResult = null;
 let cachedInteractiveMs = null;
@@ -279,6 +392,7 @@ for (const threads of [1, 2]) {
   if (errors.length) die(`page errors: ${errors.join(" | ")}`);
   await profile.close();
 }
+const playerResult = await playerBench();
 await browser.close();
 stopServer();
 
@@ -291,6 +405,7 @@ const results = {
   torch: python.torch,
   ratios: { browser_over_onnxruntime: b1 / python.onnxruntime.total_ms.p50, browser_over_torch: python.torch.skipped ? null : b1 / python.torch.total_ms.p50 },
   memory: memoryResult,
+  player: playerResult,
   generations_started_while_redrawing: notStill,
 };
 if (notStill) console.warn(`bench: ${notStill} generations started while the page was still redrawing (bench/still.mjs)`);
@@ -320,12 +435,8 @@ const table = [
   `Memory over ${memoryRuns} generations in one page (after GC): page JS heap ${mib(memoryResult.start.page_js_heap_bytes)} → ${mib(memoryResult.end.page_js_heap_bytes)} MiB, worker JS heap ${mib(memoryResult.start.worker_js_heap_bytes)} → ${mib(memoryResult.end.worker_js_heap_bytes)} MiB, WASM memory ${mib(memoryResult.start.wasm_bytes)} → ${mib(memoryResult.end.wasm_bytes)} MiB.`,
 ].join("\n");
 console.log("\n" + table + "\n");
-const docs = path.join(root, "docs/bench.md");
-if (existsSync(docs)) {
-  const s = readFileSync(docs, "utf8");
-  const a = s.indexOf("<!-- bench:start -->");
-  const z = s.indexOf("<!-- bench:end -->");
-  if (a >= 0 && z > a) writeFileSync(docs, `${s.slice(0, a)}<!-- bench:start -->\n${table}\n${s.slice(z)}`);
-}
-console.log("bench: wrote bench/results.json" + (existsSync(docs) ? " and the table in docs/bench.md" : ""));
+const playerTable = playerText(playerResult, hostLine());
+console.log(playerTable + "\n");
+const docs = writeBlock("bench", table) && writeBlock("bench-player", playerTable);
+console.log("bench: wrote bench/results.json" + (docs ? " and the tables in docs/bench.md" : ""));
 process.exit(0);

@@ -238,3 +238,78 @@ test("samples view: four seeds of one prompt side by side; one becomes the main 
   expect(alone.tokens).toEqual(results[2].tokens);
   expect(w.errors).toEqual([]);
 });
+
+test("body / skeleton / both: the body by default, the switch changes the view, the URL keeps it through a reload, every cell follows it", async ({ page }) => {
+  const w = watch(page);
+  await openReady(page);
+  const show = page.getByTestId("show");
+  const canvas = page.getByTestId("player");
+  const legend = page.locator("#view-single").getByTestId("body-legend");
+  await expect(show).toHaveValue("body");
+  await page.getByTestId("length").selectOption("2");
+  await generate(page, "a person waves with the left hand", 5);
+  expect(new URL(page.url()).searchParams.has("show")).toBe(false); // body: the default, not in the link
+  await expect(canvas).toHaveAttribute("data-show", "body");
+  // with the manifest's rig the segments follow the joints' rotations; without one, one shape per bone
+  const rig = await page.evaluate(() => !!(window.__attt2m.manifest as { skeleton: { rig?: unknown } }).skeleton.rig);
+  await expect(canvas).toHaveAttribute("data-body", rig ? "rigid" : "bones");
+  await expect(legend).toBeVisible();
+  await expect(legend).toContainText("left");
+  await expect(legend).toContainText("right");
+  // a still scene (paused, frame 0, the camera framing the whole motion) to compare pixels
+  await page.getByTestId("play").click();
+  await expect(page.getByTestId("play")).toHaveAttribute("aria-label", "Play");
+  await page.getByTestId("scrub").fill("0");
+  await page.getByTestId("follow").uncheck();
+  const still = async () => {
+    await page.waitForFunction(async () => {
+      const r = window.__attt2m.renders();
+      await new Promise((ok) => setTimeout(ok, 400));
+      return window.__attt2m.renders() === r;
+    }, null, { timeout: 30_000 });
+    return canvas.screenshot();
+  };
+  const body = await still();
+  await show.selectOption("skeleton");
+  await expect(canvas).toHaveAttribute("data-show", "skeleton");
+  await expect(legend).toBeHidden();
+  expect(new URL(page.url()).searchParams.get("show")).toBe("skeleton");
+  const skeleton = await still();
+  expect(Buffer.compare(body, skeleton), "the skeleton looks like the body").not.toBe(0);
+  await show.selectOption("both");
+  await expect(legend).toBeVisible();
+  const both = await still();
+  expect(Buffer.compare(both, skeleton)).not.toBe(0);
+  expect(Buffer.compare(both, body)).not.toBe(0);
+  await show.selectOption("body");
+  expect(Buffer.compare(await still(), body), "the same frame drawn twice differs: the comparisons above prove nothing").toBe(0);
+  expect(new URL(page.url()).searchParams.has("show")).toBe(false);
+
+  // the switch survives a reload (the link regenerates the motion, drawn as a skeleton)
+  await page.locator("body").click({ position: { x: 5, y: 5 } });
+  await page.keyboard.press("b"); // body -> skeleton
+  await expect(show).toHaveValue("skeleton");
+  expect(new URL(page.url()).searchParams.get("show")).toBe("skeleton");
+  expect(new URL(page.url()).searchParams.get("seed")).toBe("5"); // the rest of the link kept
+  await page.evaluate(() => (window.__attt2m.last = null));
+  await page.reload();
+  await page.waitForFunction(() => window.__attt2m.last !== null, null, { timeout: 120_000 });
+  await expect(show).toHaveValue("skeleton");
+  await expect(canvas).toHaveAttribute("data-show", "skeleton");
+  await expect(legend).toBeHidden();
+
+  // every cell of the samples view draws what the switch says; a new generation keeps show= in the link
+  await show.selectOption("both");
+  await page.getByTestId("tab-samples").click();
+  await page.evaluate(() => (window.__attt2m.last = null));
+  await page.getByTestId("generate").click();
+  await page.waitForFunction(() => window.__attt2m.last !== null && window.__attt2m.results.length === 4);
+  const cells = page.getByTestId("compare");
+  await expect(cells.locator('canvas[data-show="both"]')).toHaveCount(4);
+  await expect(cells.getByTestId("body-legend").filter({ visible: true })).toHaveCount(4);
+  expect(new URL(page.url()).searchParams.get("show")).toBe("both");
+  await show.selectOption("skeleton");
+  await expect(cells.locator('canvas[data-show="skeleton"]')).toHaveCount(4);
+  await expect(cells.getByTestId("body-legend").filter({ visible: true })).toHaveCount(0);
+  expect(w.errors).toEqual([]);
+});

@@ -10,7 +10,7 @@ import { applySwap, findSwaps } from "./swaps";
 import { renderCompare } from "./compare";
 import { renderSamples, SAMPLES } from "./samples";
 import { installShortcuts } from "./shortcuts";
-import { readShare, writeShare, MAX_PROMPT_CHARS, type View } from "./share";
+import { readShare, withShow, writeShare, MAX_PROMPT_CHARS, SHOWS, type Show, type View } from "./share";
 import { download, fileStem, motionBvh, motionJson } from "./export";
 
 const $ = <T extends HTMLElement = HTMLElement>(id: string): T => {
@@ -51,6 +51,7 @@ const ui = {
   speed: $<HTMLSelectElement>("speed"),
   loop: $<HTMLInputElement>("loop"),
   follow: $<HTMLInputElement>("follow"),
+  show: $<HTMLSelectElement>("show"),
   hmLayer: $<HTMLSelectElement>("hm-layer"),
   hmHead: $<HTMLSelectElement>("hm-head"),
   hmPromptPick: $("hm-prompt-pick"),
@@ -113,6 +114,9 @@ let mainPlayer: Player | null = null;
 const NO_WEBGL_TITLE = "The 3D player needs WebGL, which this browser does not give the page";
 const NO_WEBGL_DETAIL = "Turn on WebGL (or hardware acceleration) and reload. Generating, the heatmap and the BVH / JSON downloads still work.";
 let comparePlayers: Player[] = [];
+// what every player draws (body, skeleton or both); the URL's show=, absent = body
+let show: Show = readShare(location.search).show ?? "body";
+ui.show.value = show;
 const heatmap = new Heatmap(ui.heatmap);
 
 // ---------- worker ----------
@@ -164,7 +168,10 @@ function onWorker(m: FromWorker): void {
       // costs nothing after that (docs/bench.md, "What the app does for speed"). The worker posts this before
       // any "ready", so onReady finds the player built.
       if (!webglAvailable()) stageMessage(NO_WEBGL_TITLE, NO_WEBGL_DETAIL, "error");
-      else mainPlayer ??= new Player(ui.canvas, m.manifest.skeleton);
+      else {
+        mainPlayer ??= new Player(ui.canvas, m.manifest.skeleton);
+        mainPlayer.show = show;
+      }
       break;
     case "ready":
       window.__attt2m.filesMs = m.filesMs;
@@ -284,7 +291,7 @@ function generate(): void {
   const seeds = view === "samples" ? ps.map((_, k) => seed + k) : undefined;
   send({ type: "generate", id: requestId, prompts: ps.map((p) => p.slice(0, MAX_PROMPT_CHARS)), seed, seeds, codes: requestCodes, guidance: guided ? null : 1 });
   setStatus("Generating…", "busy");
-  history.replaceState(null, "", writeShare({ prompts: ps, seed, length: ui.length.value, view, guided }));
+  history.replaceState(null, "", writeShare({ prompts: ps, seed, length: ui.length.value, view, guided, show }));
 }
 
 function toNested(m: Motion, J: number): number[][][] {
@@ -412,6 +419,7 @@ function showMotions(): void {
     ui.hmPrompt.replaceChildren(...shown.map((m, k) => new Option(`seed ${m.seed}`, String(k))));
   }
   pool.forEach((p) => p.dispose());
+  comparePlayers.forEach((p) => (p.show = show));
   mainPlayer?.setMotion(motions[0] ?? null);
   if (motions.length && webglAvailable()) stageMessage(null);
   showHeatmap();
@@ -436,7 +444,7 @@ function pickSample(k: number): void {
   setView("single");
   timeline.reset(m.frames);
   if (!timeline.playing) timeline.toggle();
-  history.replaceState(null, "", writeShare({ prompts: [m.text], seed: m.seed, length: ui.length.value, view: "single", guided: guidedOn() }));
+  history.replaceState(null, "", writeShare({ prompts: [m.text], seed: m.seed, length: ui.length.value, view: "single", guided: guidedOn(), show }));
   setStatus(`The sample with seed ${m.seed} is now the main motion`, "ok");
 }
 
@@ -461,6 +469,15 @@ function syncTransport(): void {
   ui.play.setAttribute("aria-label", timeline.playing ? "Pause" : "Play");
   ui.loop.checked = timeline.loop;
   ui.speed.value = String(timeline.speed);
+}
+
+/** What the players draw: every player, and the URL (only its show=). */
+function setShow(s: Show): void {
+  show = s;
+  ui.show.value = s;
+  if (mainPlayer) mainPlayer.show = s;
+  comparePlayers.forEach((p) => (p.show = s));
+  history.replaceState(null, "", location.pathname + withShow(location.search, s));
 }
 
 function animate(now: number): void {
@@ -501,6 +518,7 @@ ui.scrub.addEventListener("input", () => {
 });
 ui.speed.addEventListener("change", () => timeline.setSpeed(Number(ui.speed.value)));
 ui.loop.addEventListener("change", () => (timeline.loop = ui.loop.checked));
+ui.show.addEventListener("change", () => setShow(ui.show.value as Show));
 ui.follow.addEventListener("change", () => {
   if (mainPlayer) mainPlayer.follow = ui.follow.checked;
   comparePlayers.forEach((p) => (p.follow = ui.follow.checked));
@@ -528,7 +546,7 @@ ui.share.addEventListener("click", async () => {
 ui.bvh.addEventListener("click", () => {
   const m = current();
   if (!m || !manifest) return;
-  download(`${fileStem(m.text, m.seed)}.bvh`, motionBvh(m, manifest.skeleton.fps, manifest.skeleton.parents, manifest.skeleton.joint_names), "text/plain");
+  download(`${fileStem(m.text, m.seed)}.bvh`, motionBvh(m, manifest.skeleton.fps, manifest.skeleton.parents, manifest.skeleton.joint_names, manifest.skeleton.rig), "text/plain");
 });
 ui.json.addEventListener("click", () => {
   const m = current();
@@ -554,6 +572,7 @@ installShortcuts(document, {
     timeline.setSpeed(speeds[Math.max(0, Math.min(speeds.length - 1, (i < 0 ? speeds.indexOf(1) : i) + d))]);
   },
   follow: () => ui.follow.click(),
+  show: () => setShow(SHOWS[(SHOWS.indexOf(show) + 1) % SHOWS.length]),
   newSample: () => !ui.newSample.disabled && ui.newSample.click(),
 });
 

@@ -1,14 +1,18 @@
-// three.js renderer for one motion: bones and joints of the skeleton, ground grid (1 m squares)
-// with shadow, the root trajectory on the ground, and an orbit camera that follows the root or, with
-// Follow off, frames the whole motion.
+// three.js renderer for one motion: the mannequin (body.ts) and/or the stick skeleton (bones and
+// joints), ground grid (1 m squares) with shadow, the root trajectory on the ground, and an orbit
+// camera that follows the root or, with Follow off, frames the whole motion.
 import * as THREE from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
 import { frameMotion } from "./stage";
+import { Body, SIDE_COLOURS } from "./body";
+import { jointRotations, type Rig } from "./kinematics";
+import type { Show } from "./share";
 
 export interface SkeletonSpec {
   parents: number[];
   kinematic_chain: number[][];
   joint_names: string[];
+  rig?: Rig | null; // absent or null (a KIT skeleton): the body is drawn bone by bone
 }
 
 export interface PlayerMotion {
@@ -69,6 +73,11 @@ export class Player {
   private readonly sun: THREE.DirectionalLight;
   private readonly jointMeshes: THREE.Mesh[] = [];
   private readonly boneMeshes: (THREE.Mesh | null)[] = [];
+  private readonly stick = new THREE.Group(); // the joints and bones
+  private readonly body: Body;
+  private readonly legend: HTMLElement;
+  private shown: Show = "body";
+  private rots: Float64Array | null | undefined; // the motion's joint rotations (undefined: not yet computed)
   private readonly trajectory: THREE.Line;
   private readonly rootMarker: THREE.Mesh;
   private motion: PlayerMotion | null = null;
@@ -112,7 +121,7 @@ export class Player {
       const colour = CHAIN_COLOURS[chainOf[j] % CHAIN_COLOURS.length];
       const jm = new THREE.Mesh(jointGeo, new THREE.MeshStandardMaterial({ color: 0xf4f4f4, roughness: 0.4 }));
       jm.castShadow = true;
-      this.scene.add(jm);
+      this.stick.add(jm);
       this.jointMeshes.push(jm);
       if (skel.parents[j] < 0) {
         this.boneMeshes.push(null);
@@ -120,11 +129,24 @@ export class Player {
       }
       const bm = new THREE.Mesh(boneGeo, new THREE.MeshStandardMaterial({ color: colour, roughness: 0.55 }));
       bm.castShadow = true;
-      this.scene.add(bm);
+      this.stick.add(bm);
       this.boneMeshes.push(bm);
     }
     const head = skel.joint_names.indexOf("head");
     if (head >= 0) this.jointMeshes[head].scale.setScalar(2.6);
+    this.body = new Body(skel);
+    this.scene.add(this.stick, this.body.root);
+    // which colour is which side, in a corner of the player (shown with the body)
+    this.legend = document.createElement("div");
+    this.legend.className = "body-legend";
+    this.legend.dataset.testid = "body-legend";
+    for (const side of ["left", "right"] as const) {
+      const dot = document.createElement("span");
+      dot.textContent = "●";
+      dot.style.color = `#${SIDE_COLOURS[side].toString(16).padStart(6, "0")}`;
+      this.legend.append(dot, ` ${side} `);
+    }
+    canvas.after(this.legend);
 
     this.trajectory = new THREE.Line(new THREE.BufferGeometry(), new THREE.LineBasicMaterial({ color: 0xffc857 }));
     this.scene.add(this.trajectory);
@@ -151,7 +173,48 @@ export class Player {
   reparent(): void {
     this.resize.disconnect();
     this.resize.observe(this.canvas.parentElement ?? this.canvas);
+    this.canvas.after(this.legend);
     this.fit();
+  }
+
+  /** What the player draws: the body (default), the skeleton, or both (the body see-through). */
+  get show(): Show {
+    return this.shown;
+  }
+
+  set show(s: Show) {
+    if (s === this.shown) return;
+    this.shown = s;
+    this.body.translucent = s === "both";
+    this.applyVisibility();
+    const f = this.frame;
+    this.frame = -1; // pose what is shown now
+    if (this.motion) this.setFrame(Math.max(0, f));
+  }
+
+  private applyVisibility(): void {
+    const on = !!this.motion;
+    this.stick.visible = on && this.shown !== "body";
+    this.body.root.visible = on && this.shown !== "skeleton";
+    this.rootMarker.visible = on;
+    this.legend.hidden = !this.body.root.visible;
+    this.canvas.dataset.show = this.shown;
+    this.dirty = true; // shown or hidden: drawn once (a still scene is not redrawn, so an idle page costs no CPU)
+  }
+
+  /** The motion's joint rotations for the body, computed once per motion when first needed. */
+  private rotations(): Float64Array | null {
+    if (this.rots !== undefined) return this.rots;
+    this.rots = null;
+    const m = this.motion;
+    if (m && this.body.rigid && this.skel.rig) {
+      try {
+        this.rots = jointRotations(m.joints, m.frames, this.skel.parents, this.skel.rig);
+      } catch (e) {
+        console.warn(`the body falls back to one shape per bone: ${(e as Error).message}`);
+      }
+    }
+    return this.rots;
   }
 
   private fit(): void {
@@ -167,6 +230,8 @@ export class Player {
   setMotion(m: PlayerMotion | null): void {
     this.motion = m;
     this.frame = -1;
+    this.rots = undefined;
+    this.applyVisibility();
     const pts: THREE.Vector3[] = [];
     if (m) for (let t = 0; t < m.frames; t++) pts.push(new THREE.Vector3(m.joints[t * this.J * 3], 0.004, m.joints[t * this.J * 3 + 2]));
     this.trajectory.geometry.dispose();
@@ -217,19 +282,19 @@ export class Player {
 
   setFrame(frame: number): void {
     const m = this.motion;
-    if (this.rootMarker.visible !== !!m) {
-      // shown or hidden: drawn once (a still scene is not redrawn, so an idle page costs no CPU)
-      for (const mesh of [...this.jointMeshes, ...this.boneMeshes]) if (mesh) mesh.visible = !!m;
-      this.rootMarker.visible = !!m;
-      this.dirty = true;
-    }
     if (!m) return;
     const f = Math.max(0, Math.min(m.frames - 1, Math.floor(frame)));
     if (f === this.frame) return;
     this.frame = f;
     const o = f * this.J * 3;
     const p = (j: number, v: THREE.Vector3): THREE.Vector3 => v.set(m.joints[o + 3 * j], m.joints[o + 3 * j + 1], m.joints[o + 3 * j + 2]);
-    for (let j = 0; j < this.J; j++) {
+    if (this.body.root.visible) {
+      const r = this.rotations();
+      this.body.pose(m.joints, f, r);
+      const kind = r ? "rigid" : "bones"; // segments on the joints' frames, or one per bone
+      if (this.canvas.dataset.body !== kind) this.canvas.dataset.body = kind;
+    }
+    for (let j = 0; j < this.J && this.stick.visible; j++) {
       p(j, this.jointMeshes[j].position);
       const bm = this.boneMeshes[j];
       if (!bm) continue;

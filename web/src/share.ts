@@ -1,9 +1,13 @@
 // The page URL holds the prompt(s), seed, length, view and guidance: ?p=...&p=...&seed=7&len=4&view=compare
 // (view=samples: one prompt, its samples with seeds seed..seed+3)
-// (&guide=0 when guidance is switched off)
+// (&guide=0 when guidance is switched off; &show=skeleton or &show=both: what the players draw,
+// absent = the body)
 // Opening such a URL regenerates the same motion (same prompt + seed -> same tokens).
 
 export type View = "single" | "compare" | "samples";
+/** What the players draw: the mannequin, the stick skeleton, or the skeleton in a see-through body. */
+export type Show = "body" | "skeleton" | "both";
+export const SHOWS: readonly Show[] = ["body", "skeleton", "both"];
 
 export interface ShareState {
   prompts: string[]; // [0] = main prompt; compare view: 2-4
@@ -11,6 +15,7 @@ export interface ShareState {
   length: string; // "auto" or seconds
   view: View;
   guided?: boolean; // classifier-free guidance on (the manifest's scale) or off; absent = on
+  show?: Show; // absent = body
 }
 
 export const MAX_PROMPT_CHARS = 5000;
@@ -28,6 +33,8 @@ export function readShare(search: string): Partial<ShareState> {
   if (view === "single" || view === "compare" || view === "samples") out.view = view;
   const guide = q.get("guide");
   if (guide === "0" || guide === "1") out.guided = guide === "1";
+  const show = q.get("show");
+  if (show !== null && (SHOWS as readonly string[]).includes(show)) out.show = show as Show;
   return out;
 }
 
@@ -39,5 +46,15 @@ export function writeShare(s: ShareState): string {
   if (s.length !== "auto") q.set("len", s.length);
   q.set("view", s.view);
   if (s.guided === false) q.set("guide", "0");
+  if (s.show && s.show !== "body") q.set("show", s.show);
   return `?${q.toString()}`;
+}
+
+/** The URL's query with only `show` changed (the switch works before and without a motion). */
+export function withShow(search: string, show: Show): string {
+  const q = new URLSearchParams(search);
+  if (show === "body") q.delete("show");
+  else q.set("show", show);
+  const s = q.toString();
+  return s ? `?${s}` : "";
 }

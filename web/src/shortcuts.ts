@@ -7,6 +7,7 @@ export interface ShortcutActions {
   loop(): void; // L
   speed(delta: -1 | 1): void; // [ / ]
   follow(): void; // F
+  show(): void; // B: body / skeleton / both
   newSample(): void; // N
 }
 
@@ -23,6 +24,7 @@ export function installShortcuts(doc: Document, a: ShortcutActions): void {
       "[": () => a.speed(-1),
       "]": () => a.speed(1),
       f: a.follow,
+      b: a.show,
       n: a.newSample,
     };
     const fn = run[e.key.length === 1 ? e.key.toLowerCase() : e.key];

@@ -2,7 +2,7 @@ import { describe, expect, it } from "vitest";
 import { readFileSync, existsSync } from "node:fs";
 import { pathToFileURL } from "node:url";
 import { applySwap, diffWords, findSwaps } from "../src/swaps";
-import { readShare, writeShare } from "../src/share";
+import { readShare, withShow, writeShare } from "../src/share";
 import { parseManifest, ManifestError } from "../src/manifest";
 import { Timeline } from "../src/timeline";
 
@@ -36,6 +36,20 @@ describe("share URL", () => {
     expect(writeShare({ ...s, guided: true })).not.toContain("guide");
     expect(readShare("?guide=yes")).toEqual({});
   });
+  it("keeps the player's show=skeleton / both, leaves it out for the body (the default), ignores unknown values", () => {
+    const s = { prompts: ["a person jumps"], seed: 1, length: "4", view: "single" as const };
+    expect(readShare(writeShare({ ...s, show: "skeleton" })).show).toBe("skeleton");
+    expect(readShare(writeShare({ ...s, show: "both" })).show).toBe("both");
+    expect(writeShare({ ...s, show: "body" })).not.toContain("show");
+    expect(readShare(writeShare(s)).show).toBeUndefined();
+    expect(readShare("?show=mesh").show).toBeUndefined();
+    expect(readShare("?show=Skeleton").show).toBeUndefined();
+    // the switch rewrites only show, keeping the rest of the link
+    expect(withShow("?p=a+b&seed=3&view=single", "both")).toBe("?p=a+b&seed=3&view=single&show=both");
+    expect(withShow("?p=a&show=both", "skeleton")).toBe("?p=a&show=skeleton");
+    expect(withShow("?p=a&show=both", "body")).toBe("?p=a");
+    expect(withShow("?show=skeleton", "body")).toBe("");
+  });
   it("ignores malformed values", () => {
     expect(readShare("?seed=1e9&len=abc&view=evil")).toEqual({});
     expect(readShare("?p=a&p=b&p=c&p=d&p=e").prompts).toHaveLength(4);
@@ -66,6 +80,12 @@ describe("manifest validation", () => {
     expect(bad((m) => (m.skeleton.grounding.foot_joints[2] = 22))).toThrow(/grounding.foot_joints/);
     expect(bad((m) => m.skeleton.grounding.foot_joints.pop())).toThrow(/grounding.foot_joints" has 3 entries/);
     expect(bad((m) => (m.skeleton.grounding.floor_quantile = 2))).toThrow(/floor_quantile/);
+    expect(bad((m) => delete m.skeleton.rig)).toThrow(/missing field "skeleton.rig"/);
+    expect(bad((m) => m.skeleton.rig.rest_offsets.pop())).toThrow(/"skeleton.rig.rest_offsets" must list 22 offsets/);
+    expect(bad((m) => (m.skeleton.rig.legs[0][3] = 5))).toThrow(/each ankle and toe must be in grounding.foot_joints/);
+    expect(bad((m) => (m.skeleton.rig.frames[0][2] = 30))).toThrow(/"skeleton.rig.frames.0" must list 5 joints below 22/);
+    expect(bad((m) => m.skeleton.rig.smoothing.push(0))).toThrow(/odd number/);
+    expect(parseManifest({ ...structuredClone(good), skeleton: { ...structuredClone(good.skeleton), rig: null } }).skeleton.rig).toBeNull();
     expect(bad((m) => delete m.decoder)).toThrow(/"decoder.reads_sentence"/);
     expect(bad((m) => (m.decoder.reads_sentence = !m.decoder.reads_sentence))).toThrow(/"decoder.inputs" must be/);
   });
