@@ -18,12 +18,8 @@ the first step included), and the mean accepted draft length per call.
 """
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
-
-import numpy as np
-
 from attt2m.runtime.onnx_backend import OnnxBackend
+from clips import arguments, whole_clips
 
 
 def draft(codes: list[int], k: int, orders=(3, 2, 1)) -> list[int]:
@@ -63,26 +59,12 @@ def calls(codes: list[int], end: int, k: int) -> tuple[int, int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--models", default=None, help="exported model folder (default: public/models)")
-    ap.add_argument("--data", default="data/corpus")
-    ap.add_argument("--split", default="test")
-    ap.add_argument("-n", type=int, default=300, help="first N whole clips (0: all)")
-    ap.add_argument("-k", type=int, nargs="+", default=[1, 2, 4, 8])
+    ap = arguments(__doc__, n=300)
+    ap.add_argument("-k", type=int, nargs="+", default=[1, 2, 4, 8], help="draft lengths")
     a = ap.parse_args(argv)
     be = OnnxBackend(a.models, threads=1)
     end = int(be.gen["end_id"])
-    root = Path(a.data)
-    names = [line.strip() for line in open(root / f"{a.split}.txt") if line.strip()]
-    seqs = []
-    for seed, name in enumerate(names):
-        if a.n and len(seqs) >= a.n:
-            break
-        if not 40 <= len(np.load(root / "new_joint_vecs" / f"{name}.npy", mmap_mode="r")) < 200:
-            continue
-        caption = (root / "texts" / f"{name}.txt").read_text(encoding="utf-8").splitlines()[0].split("#")[0]
-        codes, _ = be.sample(be.text(caption), seed)
-        seqs.append(codes)
+    seqs = [be.sample(be.text(caption), seed)[0] for seed, _, caption in whole_clips(a.data, a.split, a.n)]
     steps = sum(len(c) + 1 for c in seqs)
     print(f"{a.split}: {len(seqs)} motions, {steps} sequential steps (codes + end), model "
           f"{be.manifest.get('model_version', '?')}")

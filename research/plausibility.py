@@ -25,7 +25,6 @@ Per motion, then the mean over motions:
 """
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +35,7 @@ from attt2m.motion.features import forward_kinematics, ground_feet, motion_joint
 from attt2m.motion.quaternion import cont6d_to_matrix
 from attt2m.motion.skeleton import T2M, Skeleton
 from attt2m.runtime.onnx_backend import OnnxBackend
+from clips import arguments, whole_clips
 
 FOOT_JOINTS = ("left_ankle", "right_ankle", "left_foot", "right_foot")
 SKATE_HEIGHT, SKATE_SPEED = 0.05, 0.5  # m, m/s (GMD)
@@ -83,26 +83,14 @@ def measures(j: np.ndarray, skel: Skeleton) -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--models", default=None, help="exported model folder (default: public/models)")
-    ap.add_argument("--data", default="data/corpus")
-    ap.add_argument("--split", default="test")
-    ap.add_argument("-n", type=int, default=100, help="first N whole clips of the split (0: all)")
-    a = ap.parse_args(argv)
+    a = arguments(__doc__, n=100).parse_args(argv)
     be = OnnxBackend(a.models, threads=1)
     root = Path(a.data)
-    names = [line.strip() for line in open(root / f"{a.split}.txt") if line.strip()]
     kinds = ("corpus", "generated", "generated raw")
     rows: dict[str, list[dict[str, float]]] = {k: [] for k in kinds}
     offset: list[np.ndarray] = []
     rot6d: list[tuple[np.ndarray, float]] = []
-    for seed, name in enumerate(names):
-        if a.n and len(rows["corpus"]) >= a.n:
-            break
-        x = np.load(root / "new_joint_vecs" / f"{name}.npy")
-        if not 40 <= len(x) < 200:
-            continue
-        caption = (root / "texts" / f"{name}.txt").read_text(encoding="utf-8").splitlines()[0].split("#")[0]
+    for seed, x, caption in whole_clips(root, a.split, a.n):
         text = be.text(caption)
         codes, _ = be.sample(text, seed)
         f = be.decode(codes, text.sentence)
