@@ -8,6 +8,8 @@
 // two vectors (rig.frames: [j, a_from, a_to, b_from, b_to]); one with a single child takes its
 // parent's rotation turned by the swing that points its bone; a leaf keeps its parent's frame.
 
+import type { Grounding } from "./manifest";
+
 export interface Rig {
   rest_offsets: number[][]; // (J, 3) m: joint j's offset from its parent, in the parent's frame
   frames: number[][]; // [joint, a_from, a_to, b_from, b_to] for each joint with several children
@@ -19,14 +21,6 @@ export interface Rig {
   smoothing: number[]; // temporal kernel on the raw joints (odd length)
 }
 
-/** The foot-contact parameters lockFeet shares with groundFeet (manifest skeleton.grounding). */
-export interface Contacts {
-  contact_dims: number[];
-  foot_joints: number[];
-  contact_threshold: number;
-  gate: number;
-  floor_quantile: number;
-}
 
 const TINY = 1e-12;
 type V3 = [number, number, number];
@@ -181,7 +175,7 @@ export function rigidJoints(joints: ArrayLike<number>, T: number, parents: numbe
 }
 
 /** numpy.quantile's default (linear) of an unsorted array, 0 <= q <= 1. */
-export function quantile(values: ArrayLike<number>, q: number): number {
+function quantile(values: ArrayLike<number>, q: number): number {
   const a = Float64Array.from(values).sort();
   const pos = q * (a.length - 1);
   const lo = Math.floor(pos);
@@ -194,7 +188,7 @@ export function quantile(values: ArrayLike<number>, q: number): number {
 /** (T, F) flattened: 1 where foot joint i is down in frame t (its contact channel above the
  *  threshold and it within `gate` of the clip's floor: the `floor_quantile` quantile of the lowest
  *  foot joint's height per frame). Python's attt2m.motion.features.grounded_mask. */
-export function groundedMask(joints: ArrayLike<number>, features: ArrayLike<number>, T: number, D: number, J: number, c: Contacts): Uint8Array {
+export function groundedMask(joints: ArrayLike<number>, features: ArrayLike<number>, T: number, D: number, J: number, c: Grounding): Uint8Array {
   const F = c.foot_joints.length;
   const lowest = new Float64Array(T);
   for (let t = 0; t < T; t++) {
@@ -259,7 +253,7 @@ function lockTargets(P: Float64Array, down: boolean[], rig: Rig): { target: Floa
 
 /** Rigid, grounded joints (T, J, 3) and their features (T, D) -> joints whose ankles and toes hold
  *  still while down, the legs reaching them by IK (Python's rigid.lock_feet). */
-export function lockFeet(joints: ArrayLike<number>, features: ArrayLike<number>, T: number, D: number, J: number, rig: Rig, c: Contacts): Float32Array {
+export function lockFeet(joints: ArrayLike<number>, features: ArrayLike<number>, T: number, D: number, J: number, rig: Rig, c: Grounding): Float32Array {
   const P = Float64Array.from(joints);
   if (rig.legs.length === 0 || T === 0) return Float32Array.from(P);
   const F = c.foot_joints.length;
@@ -274,10 +268,9 @@ export function lockFeet(joints: ArrayLike<number>, features: ArrayLike<number>,
     return out;
   };
   const length = (j: number): number => norm(rig.rest_offsets[j] as V3);
-  const downs = new Map(rig.legs.flatMap(([, , ankle, toe]) => [ankle, toe]).map((j) => [j, downOf(j)]));
   for (const [hip, knee, ankle, toe] of rig.legs) {
-    const a = lockTargets(track(ankle), downs.get(ankle) as boolean[], rig);
-    const f = lockTargets(track(toe), downs.get(toe) as boolean[], rig);
+    const a = lockTargets(track(ankle), downOf(ankle), rig);
+    const f = lockTargets(track(toe), downOf(toe), rig);
     const [l1, l2, l3] = [length(knee), length(ankle), length(toe)];
     for (let t = 0; t < T; t++) {
       const aw = a.weight.subarray(3 * t, 3 * t + 3);

@@ -124,7 +124,8 @@ class Rig:
                 "frames": [list(map(int, f)) for f in self.frames],
                 "legs": [list(map(int, leg)) for leg in self.legs],
                 "blend_frames": int(self.blend_frames), "blend_height_frames": int(self.blend_height_frames),
-                "hold_height": float(self.hold_height), "hold_radius": float(self.hold_radius), "smoothing": [float(w) for w in self.smoothing]}
+                "hold_height": float(self.hold_height), "hold_radius": float(self.hold_radius),
+                "smoothing": [float(w) for w in self.smoothing]}
 
 
 # Directions (unit, in the parent's rest frame) of the children of the pelvis and of spine3: their
@@ -253,7 +254,7 @@ def _smoothstep_weight(d: np.ndarray, blend: int) -> np.ndarray:
     return np.where(d <= blend, x * x * (3.0 - 2.0 * x), 0.0)
 
 
-def lock_targets(P: np.ndarray, down: np.ndarray, rig: "Rig") -> tuple[np.ndarray, np.ndarray]:
+def lock_targets(P: np.ndarray, down: np.ndarray, rig: Rig) -> tuple[np.ndarray, np.ndarray]:
     """One joint's positions (T, 3) and contact mask (T,) -> (lock position (T, 3), weight (T, 3)).
 
     Each run of contact frames is held at its mean position. In x and z the run grows over the
@@ -261,8 +262,8 @@ def lock_targets(P: np.ndarray, down: np.ndarray, rig: "Rig") -> tuple[np.ndarra
     `rig.hold_radius` of it on the floor (the channel let go early, the foot has not left yet).
     Around a run the lock fades out over `rig.blend_frames` frames in x and z and over
     `rig.blend_height_frames` in y (smoothstep weights), so a released foot lifts first and swings
-    back onto its own path in the air. Where two runs reach one frame,
-    the one with the larger weight wins (a tie: the earlier)."""
+    back onto its own path in the air. Where two runs reach one frame, the one with the larger
+    weight wins (a tie: the earlier)."""
     T = len(P)
     target = P.copy()
     weight = np.zeros((T, 3))
