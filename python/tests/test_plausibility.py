@@ -1,5 +1,6 @@
 """research/plausibility.py's measures on motions whose answers are known."""
 import importlib.util
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -7,7 +8,9 @@ import pytest
 
 from attt2m.motion.skeleton import T2M
 
-spec = importlib.util.spec_from_file_location("plausibility", Path(__file__).resolve().parents[2] / "research" / "plausibility.py")
+RESEARCH = Path(__file__).resolve().parents[2] / "research"
+sys.path.insert(0, str(RESEARCH))  # plausibility.py imports its sibling clips.py, as when run as a script
+spec = importlib.util.spec_from_file_location("plausibility", RESEARCH / "plausibility.py")
 P = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(P)
 
