@@ -4,6 +4,7 @@ export interface Last {
   text: string;
   seed: number;
   guidance: number;
+  temperature: number;
   tokens: number[];
   joints: number[][][];
 }

@@ -313,3 +313,41 @@ test("body / skeleton / both: the body by default, the switch changes the view, 
   await expect(cells.getByTestId("body-legend").filter({ visible: true })).toHaveCount(0);
   expect(w.errors).toEqual([]);
 });
+
+test("variety: the slider sets the sampling temperature (Python's tokens at it), the URL and the JSON keep it, a reload restores it; a bad value is named", async ({ page }) => {
+  const w = watch(page);
+  const fx = JSON.parse(readFileSync(new URL("../web/test/fixtures/variety.json", import.meta.url), "utf8"));
+  await openReady(page);
+  const slider = page.getByTestId("variety");
+  const dflt = await page.evaluate(() => (window.__attt2m.manifest as { sampling: { temperature: number } }).sampling.temperature);
+  await expect(slider).toHaveValue(String(dflt));
+  await expect(page.getByTestId("variety-value")).toContainText("(default)");
+  const c = fx.model.cases.find((k: { temperature: number }) => k.temperature === 0.85);
+  await slider.focus();
+  for (let k = 0; k < Math.round((0.85 - dflt) / 0.05); k++) await page.keyboard.press("ArrowRight"); // the slider's, not the player's shortcut
+  await expect(slider).toHaveValue("0.85");
+  await expect(page.getByTestId("variety-value")).toHaveText("0.85");
+  const r = await generate(page, c.text, c.seed);
+  expect(r.temperature).toBe(0.85);
+  expect(r.tokens, "Python's tokens at temperature 0.85 (web/test/fixtures/variety.json)").toEqual(c.tokens);
+  expect(new URL(page.url()).searchParams.get("variety")).toBe("0.85");
+  const [dj] = await Promise.all([page.waitForEvent("download"), page.getByTestId("download-json").click()]);
+  expect(JSON.parse(readFileSync((await dj.path())!, "utf8")).sampling.temperature).toBe(0.85);
+
+  await page.evaluate(() => (window.__attt2m.last = null));
+  await openReady(page, new URL(page.url()).pathname + new URL(page.url()).search); // the shared link
+  await page.waitForFunction(() => window.__attt2m.last !== null);
+  await expect(slider).toHaveValue("0.85");
+  expect((await page.evaluate(() => window.__attt2m.last!)).tokens).toEqual(c.tokens);
+
+  // a bad value: named in the status, the default used, the rest of the link loads
+  await openReady(page, `/?p=${encodeURIComponent(c.text)}&seed=${c.seed}&variety=abc&show=skeleton`);
+  await page.waitForFunction(() => window.__attt2m.last !== null);
+  await expect(page.getByTestId("status")).toContainText("variety “abc” is not a number from 0.3 to 1.3");
+  await expect(slider).toHaveValue(String(dflt));
+  await expect(page.getByTestId("show")).toHaveValue("skeleton");
+  const back = await page.evaluate(() => window.__attt2m.last!);
+  expect([back.text, back.seed, back.temperature]).toEqual([c.text, c.seed, dflt]);
+  expect(new URL(page.url()).searchParams.has("variety"), "the default is left out of the link").toBe(false);
+  expect(w.errors).toEqual([]);
+});

@@ -160,6 +160,16 @@ def test_generate_corrupt_checkpoint(tmp_path, capsys):
                          "--out", tmp_path / "m.npy"), ck)
 
 
+@pytest.mark.parametrize("flag,value", [("--variety", "abc"), ("--variety", "0"), ("--variety", "-0.5"),
+                                        ("--variety", "nan"), ("--variety", "inf"), ("--temperature", "x1")])
+def test_generate_bad_variety(tmp_path, capsys, flag, value):
+    """--variety (and its old name --temperature) refuses what is not a finite number > 0, before any model loads."""
+    rc, err = run_cli(capsys, "generate", "a person walks", "--models", tmp_path / "nomodels", flag, value,
+                      "--out", tmp_path / "m.json")
+    check_error(rc, err, flag, value)
+    assert "sampling temperature" in err and not (tmp_path / "m.json").exists()
+
+
 # ---------- evaluate ----------
 def test_evaluate_missing_evaluator(tmp_path, capsys):
     check_error(*run_cli(capsys, "evaluate", "run", "--data", tmp_path / "nodata", "--evaluator", tmp_path / "ev.pt",

@@ -42,6 +42,47 @@ def test_generate_cli_writes_all_three(run, tmp_path):
     assert len(b["names"]) == 22 and b["motion"].shape[0] == 4 * M and b["frame_time"] == pytest.approx(0.05)
 
 
+def test_variety_flag_samples_at_that_temperature_and_the_json_says_so(run, tmp_path):
+    """--variety T is the sampling temperature (--temperature, its old name, the same setting); the JSON's
+    sampling.temperature records it, and the tokens are those of the backend sampled at T."""
+    def cli_json(*flags, seed=5):
+        out = tmp_path / f"m{len(list(tmp_path.iterdir()))}.json"
+        assert generate.main(["a person jumps", "--seed", str(seed), "--checkpoint", str(run), "--min-codes", "2",
+                              *flags, "--out", str(out)]) == 0
+        return json.loads(out.read_text())
+
+    r = cli_json("--variety", "1.3")
+    assert r["sampling"] == {"temperature": 1.3, "top_k": 0, "min_codes": 2, "guidance": 1.0}
+    assert cli_json("--temperature", "1.3")["tokens"] == r["tokens"]
+    be = generate.TorchBackend(run / "gpt")
+    assert generate.run(be, "a person jumps", 5, [], min_codes=2, temperature=1.3)["tokens"] == r["tokens"]
+    assert cli_json()["sampling"]["temperature"] == 0.7                     # the default: the model's
+    # the temperature matters: over a few seeds, 0.3 and 1.3 sample other tokens
+    assert any(generate.run(be, "a person jumps", s, [], min_codes=2, temperature=0.3)["tokens"]
+               != generate.run(be, "a person jumps", s, [], min_codes=2, temperature=1.3)["tokens"] for s in range(6))
+
+
+def test_variety_on_the_shipped_model_gives_the_web_fixtures_tokens(tmp_path):
+    """`attt2m generate --variety T` on public/models samples what web/test/fixtures/variety.json holds
+    (which pipeline.test.ts checks the browser pipeline against, bit for bit)."""
+    from attt2m.runtime.onnx_backend import DEFAULT_MODELS
+
+    if not (DEFAULT_MODELS / "manifest.json").is_file():
+        pytest.skip(f"no exported model in {DEFAULT_MODELS}")
+    fx = json.loads((pathlib.Path(__file__).resolve().parents[2] / "web/test/fixtures/variety.json").read_text())
+    manifest = json.loads((DEFAULT_MODELS / "manifest.json").read_text())
+    if manifest["files"]["generator_step"]["sha256"] != fx["model"]["generator_step_sha256"]:
+        pytest.fail(f"web/test/fixtures/variety.json is of {fx['model']['model_version']}, public/models holds "
+                    f"{manifest['model_version']}: rerun .venv/bin/python web/test/make_variety_fixture.py")
+    for c in fx["model"]["cases"][::3]:
+        out = tmp_path / "m.json"
+        assert generate.main([c["text"], "--seed", str(c["seed"]), "--variety", str(c["temperature"]),
+                              "--out", str(out)]) == 0
+        r = json.loads(out.read_text())
+        assert r["tokens"] == c["tokens"] and r["sampling"]["temperature"] == c["temperature"]
+        assert r["backend"] == "onnx"
+
+
 def test_seeded_and_backend_calls_agree(run):
     be = generate.TorchBackend(run / "gpt")                 # the VQ run comes from the GPT checkpoint
     a = generate.run(be, "a man jumps", 3, [], min_codes=2)

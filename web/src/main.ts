@@ -10,7 +10,7 @@ import { applySwap, findSwaps } from "./swaps";
 import { renderCompare } from "./compare";
 import { renderSamples, SAMPLES } from "./samples";
 import { installShortcuts } from "./shortcuts";
-import { readShare, withShow, writeShare, MAX_PROMPT_CHARS, SHOWS, type Show, type View } from "./share";
+import { readShare, withShow, writeShare, MAX_PROMPT_CHARS, SHOWS, VARIETY_MAX, VARIETY_MIN, type Show, type View } from "./share";
 import { download, fileStem, motionBvh, motionJson } from "./export";
 
 const $ = <T extends HTMLElement = HTMLElement>(id: string): T => {
@@ -31,6 +31,8 @@ const ui = {
   seed: $<HTMLInputElement>("seed"),
   length: $<HTMLSelectElement>("length"),
   guidance: $<HTMLInputElement>("guidance"),
+  variety: $<HTMLInputElement>("variety"),
+  varietyValue: $("variety-value"),
   guidancePick: $("guidance-pick"),
   swaps: $("swaps"),
   comparePrompts: $("compare-prompts"),
@@ -82,6 +84,7 @@ interface LastResult {
   text: string;
   seed: number;
   guidance: number;
+  temperature: number;
   tokens: number[];
   joints: number[][][];
   timings: PhaseTimings;
@@ -117,6 +120,10 @@ let comparePlayers: Player[] = [];
 // what every player draws (body, skeleton or both); the URL's show=, absent = body
 let show: Show = readShare(location.search).show ?? "body";
 ui.show.value = show;
+// the variety (sampling temperature) the next generation uses; the manifest's until the model is ready
+let variety = Number(ui.variety.value);
+let defaultVariety = variety;
+let linkNotes: string[] = []; // what the link held that could not be used: said with the next result
 const heatmap = new Heatmap(ui.heatmap);
 
 // ---------- worker ----------
@@ -221,8 +228,12 @@ function onReady(mf: Manifest, fromCache: boolean, ms: number): void {
   ui.guidancePick.title = ui.guidancePick.title.replace("Classifier-free guidance", `Classifier-free guidance (scale ${mf.sampling.guidance})`);
   for (const b of [ui.generate, ui.newSample]) b.disabled = false;
   window.__attt2m.ready = true;
-  setStatus(`Model ready (${fromCache ? "from the browser cache" : "downloaded"}, ${(ms / 1000).toFixed(1)} s). Type a prompt and press Generate.`, "ok");
   const s = readShare(location.search);
+  defaultVariety = mf.sampling.temperature;
+  setVariety(s.variety ?? defaultVariety);
+  linkNotes = s.problems ?? [];
+  const ready = `Model ready (${fromCache ? "from the browser cache" : "downloaded"}, ${(ms / 1000).toFixed(1)} s). Type a prompt and press Generate`;
+  setStatus(linkNotes.length ? `${ready}; note: ${linkNotes.join("; ")}` : `${ready}.`, linkNotes.length ? "info" : "ok");
   if (s.prompts?.length) {
     ui.prompt.value = s.prompts[0];
     variants = s.prompts.slice(1);
@@ -261,6 +272,23 @@ function lengthCodes(): number | null {
   return Math.max(1, Math.min(g.max_codes, codes));
 }
 
+/** The variety control shows v (and the slider steps so that it can hold v exactly). */
+function setVariety(v: number): void {
+  variety = v;
+  const on = (step: number) => Math.abs((v - VARIETY_MIN) / step - Math.round((v - VARIETY_MIN) / step)) < 1e-9;
+  ui.variety.min = String(Math.min(VARIETY_MIN, v)); // a manifest default outside the range widens it
+  ui.variety.max = String(Math.max(VARIETY_MAX, v));
+  ui.variety.step = on(0.05) ? "0.05" : on(0.01) ? "0.01" : "any";
+  ui.variety.value = String(v);
+  showVariety();
+}
+
+function showVariety(): void {
+  const two = Math.abs(variety * 100 - Math.round(variety * 100)) < 1e-9;
+  ui.varietyValue.textContent = (two ? variety.toFixed(2) : String(variety)) + (variety === defaultVariety ? " (default)" : "");
+  ui.variety.setAttribute("aria-valuetext", `${ui.varietyValue.textContent}: lower is closer to the most likely motion, higher is more varied`);
+}
+
 function seedValue(): number | null {
   const s = ui.seed.value.trim();
   return /^-?\d{1,15}$/.test(s) ? Number(s) : null;
@@ -289,9 +317,9 @@ function generate(): void {
   const guided = guidedOn();
   // the samples view: one prompt, seeds s..s+3 (one batch)
   const seeds = view === "samples" ? ps.map((_, k) => seed + k) : undefined;
-  send({ type: "generate", id: requestId, prompts: ps.map((p) => p.slice(0, MAX_PROMPT_CHARS)), seed, seeds, codes: requestCodes, guidance: guided ? null : 1 });
+  send({ type: "generate", id: requestId, prompts: ps.map((p) => p.slice(0, MAX_PROMPT_CHARS)), seed, seeds, codes: requestCodes, guidance: guided ? null : 1, temperature: variety });
   setStatus("Generating…", "busy");
-  history.replaceState(null, "", writeShare({ prompts: ps, seed, length: ui.length.value, view, guided, show }));
+  history.replaceState(null, "", writeShare({ prompts: ps, seed, length: ui.length.value, view, guided, show, variety }, { variety: defaultVariety }));
 }
 
 function toNested(m: Motion, J: number): number[][][] {
@@ -303,7 +331,7 @@ function onResult(ms: Motion[], elapsed: number): void {
   motions = ms;
   motionCodes = requestCodes;
   const J = manifest.skeleton.n_joints;
-  const results = ms.map((m) => ({ text: m.text, seed: m.seed, guidance: m.guidance, tokens: m.tokens, joints: toNested(m, J), timings: m.timings }));
+  const results = ms.map((m) => ({ text: m.text, seed: m.seed, guidance: m.guidance, temperature: m.temperature, tokens: m.tokens, joints: toNested(m, J), timings: m.timings }));
   window.__attt2m.results = results;
   window.__attt2m.last = results[0];
   const notes: string[] = [];
@@ -311,6 +339,8 @@ function onResult(ms: Motion[], elapsed: number): void {
   if (ms.some((m) => m.pieces.includes("[UNK]"))) notes.push("some characters were not recognised ([UNK])");
   const vocab = vocabularyNote(ms[0].text, manifest.text.vocabulary);
   if (vocab) notes.push(vocab.text);
+  notes.push(...linkNotes);
+  linkNotes = [];
   const secs = (ms[0].frames / manifest.skeleton.fps).toFixed(1);
   setStatus(`Generated ${ms.length > 1 ? `${ms.length} motions` : `${ms[0].tokens.length} tokens, ${secs} s`} in ${(elapsed / 1000).toFixed(1)} s${notes.length ? `; note: ${notes.join("; ")}` : ""}`, notes.length ? "info" : "ok");
   for (const b of [ui.share, ui.bvh, ui.json]) b.disabled = false;
@@ -437,6 +467,7 @@ function pickSample(k: number): void {
   const m = motions[k];
   if (!m || !manifest) return;
   ui.seed.value = String(m.seed);
+  setVariety(m.temperature);
   motions = [m];
   const r = window.__attt2m.results[k];
   window.__attt2m.results = r ? [r] : [];
@@ -444,7 +475,7 @@ function pickSample(k: number): void {
   setView("single");
   timeline.reset(m.frames);
   if (!timeline.playing) timeline.toggle();
-  history.replaceState(null, "", writeShare({ prompts: [m.text], seed: m.seed, length: ui.length.value, view: "single", guided: guidedOn(), show }));
+  history.replaceState(null, "", writeShare({ prompts: [m.text], seed: m.seed, length: ui.length.value, view: "single", guided: guidedOn(), show, variety: m.temperature }, { variety: defaultVariety }));
   setStatus(`The sample with seed ${m.seed} is now the main motion`, "ok");
 }
 
@@ -498,6 +529,10 @@ ui.newSample.addEventListener("click", () => {
   generate();
 });
 ui.prompt.addEventListener("input", () => (refreshSwaps(), refreshVocabNote()));
+ui.variety.addEventListener("input", () => {
+  variety = Number(ui.variety.value);
+  showVariety();
+});
 ui.prompt.addEventListener("keydown", (e) => {
   if (e.key === "Enter" && (e.ctrlKey || e.metaKey)) {
     e.preventDefault();
@@ -552,7 +587,7 @@ ui.json.addEventListener("click", () => {
   const m = current();
   if (!m || !manifest) return;
   const codes = motionCodes;
-  const sampling = { temperature: manifest.sampling.temperature, top_k: manifest.sampling.top_k, min_codes: codes ?? manifest.sampling.min_codes, max_codes: codes ?? manifest.generator.max_codes, guidance: m.guidance };
+  const sampling = { temperature: m.temperature, top_k: manifest.sampling.top_k, min_codes: codes ?? manifest.sampling.min_codes, max_codes: codes ?? manifest.generator.max_codes, guidance: m.guidance };
   download(`${fileStem(m.text, m.seed)}.json`, motionJson(m, { fps: manifest.skeleton.fps, J: manifest.skeleton.n_joints, skeleton: manifest.skeleton.name, sampling }), "application/json");
 });
 const speeds = [...ui.speed.options].map((o) => Number(o.value));

@@ -45,9 +45,10 @@ export class MotionGenerator {
   ) {}
 
   /** codes: a fixed number of codes (min = max), null = the manifest's min_codes..max_codes;
-   * guidance: the classifier-free guidance scale, null = the manifest's (1 = none). */
-  async generate(text: string, seed: number, codes: number | null, hooks: RunHooks = {}, guidance: number | null = null): Promise<Motion | null> {
-    const r = await this.generateMany([text], seed, codes, hooks, guidance);
+   * guidance: the classifier-free guidance scale, null = the manifest's (1 = none);
+   * temperature: the sampling temperature (the app's "variety"), null = the manifest's. */
+  async generate(text: string, seed: number, codes: number | null, hooks: RunHooks = {}, guidance: number | null = null, temperature: number | null = null): Promise<Motion | null> {
+    const r = await this.generateMany([text], seed, codes, hooks, guidance, temperature);
     return r && r[0];
   }
 
@@ -58,11 +59,13 @@ export class MotionGenerator {
    * prompt run alone bit for bit: measured in onnxruntime-web, docs/bench.md); prompts of other
    * lengths run in their own batches, since padding the words changes the attention's rounding.
    */
-  async generateMany(texts: readonly string[], seed: number | readonly number[], codes: number | null, hooks: RunHooks = {}, guidance: number | null = null): Promise<Motion[] | null> {
+  async generateMany(texts: readonly string[], seed: number | readonly number[], codes: number | null, hooks: RunHooks = {}, guidance: number | null = null, temperature: number | null = null): Promise<Motion[] | null> {
     const seeds = typeof seed === "number" ? texts.map(() => seed) : [...seed];
     if (seeds.length !== texts.length) throw new Error(`${seeds.length} seeds for ${texts.length} prompts`);
     const g = guidance ?? this.manifest.sampling.guidance;
     if (!(g >= 0)) throw new Error(`guidance must be a number >= 0, got ${guidance}`);
+    const temp = temperature ?? this.manifest.sampling.temperature;
+    if (!(temp > 0 && Number.isFinite(temp))) throw new Error(`the variety (sampling temperature) must be a number > 0, got ${temperature}`);
     const stop = hooks.shouldStop ?? (() => false);
     const enc: Encoded[] = [];
     const seen = new Map<string, Encoded>(); // a prompt given twice (the samples view) is encoded once
@@ -77,13 +80,13 @@ export class MotionGenerator {
     const out: Motion[] = new Array(texts.length);
     for (const idx of [...groups.values()].sort((a, b) => a[0] - b[0])) {
       const t1 = performance.now();
-      const res = await this.sampleBatch(idx.map((k) => enc[k]), idx.map((k) => seeds[k]), codes, g, stop, (step) => hooks.onStep?.(step, idx[0]));
+      const res = await this.sampleBatch(idx.map((k) => enc[k]), idx.map((k) => seeds[k]), codes, g, temp, stop, (step) => hooks.onStep?.(step, idx[0]));
       if (res === null) return null;
       const generateMs = performance.now() - t1;
       for (let j = 0; j < idx.length; j++) {
         const e = enc[idx[j]];
         if (res[j].tokens.length === 0) throw new Error(`the model ended at once for this prompt (seed ${seeds[idx[j]]}): try another seed or set a length`);
-        out[idx[j]] = await this.finish(e, seeds[idx[j]], g, res[j].tokens, res[j].rows, generateMs);
+        out[idx[j]] = await this.finish(e, seeds[idx[j]], g, temp, res[j].tokens, res[j].rows, generateMs);
         if (stop()) return null;
       }
     }
@@ -116,7 +119,7 @@ export class MotionGenerator {
    * empty caption (zero features, the same N) of each prompt, stepped with that prompt's codes.
    * -> per row the codes and the cross-attention rows (code k over the pieces, (nL, H, N) each).
    */
-  private async sampleBatch(items: Encoded[], seeds: readonly number[], codes: number | null, guidance: number, stop: () => boolean, onStep: (step: number) => void): Promise<{ tokens: number[]; rows: Float32Array[] }[] | null> {
+  private async sampleBatch(items: Encoded[], seeds: readonly number[], codes: number | null, guidance: number, temperature: number, stop: () => boolean, onStep: (step: number) => void): Promise<{ tokens: number[]; rows: Float32Array[] }[] | null> {
     const { ort, manifest: mf } = this;
     const g = mf.generator;
     const E = mf.text.dim;
@@ -191,7 +194,7 @@ export class MotionGenerator {
         (e: unknown) => calls.forEach((c) => c?.reject(e)),
       );
     };
-    const opts = { endId: g.end_id, minCodes: codes ?? mf.sampling.min_codes, maxCodes: codes ?? g.max_codes, temperature: mf.sampling.temperature, topK: mf.sampling.top_k, guidance };
+    const opts = { endId: g.end_id, minCodes: codes ?? mf.sampling.min_codes, maxCodes: codes ?? g.max_codes, temperature, topK: mf.sampling.top_k, guidance };
     const tokens = await Promise.all(
       items.map((_, b) =>
         sampleTokens(seeds[b], (i, prev) => new Promise<Float32Array>((resolve, reject) => ((waiting[b] = { i, prev, resolve, reject }), flush())), opts, stop).finally(() => {
@@ -211,7 +214,7 @@ export class MotionGenerator {
   }
 
   /** VQ decoder, joint recovery and the attention layout of one motion. */
-  private async finish(e: Encoded, seed: number, guidance: number, tokens: number[], rows: Float32Array[], generateMs: number): Promise<Motion> {
+  private async finish(e: Encoded, seed: number, guidance: number, temperature: number, tokens: number[], rows: Float32Array[], generateMs: number): Promise<Motion> {
     const { ort, manifest: mf } = this;
     const g = mf.generator;
     const [nL, H] = [g.n_layer_local, g.n_head];
@@ -231,6 +234,6 @@ export class MotionGenerator {
       attention.set(rows[k].subarray((l * H + h) * N, (l * H + h + 1) * N), ((l * H + h) * M + k) * N);
     }
     const timings = { encode_ms: e.encodeMs, generate_ms: generateMs, decode_ms: performance.now() - t2 };
-    return { text: e.text, seed, guidance, tokens, frames: T, joints, pieces: e.pieces, truncated: e.truncated, attention, timings };
+    return { text: e.text, seed, guidance, temperature, tokens, frames: T, joints, pieces: e.pieces, truncated: e.truncated, attention, timings };
   }
 }

@@ -9,6 +9,7 @@ export interface GenerateRequest {
   seeds?: number[]; // a seed per prompt instead (the samples view: one prompt, seeds s..s+3)
   codes: number | null; // fixed number of codes (min = max), null = the model decides
   guidance: number | null; // classifier-free guidance scale, null = the manifest's (1 = none: one batch row, faster)
+  temperature: number | null; // the sampling temperature (the app's "variety"), null = the manifest's
 }
 
 export type ToWorker = { type: "init"; modelsUrl: string; threads: number } | GenerateRequest; // threads: ORT wasm numThreads
@@ -17,6 +18,7 @@ export interface Motion {
   text: string;
   seed: number;
   guidance: number; // the classifier-free guidance scale it was sampled with (1 = none)
+  temperature: number; // the sampling temperature it was sampled with (the app's "variety")
   tokens: number[]; // generated codes (end excluded)
   frames: number; // = frames_per_code * tokens.length
   joints: Float32Array; // (frames, J, 3)

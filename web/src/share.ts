@@ -1,13 +1,17 @@
 // The page URL holds the prompt(s), seed, length, view and guidance: ?p=...&p=...&seed=7&len=4&view=compare
 // (view=samples: one prompt, its samples with seeds seed..seed+3)
 // (&guide=0 when guidance is switched off; &show=skeleton or &show=both: what the players draw,
-// absent = the body)
-// Opening such a URL regenerates the same motion (same prompt + seed -> same tokens).
+// absent = the body; &variety=0.85: the sampling temperature, absent = the manifest's)
+// Opening such a URL regenerates the same motion (same prompt + seed + variety -> same tokens).
 
 export type View = "single" | "compare" | "samples";
 /** What the players draw: the mannequin, the stick skeleton, or the skeleton in a see-through body. */
 export type Show = "body" | "skeleton" | "both";
 export const SHOWS: readonly Show[] = ["body", "skeleton", "both"];
+
+/** The variety control's range (the sampling temperature): lower = closer to the most likely motion. */
+export const VARIETY_MIN = 0.3;
+export const VARIETY_MAX = 1.3;
 
 export interface ShareState {
   prompts: string[]; // [0] = main prompt; compare view: 2-4
@@ -16,13 +20,24 @@ export interface ShareState {
   view: View;
   guided?: boolean; // classifier-free guidance on (the manifest's scale) or off; absent = on
   show?: Show; // absent = body
+  variety?: number; // the sampling temperature; absent = the manifest's
 }
+
+/** What a link gave; `problems`: one sentence per value it could not use (the rest still loads). */
+export type ShareRead = Partial<ShareState> & { problems?: string[] };
 
 export const MAX_PROMPT_CHARS = 5000;
 
-export function readShare(search: string): Partial<ShareState> {
+/** A variety as the URL spells it: a plain decimal in [VARIETY_MIN, VARIETY_MAX], else null. */
+export function parseVariety(s: string): number | null {
+  if (s.length > 12 || !/^\d*\.?\d+$/.test(s)) return null;
+  const v = Number(s);
+  return v >= VARIETY_MIN && v <= VARIETY_MAX ? v : null;
+}
+
+export function readShare(search: string): ShareRead {
   const q = new URLSearchParams(search);
-  const out: Partial<ShareState> = {};
+  const out: ShareRead = {};
   const prompts = q.getAll("p").map((p) => p.slice(0, MAX_PROMPT_CHARS)).slice(0, 4);
   if (prompts.length) out.prompts = prompts;
   const seed = q.get("seed");
@@ -35,10 +50,17 @@ export function readShare(search: string): Partial<ShareState> {
   if (guide === "0" || guide === "1") out.guided = guide === "1";
   const show = q.get("show");
   if (show !== null && (SHOWS as readonly string[]).includes(show)) out.show = show as Show;
+  const variety = q.get("variety");
+  if (variety !== null) {
+    const v = parseVariety(variety);
+    if (v !== null) out.variety = v;
+    else out.problems = [`the link's variety “${variety.slice(0, 20)}” is not a number from ${VARIETY_MIN} to ${VARIETY_MAX}: the default variety is used`];
+  }
   return out;
 }
 
-export function writeShare(s: ShareState): string {
+/** defaults.variety: the manifest's temperature, left out of the link (as are the other defaults). */
+export function writeShare(s: ShareState, defaults: { variety?: number } = {}): string {
   const q = new URLSearchParams();
   const prompts = s.view === "compare" ? s.prompts : s.prompts.slice(0, 1);
   for (const p of prompts) q.append("p", p);
@@ -47,6 +69,7 @@ export function writeShare(s: ShareState): string {
   q.set("view", s.view);
   if (s.guided === false) q.set("guide", "0");
   if (s.show && s.show !== "body") q.set("show", s.show);
+  if (s.variety !== undefined && s.variety !== defaults.variety) q.set("variety", String(s.variety));
   return `?${q.toString()}`;
 }
 

@@ -130,7 +130,7 @@ async function pump(): Promise<void> {
         (await model.generator.generateMany(req.prompts, req.seeds ?? req.seed, req.codes, {
           shouldStop: () => latest !== req.id,
           onStep: (step, prompt) => post({ type: "step", id: req.id, prompt, step }),
-        }, req.guidance)) ?? [];
+        }, req.guidance, req.temperature)) ?? [];
       if (motions.length < req.prompts.length || latest !== req.id) post({ type: "superseded", id: req.id });
       else post({ type: "result", id: req.id, motions, ms: performance.now() - t0, wasmBytes: wasmBytes() }, motions.flatMap((mo) => [mo.joints.buffer, mo.attention.buffer]));
     } catch (e) {

@@ -106,3 +106,36 @@ describe.skipIf(!present(dir) || !present(models))(`MotionGenerator on ${label} 
     await expect(gen.generateMany([p, p], [1], null)).rejects.toThrow("1 seeds for 2 prompts");
   }, 120_000);
 });
+
+// golden.json's cases are all at the manifest's temperature: fixtures/variety.json
+// (make_variety_fixture.py) holds Python's tokens for the shipped model at other temperatures
+const variety = JSON.parse(readFileSync(new URL("./fixtures/variety.json", import.meta.url), "utf8"));
+describe.skipIf(!present(models) || !!process.env.ATTT2M_PUBLIC_DIR)("MotionGenerator on public/models at other temperatures (the app's variety)", () => {
+  it("gives Python's tokens at every temperature of fixtures/variety.json, bit for bit", async () => {
+    const manifest = parseManifest(JSON.parse(readFileSync(new URL("manifest.json", models), "utf8")));
+    expect(manifest.files.generator_step.sha256, `fixtures/variety.json was made with ${variety.model.model_version}, public/models holds ${manifest.model_version}: rerun .venv/bin/python web/test/make_variety_fixture.py`).toBe(variety.model.generator_step_sha256);
+    const file = (k: Exclude<keyof typeof manifest.files, "golden">) => readFileSync(new URL(manifest.files[k].path, models));
+    const tok = new PromptTokenizer(JSON.parse(file("tokenizer").toString()), JSON.parse(file("tokenizer_config").toString()), manifest.text);
+    ort.env.wasm.numThreads = 1;
+    const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
+    const gen = new MotionGenerator(ort, manifest, tok, { textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder") });
+    const cases = variety.model.cases as { text: string; seed: number; temperature: number; tokens: number[] }[];
+    expect(cases.every((c) => c.temperature !== manifest.sampling.temperature)).toBe(true);
+    let differs = 0; // cases whose tokens are not those of the manifest's temperature
+    for (const c of cases) {
+      const m = (await gen.generate(c.text, c.seed, null, {}, null, c.temperature))!;
+      expect(m.tokens, `${c.text} (seed ${c.seed}, temperature ${c.temperature})`).toEqual(c.tokens);
+      expect(m.temperature).toBe(c.temperature);
+      if ((await gen.generate(c.text, c.seed, null))!.tokens.join() !== c.tokens.join()) differs++;
+    }
+    expect(differs, "the temperature changes the tokens").toBeGreaterThan(cases.length / 2);
+    // the samples view's batch at a temperature: each seed as alone
+    const c = cases[1];
+    const many = (await gen.generateMany([c.text, c.text], [c.seed, c.seed + 1], null, {}, null, c.temperature))!;
+    expect(many[0].tokens).toEqual(c.tokens);
+    expect(many[1].tokens).toEqual((await gen.generate(c.text, c.seed + 1, null, {}, null, c.temperature))!.tokens);
+    // null = the manifest's temperature; a temperature <= 0 is refused with a message that names it
+    expect((await gen.generate(c.text, c.seed, null))!.temperature).toBe(manifest.sampling.temperature);
+    await expect(gen.generate(c.text, c.seed, null, {}, null, 0)).rejects.toThrow(/variety \(sampling temperature\) must be a number > 0/);
+  }, 120_000);
+});

@@ -74,6 +74,20 @@ describe("sampleTokens", () => {
       expect(got, JSON.stringify(c)).toEqual(c.tokens);
     }
   });
+  it("reproduces Python's token sequences at other temperatures (the app's variety, fixtures/variety.json)", async () => {
+    const v = JSON.parse(readFileSync(new URL("./fixtures/variety.json", import.meta.url), "utf8"));
+    const { K, table, cases } = v.runs as { K: number; table: number[][][]; cases: { seed: number; temperature: number; min_codes: number; max_codes: number; top_k: number; tokens: number[] }[] };
+    expect(new Set(cases.map((c) => c.temperature)).size).toBeGreaterThan(3);
+    for (const c of cases) {
+      const o = { endId: K, minCodes: c.min_codes, maxCodes: c.max_codes, temperature: c.temperature, topK: c.top_k, guidance: 1 };
+      expect(await sampleTokens(c.seed, async (i, codes) => table[i === 0 ? K : codes[i - 1]][i], o), JSON.stringify({ ...c, tokens: undefined })).toEqual(c.tokens);
+    }
+    // the temperature matters: the same seed and settings give other tokens at another temperature
+    const key = (c: (typeof cases)[number]) => `${c.seed} ${c.min_codes} ${c.max_codes} ${c.top_k}`;
+    const by = new Map<string, Set<string>>();
+    for (const c of cases) by.set(key(c), (by.get(key(c)) ?? new Set()).add(c.tokens.join()));
+    expect([...by.values()].some((t) => t.size > 1)).toBe(true);
+  });
   it("stops when superseded", async () => {
     let calls = 0;
     const got = await sampleTokens(1, async () => (calls++, [0, 0, -100]), { endId: 2, minCodes: 0, maxCodes: 49, temperature: 1, topK: 0, guidance: 1 }, () => calls >= 3);

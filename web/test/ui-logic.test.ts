@@ -2,7 +2,7 @@ import { describe, expect, it } from "vitest";
 import { readFileSync, existsSync } from "node:fs";
 import { pathToFileURL } from "node:url";
 import { applySwap, diffWords, findSwaps } from "../src/swaps";
-import { readShare, withShow, writeShare } from "../src/share";
+import { parseVariety, readShare, withShow, writeShare } from "../src/share";
 import { parseManifest, ManifestError } from "../src/manifest";
 import { Timeline } from "../src/timeline";
 
@@ -49,6 +49,31 @@ describe("share URL", () => {
     expect(withShow("?p=a&show=both", "skeleton")).toBe("?p=a&show=skeleton");
     expect(withShow("?p=a&show=both", "body")).toBe("?p=a");
     expect(withShow("?show=skeleton", "body")).toBe("");
+  });
+  it("keeps the variety (variety=0.85), leaves out the default, and names a bad value while the rest loads", () => {
+    const s = { prompts: ["a person jumps"], seed: 3, length: "auto", view: "single" as const };
+    const dflt = { variety: 0.7 };
+    expect(writeShare({ ...s, variety: 0.85 }, dflt)).toBe("?p=a+person+jumps&seed=3&view=single&variety=0.85");
+    expect(readShare(writeShare({ ...s, variety: 0.85 }, dflt))).toEqual({ ...s, length: undefined, variety: 0.85 });
+    expect(writeShare({ ...s, variety: 0.7 }, dflt)).not.toContain("variety");
+    expect(writeShare(s, dflt)).not.toContain("variety");
+    for (const v of [0.3, 0.35, 1, 1.3, 0.83]) expect(readShare(writeShare({ ...s, variety: v }, dflt)).variety, String(v)).toBe(v);
+    expect(readShare("?variety=1").variety).toBe(1);
+    expect(readShare("?variety=.5").variety).toBe(0.5);
+    expect(parseVariety("0.85")).toBe(0.85);
+    for (const bad of ["abc", "", "0.2", "1.35", "-0.5", "1e0", "NaN", "Infinity", "0x1", " 0.8", "0.8.1", "0,8"]) {
+      expect(parseVariety(bad), bad).toBeNull();
+      const r = readShare(`?p=a+walk&seed=5&variety=${encodeURIComponent(bad)}&show=both`);
+      expect(r.variety, bad).toBeUndefined();
+      expect(r.problems, bad).toHaveLength(1);
+      expect(r.problems![0], bad).toContain("variety");
+      expect(r.problems![0], bad).toContain(`“${bad}”`);
+      expect(r.problems![0]).toContain("from 0.3 to 1.3");
+      // the rest of the link still loads
+      expect({ prompts: r.prompts, seed: r.seed, show: r.show }).toEqual({ prompts: ["a walk"], seed: 5, show: "both" });
+    }
+    expect(readShare("?variety=" + "9".repeat(40)).problems![0]).toContain("“" + "9".repeat(20) + "”"); // the message quotes at most 20 characters
+    expect(readShare("?p=a&seed=1").problems).toBeUndefined();
   });
   it("ignores malformed values", () => {
     expect(readShare("?seed=1e9&len=abc&view=evil")).toEqual({});

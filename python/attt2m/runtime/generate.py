@@ -8,7 +8,9 @@ Backends (same three calls: `text(prompt)`, `sample(text, seed, ...)`, `decode(c
 
 Outputs, chosen by extension (several `--out` files at once):
 - .npy: joints (T, J, 3) float32, metres, y up, frame 0 facing +z (HumanML3D `new_joints`);
-- .json: {text, seed, fps, tokens, joints (T x J x 3), frames, skeleton, backend, sampling};
+- .json: {text, seed, fps, tokens, joints (T x J x 3), frames, skeleton, backend, sampling}, sampling =
+  {temperature, top_k, min_codes, guidance}: every setting it sampled with (temperature is the
+  variety, `--variety`), enough to sample it again;
 - .bvh: the rigid skeleton's rotations, the rig's offsets (attt2m.motion.bvh); re-read, it gives the
   joints back.
 Joints are attt2m.motion.features.motion_joints of the de-normalised decoded features (the rigid
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -141,6 +144,19 @@ def run(backend, prompt: str, seed: int, outs: list[str], **sampling) -> dict:
     return result
 
 
+def variety(s: str) -> float:
+    """`--variety`'s value: the sampling temperature, a finite number > 0."""
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r} is not a number: give the sampling temperature, e.g. 0.85 "
+                                         "(lower: closer to the most likely motion, higher: more varied)") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{s} is not a sampling temperature: use a number > 0, e.g. 0.85 "
+                                         "(the app offers 0.3 to 1.3)")
+    return v
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="attt2m generate", description="generate a motion from a prompt")
     ap.add_argument("prompt")
@@ -150,7 +166,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gpt", help="GPT run folder or ckpt.pt (torch backend)")
     ap.add_argument("--vq", help="VQ run folder or ckpt.pt (default: the one the GPT was trained on)")
     ap.add_argument("--models", help="ONNX model folder with manifest.json (default public/models)")
-    ap.add_argument("--temperature", type=float)
+    ap.add_argument("--variety", dest="temperature", type=variety, metavar="T",
+                    help="variety: the sampling temperature, > 0 (lower: closer to the most likely motion, higher: "
+                         "more varied; default: the model's, the manifest's sampling.temperature)")
+    ap.add_argument("--temperature", dest="temperature", type=variety, help=argparse.SUPPRESS)   # the same setting
     ap.add_argument("--top-k", type=int)
     ap.add_argument("--min-codes", type=int)
     ap.add_argument("--guidance", type=float, help="classifier-free guidance scale (default: the model's; 1 = none)")
