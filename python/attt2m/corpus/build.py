@@ -1,6 +1,11 @@
 """Build the corpus: sample specs from a seed, render motions (procedural, or motion capture
 with procedural layers), mirror each one, caption, check, extract features and write the
-HumanML3D layout. Deterministic: motion i depends only on (seed, i)."""
+HumanML3D layout. Deterministic: motion i depends only on (seed, i, variety).
+
+`variety` scales how differently each clip is performed (`procedural.Style`: posture, sway,
+amplitude, aim, tempo and timing within the labels; for motion capture a time warp and arm and
+head offsets). Its draws come from their own random stream, so variety 0 builds the corpus
+exactly as it was built before styles existed (the shipped model's corpus)."""
 from __future__ import annotations
 
 import json
@@ -13,7 +18,7 @@ import numpy as np
 from . import captions as C
 from . import mocap
 from .checks import check_motion
-from .procedural import SPEED_SCALE, Timeline
+from .procedural import SPEED_SCALE, Style, Timeline, posture
 from .rig import FPS, canonicalise, mirror
 
 ARM_ONE = ["wave", "raise_forward", "raise_sideways", "raise_overhead", "punch", "reach", "point"]
@@ -232,12 +237,27 @@ def _draw(rng, seed: int, i: int) -> dict | None:
     return {"seed": seed, "index": i, "kind": kind, "composition": comp, "actions": acts, "duration": duration}
 
 
-def render(spec: dict) -> tuple[np.ndarray, dict]:
+def style_for(spec: dict, variety: float) -> Style | None:
+    """The clip's performer: drawn from the stream (seed, index, 11); None at variety 0."""
+    if variety <= 0:
+        return None
+    return Style.draw(np.random.default_rng([spec["seed"], spec["index"], 11]), variety)
+
+
+def render(spec: dict, variety: float = 0.0) -> tuple[np.ndarray, dict]:
     """spec -> joints (T,22,3) float64 canonicalised, labels."""
     rng = np.random.default_rng([spec["seed"], spec["index"], 7])
+    style = style_for(spec, variety)
     if spec["kind"] == "mocap":
         a = spec["actions"][0]
-        j = mocap.load_t2m(a["clip"], rate=a["rate"])
+        warp = None
+        if style:     # a slow, smooth change of pace along the clip (the whole clip's rate is the spec's)
+            w_rng = np.random.default_rng([spec["seed"], spec["index"], 12])
+            warp = (min(0.9, 0.15 * variety) * float(w_rng.uniform(0.4, 1.0)), int(w_rng.integers(1, 3)),
+                    float(w_rng.uniform(0, 2 * np.pi)))
+        j = mocap.load_t2m(a["clip"], rate=a["rate"], warp=warp)
+        if style:
+            j = posture(j, style)
         pre, post = int(spec["pre"] * FPS), int(spec["post"] * FPS)
         j = np.concatenate([np.repeat(j[:1], pre, 0), j, np.repeat(j[-1:], post, 0)])
         n_max = int(MAX_S * FPS) + 1
@@ -249,7 +269,7 @@ def render(spec: dict) -> tuple[np.ndarray, dict]:
         labels = {"composition": "single", "actions": [a], "duration": dur, "source": "mocap"}
         return canonicalise(j), labels
     n = int(round(spec["duration"] * FPS)) + 1
-    tl = Timeline(n, rng)
+    tl = Timeline(n, rng, style=style)
     base = None
     acts = spec["actions"]
     if spec["composition"] == "while" and acts[0]["direction"] in ("forward", "backward") \
@@ -263,7 +283,7 @@ def render(spec: dict) -> tuple[np.ndarray, dict]:
         j = tl.render()
         source = "procedural"
     else:
-        j = mocap.layer_arms(base, tl)
+        j = mocap.layer_arms(posture(base, style) if style else base, tl)
         source = "mocap:" + base_name(acts[0])
     labels = {"composition": spec["composition"], "actions": [
         {k: v for k, v in a.items() if k != "circle_rate"} for a in acts],
@@ -285,9 +305,9 @@ def mirror_labels(labels: dict) -> dict:
     return out
 
 
-def make_pair(seed: int, i: int) -> list[tuple[str, np.ndarray, dict, list[str]]]:
+def make_pair(seed: int, i: int, variety: float = 0.0) -> list[tuple[str, np.ndarray, dict, list[str]]]:
     spec = sample_spec(seed, i)
-    j, labels = render(spec)
+    j, labels = render(spec, variety)
     out = []
     for name, jj, ll in ((f"{i:06d}", j, labels), (f"M{i:06d}", mirror(j), mirror_labels(labels))):
         ll = dict(ll, name=name, group=f"{i:06d}")
@@ -299,9 +319,9 @@ def make_pair(seed: int, i: int) -> list[tuple[str, np.ndarray, dict, list[str]]
 
 def _worker(args):
     from attt2m.motion.features import extract_features, recover_joints
-    seed, i, out = args
+    seed, i, out, variety = args
     rows = []
-    for name, j, labels, caps in make_pair(seed, i):
+    for name, j, labels, caps in make_pair(seed, i, variety):
         feats = extract_features(j.astype(np.float32)).astype(np.float32)
         rec = recover_joints(feats).astype(np.float32)
         res = check_motion(rec, labels)
@@ -333,14 +353,14 @@ def write_stats(out: Path, train: list[str], skel=None) -> None:
 
 
 def build(out: Path, seed: int = 0, limit: int | None = None, n_motions: int = 10400,
-          workers: int = 2, log=print) -> dict:
+          workers: int = 2, variety: float = 0.0, log=print) -> dict:
     out = Path(out)
     for d in ("new_joint_vecs", "new_joints", "texts", "labels"):
         (out / d).mkdir(parents=True, exist_ok=True)
     total = n_motions if limit is None else min(limit, n_motions)
     n_pairs = (total + 1) // 2
     t0 = time.time()
-    jobs = [(seed, i, out) for i in range(n_pairs)]
+    jobs = [(seed, i, out, variety) for i in range(n_pairs)]
     if workers > 1:
         with mp.get_context("fork").Pool(workers) as pool:
             rows = [r for rr in pool.imap(_worker, jobs, chunksize=16) for r in rr]
@@ -367,7 +387,7 @@ def build(out: Path, seed: int = 0, limit: int | None = None, n_motions: int = 1
     if not names["train"]:
         raise ValueError(f"corpus {out}: no training motion (limit {limit} too small?)")
     write_stats(out, names["train"])
-    stats = {"motions": len(rows), "seed": seed, "splits": {s: len(v) for s, v in names.items()},
+    stats = {"motions": len(rows), "seed": seed, **({"variety": variety} if variety else {}), "splits": {s: len(v) for s, v in names.items()},
              "checks_passed": int(sum(r[3] for r in rows)), "frames": int(sum(r[4] for r in rows)),
              "held_out": list(HELD_OUT)}
     (out / "corpus.json").write_text(json.dumps(stats, indent=1) + "\n")

@@ -1,4 +1,4 @@
-"""attt2m corpus build --out DIR [--seed S] [--limit N] [--workers W]
+"""attt2m corpus build --out DIR [--seed S] [--limit N] [--workers W] [--variety V]
 attt2m corpus stats DIR   (rewrite Mean.npy / Std.npy from the train split, HumanML3D's way)"""
 from __future__ import annotations
 
@@ -14,6 +14,8 @@ def main(argv: list[str]) -> int:
     b.add_argument("--seed", type=int, default=0, help="same seed -> byte-identical files")
     b.add_argument("--limit", type=int, default=None, help="at most N motions (quick builds)")
     b.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    b.add_argument("--variety", type=float, default=0.0,
+                   help="how differently each clip is performed (0 = the shipped model's corpus, 1 = human variety)")
     st = sub.add_parser("stats", help="rewrite DIR/Mean.npy and DIR/Std.npy from DIR/train.txt (HumanML3D's group Std)")
     st.add_argument("dir", type=Path)
     args = ap.parse_args(argv)
@@ -27,8 +29,10 @@ def main(argv: list[str]) -> int:
         return 0
     if args.limit is not None and args.limit < 2:
         ap.error(f"--limit must be >= 2 (a motion and its mirror), got {args.limit}")
+    if not 0.0 <= args.variety <= 2.0:
+        ap.error(f"--variety must be between 0 and 2, got {args.variety}")
     if args.out.exists() and any(args.out.iterdir()):
         ap.error(f"--out {args.out} exists and is not empty; give a new folder")
     from .build import build
-    build(args.out, seed=args.seed, limit=args.limit, workers=args.workers)
+    build(args.out, seed=args.seed, limit=args.limit, workers=args.workers, variety=args.variety)
     return 0

@@ -126,9 +126,15 @@ def retarget(pos: dict, rot: dict) -> tuple[np.ndarray, np.ndarray]:
 
 
 def resample(times: np.ndarray, root: np.ndarray, dirs: np.ndarray, fps: float = FPS,
-             rate: float = 1.0) -> np.ndarray:
-    """Source-rate root + bone directions -> joints at `fps`, played `rate` times as fast."""
+             rate: float = 1.0, warp: tuple | None = None) -> np.ndarray:
+    """Source-rate root + bone directions -> joints at `fps`, played `rate` times as fast;
+    `warp` = (depth < 1, cycles, phase): the pace also swings by +-depth, `cycles` times over the
+    clip, which keeps its start, end and length."""
     t_new = np.arange(0.0, times[-1] / rate + 1e-9, 1.0 / fps) * rate
+    if warp:
+        depth, cycles, phase = warp
+        T, k = times[-1], 2 * np.pi * cycles / times[-1]
+        t_new = np.clip(t_new + depth / k * (np.sin(k * t_new + phase) - np.sin(phase)), 0.0, T)
     i = np.clip(np.searchsorted(times, t_new, side="right") - 1, 0, len(times) - 2)
     w = ((t_new - times[i]) / (times[i + 1] - times[i]))[:, None]
     r = root[i] * (1 - w) + root[i + 1] * w
@@ -143,10 +149,10 @@ def _source(clip: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return times, root, dirs
 
 
-def load_t2m(clip: str, rate: float = 1.0) -> np.ndarray:
+def load_t2m(clip: str, rate: float = 1.0, warp: tuple | None = None) -> np.ndarray:
     """A whole clip on the t2m skeleton at 20 fps, canonicalised: (T,22,3)."""
     times, root, dirs = _source(clip)
-    return canonicalise(lock_feet(canonicalise(resample(times, root, dirs, rate=rate))))
+    return canonicalise(lock_feet(canonicalise(resample(times, root, dirs, rate=rate, warp=warp))))
 
 
 def tiled(clip: str, cycles: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -4,7 +4,12 @@ whole-body actions) rendered to joints (T,22,3) in metres, y up, facing +z at fr
 Legs are placed by footsteps (a planted foot does not move) and two-bone IK; the spine, head and
 arms by bone directions, so every bone keeps its t2m length exactly. Arm actions are poses in the
 chest frame blended over the base arms (rest or walking swing) with eased envelopes, so they layer
-over any base, procedural or motion capture (`layer_arm`)."""
+over any base, procedural or motion capture (`layer_arm`).
+
+A `Style` is how one person does it: posture and sway of the limbs that are not acting, the
+amplitude, aim and tempo of the action, when in its window it starts and ends, arm swing and
+cadence in locomotion. It is drawn per clip from its own random stream, so a corpus without styles
+(variety 0) is drawn exactly as before."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -54,6 +59,80 @@ def _pose(s: float, name: str):
         "stretch": ((0.55 * s, 0.85, 0.0), (0.55 * s, 0.85, -0.05)),
     }[name]
     return unit(np.array(P[0], float)), unit(np.array(P[1], float))
+
+
+HOLDS = {"raise_forward", "raise_sideways", "raise_overhead", "reach", "point", "stretch", "cross"}
+
+
+@dataclass(frozen=True)
+class Style:
+    """How one person performs a motion, within its labels (speed word, repetitions, side)."""
+    lean: float = 0.0                 # torso forward bend offset (rad)
+    side_lean: float = 0.0            # torso roll offset (rad)
+    twist: float = 0.0                # chest yaw offset (rad)
+    crouch: float = 0.0               # pelvis lower by (m): softer knees
+    sway: float = 0.0                 # sideways weight shift amplitude (m)
+    sway_hz: float = 0.25
+    sway_phase: float = 0.0
+    arm_out: tuple = (0.0, 0.0)       # (left, right): resting upper arm away from the body (rad)
+    arm_fwd: tuple = (0.0, 0.0)       # resting upper arm forward (rad)
+    elbow: tuple = (0.0, 0.0)         # extra resting elbow flexion (rad)
+    head: tuple = (0.0, 0.0)          # head pitch (down), yaw (rad)
+    aim: tuple = (0.0, 0.0)           # acting arm key poses: elevation, outward azimuth (rad)
+    tempo: float = 1.0                # pace of ramps and waving (> 1 quicker), within the speed word
+    amplitude: float = 1.0            # size of the movement; amplitude * tempo stays near 1
+    delay: float = 0.0                # share of a held action's window before it starts
+    early: float = 0.0                # share of the window it ends early
+    beats: tuple = (0.0, 0.0, 0.0)    # repetition lengths: relative changes, each in [-1, 1] * 0.06
+    cadence: float = 1.0              # locomotion step period factor (stride length at the same speed)
+    swing: float = 1.0                # locomotion arm swing factor
+
+    @staticmethod
+    def draw(rng: np.random.Generator, scale: float = 1.0) -> "Style":
+        """A random person; `scale` multiplies every offset (1 = the built-in corpus's variety)."""
+        g = lambda sd, lim: scale * float(np.clip(rng.normal(0.0, sd), -lim, lim))
+        u = lambda lo, hi: scale * float(rng.uniform(lo, hi))
+        tempo = 1.0 + g(0.05, 0.08)
+        amplitude = float(np.clip(1.0 + g(0.12, 0.2), 0.88 / tempo, 1.14 / tempo))
+        return Style(lean=g(0.04, 0.08), side_lean=g(0.03, 0.06), twist=g(0.06, 0.12),
+                     crouch=u(0.0, 0.04), sway=u(0.0, 0.03), sway_hz=float(rng.uniform(0.15, 0.4)),
+                     sway_phase=float(rng.uniform(0, 2 * np.pi)),
+                     arm_out=(u(-0.04, 0.2), u(-0.04, 0.2)), arm_fwd=(g(0.12, 0.25), g(0.12, 0.25)),
+                     elbow=(u(0.0, 0.6), u(0.0, 0.6)), head=(g(0.15, 0.3), g(0.15, 0.3)),
+                     aim=(g(0.08, 0.15), g(0.08, 0.15)), tempo=tempo, amplitude=amplitude,
+                     delay=u(0.0, 0.12), early=u(0.0, 0.06),
+                     beats=tuple(scale * 0.06 * float(x) for x in rng.uniform(-1, 1, 3)),
+                     cadence=1.0 + g(0.05, 0.08), swing=1.0 + g(0.25, 0.4))
+
+    def aimed(self, v: np.ndarray, s: float) -> np.ndarray:
+        """A chest-frame key-pose direction (3,) raised by aim[0] and turned outward by aim[1] (arm sign s)."""
+        return apply(rot_y(np.array([s * self.aim[1]])) @ rot_x(np.array([-self.aim[0]])), v)[0]
+
+    def window(self, t0: float, t1: float) -> tuple[float, float]:
+        """A held action's window: it starts a little late and may end a little early."""
+        d = t1 - t0
+        return t0 + self.delay * d, t1 - self.early * d
+
+
+def posture(joints: np.ndarray, style: Style) -> np.ndarray:
+    """Joints (T,22,3) of any motion with the style's arm and head offsets, in the chest frame (each
+    arm's upper arm and forearm turned by the same rotation, the head about the neck); bone lengths
+    kept. For motion capture, which has no resting arm of its own to move."""
+    j = joints.copy()
+    C = chest_frame(j)                                        # (T,3,3): left, up, forward columns
+    for side, k in (("left", 0), ("right", 1)):
+        S = SIDE[side]
+        s = S["sign"]
+        R = rot_y(np.array([s * style.arm_out[k] * 0.5])) @ rot_x(np.array([-style.arm_fwd[k]])) \
+            @ rot_z(np.array([-s * style.arm_out[k]]))
+        u = np.einsum("tji,tj->ti", C, j[:, S["elbow"]] - j[:, S["shoulder"]])      # chest coordinates
+        f = np.einsum("tji,tj->ti", C, j[:, S["wrist"]] - j[:, S["elbow"]])
+        j[:, S["elbow"]] = j[:, S["shoulder"]] + apply(C, apply(np.repeat(R, len(j), 0), u))
+        j[:, S["wrist"]] = j[:, S["elbow"]] + apply(C, apply(np.repeat(R, len(j), 0), f))
+    Rh = np.repeat(rot_y(np.array([style.head[1]])) @ rot_x(np.array([style.head[0]])), len(j), 0)
+    h = np.einsum("tji,tj->ti", C, j[:, HEAD] - j[:, NECK])
+    j[:, HEAD] = j[:, NECK] + apply(C, apply(Rh, h))
+    return j
 
 
 def slerp(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -122,6 +201,8 @@ class Timeline:
     foot_pitch: dict = None        # side -> (T,) extra toe-down pitch
     arms: list = field(default_factory=list)   # (side, upper (T,3), fore (T,3), w (T,))
     bob: list = field(default_factory=list)    # (t0, t1, gait) for pelvis bobbing
+    style: Style | None = None     # how this person does it; None = the plain procedural motion
+    acting: dict = field(default_factory=lambda: {"left": [], "right": []})   # side -> arm action windows
 
     def jit(self, x: float, rel: float) -> float:
         """x scaled by a random factor in [1 - rel, 1 + rel]: per-motion style variety."""
@@ -155,12 +236,15 @@ class Timeline:
         d = {"forward": (0.0, 1.0), "backward": (0.0, -BACKWARD_SPEED),
              "left": (SIDEWAYS_SPEED, 0.0), "right": (-SIDEWAYS_SPEED, 0.0)}[direction]
         period = self.jit(g["period"][speed], 0.05) * (1.15 if direction in ("left", "right") else 1.0)
+        if self.style:
+            period *= self.style.cadence
         ramp = min(0.6, (t1 - t0) / 4) * (1.0 if gait == "walk" else 1.4)
         w = envelope(self.t, t0, t1, ramp)
         self.v += w[:, None] * v * np.array(d)
         self.omega += w * turn_rate
         self.pitch += w * g["lean"] * (1 if direction == "forward" else -0.3 if direction == "backward" else 0)
-        self.swing += w * self.jit(g["swing"], 0.2) * (1.0 if direction in ("forward", "backward") else 0.3)
+        self.swing += w * self.jit(g["swing"], 0.2) * (1.0 if direction in ("forward", "backward") else 0.3) \
+            * (self.style.swing if self.style else 1.0)
         self.elbow += w * (g["elbow"] - 0.25)
         lift = self.jit(g["lift"], 0.15) if gait == "walk" else g["lift"] * float(self.rng.uniform(1.0, 1.15))
         self._stepping(t0, t1, period, g["duty"], lift, 1.0 if gait == "walk" else 0.5)
@@ -215,20 +299,23 @@ class Timeline:
         speed = speed or "normal"
         s = SIDE[side]["sign"]
         t = self.t
+        st = self.style
         ramp = 0.3 * SPEED_SCALE[speed]
-        w = envelope(t, t0, t1, ramp)
-        if action in ("raise_forward", "raise_sideways", "raise_overhead", "reach", "point", "stretch", "cross"):
+        if st and action in HOLDS | {"wave"}:
+            t0, t1 = st.window(t0, t1)
+            ramp /= st.tempo
+        if action in HOLDS:
             U, F = _pose(s, action)
-            U, F = np.tile(self.jit_dir(U), (self.n, 1)), np.tile(self.jit_dir(F), (self.n, 1))
-            if action == "reach":
-                self.pitch += 0.5 * w
-                self.dz -= 0.06 * w
-            if action == "stretch":
-                self.pitch -= 0.12 * w
+            U, F = self.jit_dir(U), self.jit_dir(F)
+            if st:
+                U, F = st.aimed(U, s), st.aimed(F, s)
         elif action == "wave":
             freq = self.jit(1.6, 0.08) / SPEED_SCALE[speed]
-            a = self.jit(0.55, 0.15) * np.sin(2 * np.pi * freq * (t - t0)) * smoothstep((t - t0) / 0.5)
-            U = np.tile(self.jit_dir(_pose(s, "wave")[0]), (self.n, 1))
+            amp = self.jit(0.55, 0.15)
+            U = self.jit_dir(_pose(s, "wave")[0])
+            if st:
+                freq, amp, U = freq * st.tempo, amp * st.amplitude, st.aimed(U, s)
+            a = amp * np.sin(2 * np.pi * freq * (t - t0)) * smoothstep((t - t0) / 0.5)
             F = unit(np.stack([s * np.sin(a) + 0.1 * s, np.cos(a), np.full(self.n, 0.25)], -1))
         elif action in ("punch", "clap"):
             a_key, b_key = ("guard", "punch") if action == "punch" else ("clap_open", "clap_closed")
@@ -240,14 +327,26 @@ class Timeline:
                 self.twist += -s * 0.25 * p   # the chest turns into the punch
         else:
             raise ValueError(f"unknown arm action {action!r}")
+        w = envelope(t, t0, t1, ramp)
+        self.acting[side].append((t0, t1))
+        if action == "reach":
+            self.pitch += 0.5 * w
+            self.dz -= 0.06 * w
+        if action == "stretch":
+            self.pitch -= 0.12 * w
+        U, F = np.broadcast_to(U, (self.n, 3)).copy(), np.broadcast_to(F, (self.n, 3)).copy()
         self.arms.append((side, U, F, w))
 
     def _pulses(self, t0: float, t1: float, reps: int, sharp: bool) -> np.ndarray:
         """reps bumps 0 -> 1 -> 0 evenly in [t0, t1]; sharp = fast out, slower back."""
         out = np.zeros(self.n)
-        period = (t1 - t0) / reps
-        for r in range(reps):
-            a = t0 + r * period
+        periods = np.full(reps, (t1 - t0) / reps)
+        starts = t0 + np.arange(reps) * periods
+        if self.style and reps > 1:          # uneven beats, the same total
+            periods = periods * (1.0 + np.array(self.style.beats[:reps]))
+            periods *= (t1 - t0) / periods.sum()
+            starts = t0 + np.concatenate([[0.0], np.cumsum(periods)[:-1]])
+        for a, period in zip(starts, periods):
             u = np.clip((self.t - a) / period, 0, 1)
             if sharp:
                 bump = np.where(u < 0.3, smoothstep(u / 0.3), smoothstep((1 - u) / 0.55))
@@ -272,6 +371,8 @@ class Timeline:
             target = {"kick_forward": np.array([0.0, 0.5, 0.68]),
                       "kick_sideways": np.array([0.62 * s, 0.42, 0.05]),
                       "knee_raise": np.array([0.0, 0.42, 0.18])}[action] * self.jit(1.0, 0.07)
+            if self.style:
+                target = target * float(np.clip(self.style.amplitude, 0.95, 1.05))
             p = self._pulses(t0 + 0.25, t1 - 0.25, reps, sharp=action.startswith("kick"))
             if action == "kick_forward":
                 self.pitch -= 0.12 * p
@@ -284,7 +385,7 @@ class Timeline:
     # ---------------------------------------------------------------- whole body
     def squat(self, t0: float, t1: float, reps: int) -> None:
         p = self._pulses(t0, t1, reps, sharp=False)
-        self.dh -= self.jit(0.36, 0.1) * p
+        self.dh -= self.jit(0.36, 0.1) * p * (float(np.clip(self.style.amplitude, 0.9, 1.1)) if self.style else 1.0)
         self.dz -= 0.13 * p
         self.pitch += 0.5 * p
         for s, sg in (("left", 1.0), ("right", -1.0)):
@@ -293,12 +394,18 @@ class Timeline:
 
     def bow(self, t0: float, t1: float, reps: int) -> None:
         p = self._pulses(t0, t1, reps, sharp=False)
-        self.pitch += self.jit(0.65, 0.1) * p
+        self.pitch += self.jit(0.65, 0.1) * p * (float(np.clip(self.style.amplitude, 0.92, 1.08)) if self.style else 1.0)
         self.dz -= 0.06 * p
 
     def bend_over(self, t0: float, t1: float, speed: str) -> None:
-        w = envelope(self.t, t0, t1, 0.6 * SPEED_SCALE[speed])
-        self.pitch += self.jit(1.3, 0.06) * w
+        ramp = 0.6 * SPEED_SCALE[speed]
+        if self.style:
+            (t0, t1), ramp = self.style.window(t0, t1), ramp / self.style.tempo
+        w = envelope(self.t, t0, t1, ramp)
+        bend = self.jit(1.3, 0.06)
+        if self.style:      # deeper, never shallower; a person leaning back bends that much further
+            bend = bend * float(np.clip(self.style.amplitude, 1.0, 1.12)) - min(self.style.lean, 0.0)
+        self.pitch += bend * w
         self.dz -= 0.16 * w
         self.dh -= 0.03 * w
 
@@ -312,6 +419,12 @@ class Timeline:
     # ---------------------------------------------------------------- rendering
     def render(self) -> np.ndarray:
         n, t = self.n, self.t
+        sty = self.style
+        bend, tilt, twist, dx, dh = self.pitch, self.roll, self.twist, self.dx, self.dh   # torso, pelvis
+        if sty:
+            bend, tilt, twist = bend + sty.lean, tilt + sty.side_lean, twist + sty.twist
+            dx = dx + sty.sway * np.sin(2 * np.pi * sty.sway_hz * t + sty.sway_phase)
+            dh = dh - sty.crouch
         theta = np.cumsum(self.omega) / FPS
         theta -= theta[0]
         Ry = rot_y(theta)
@@ -350,13 +463,13 @@ class Timeline:
             ankles[side], yaw_f[side], lifted[side] = A, Y, L + off[:, 1]
 
         # pelvis: over the feet, offset by the actions, bobbing with the gait, limited by reach
-        h = H_STAND + self.dh
+        h = H_STAND + dh
         for t0, t1, gait, period in self.bob:
             w = envelope(t, t0, t1, 0.5)
             g = GAITS[gait]
             phase = 4 * np.pi * (t - t0) / period
             h += w * g["bob"] * (np.cos(phase) if gait == "walk" else -np.cos(phase)) - w * 0.02 * (gait != "walk")
-        pelvis = root + apply(Ry, np.stack([self.dx, np.zeros(n), self.dz], -1))
+        pelvis = root + apply(Ry, np.stack([dx, np.zeros(n), self.dz], -1))
         hips = {s: pelvis + apply(Ry, HIP_OFF[s]) for s in ankles}
 
         def limit(h, k):   # the pelvis no higher than the legs reach
@@ -389,10 +502,12 @@ class Timeline:
         spine = [(SPINE1, (0, 0.95, -0.3), 0.55), (SPINE2, (0, 0.98, 0.2), 0.8), (SPINE3, (0, 1, 0.05), 1.0),
                  (NECK, (0, 0.97, 0.1), 1.0), (HEAD, (0, 0.85, 0.5), 1.0)]
         for j, d, k in spine:
-            R = Ry @ rot_y(self.twist * k) @ rot_x(self.pitch * k) @ rot_z(self.roll * k)
+            R = Ry @ rot_y(twist * k) @ rot_x(bend * k) @ rot_z(tilt * k)
+            if sty and j == HEAD:
+                R = R @ rot_y(np.full(n, sty.head[1])) @ rot_x(np.full(n, sty.head[0]))
             parent = {SPINE1: 0, SPINE2: SPINE1, SPINE3: SPINE2, NECK: SPINE3, HEAD: NECK}[j]
             J[:, j] = J[:, parent] + BONE[j] * apply(R, unit(np.array(d, float)))
-        Rc = Ry @ rot_y(self.twist) @ rot_x(self.pitch) @ rot_z(self.roll)
+        Rc = Ry @ rot_y(twist) @ rot_x(bend) @ rot_z(tilt)
         for s, (collar, shoulder, elbow, wrist) in (("left", (L_COLLAR, L_SHOULDER, L_ELBOW, L_WRIST)),
                                                    ("right", (R_COLLAR, R_SHOULDER, R_ELBOW, R_WRIST))):
             sg = SIDE[s]["sign"]
@@ -402,8 +517,13 @@ class Timeline:
             other = ankles["right" if s == "left" else "left"]
             lead = np.sum((other - pelvis) * fwd, -1)
             a = np.clip(self.swing * lead / 0.35, -0.9, 0.9)
-            upper = np.stack([np.full(n, 0.12 * sg), -np.cos(a), np.sin(a)], -1)
-            fore = np.stack([np.full(n, 0.08 * sg), -np.cos(a + self.elbow), np.sin(a + self.elbow)], -1)
+            out, flex = 0.0, self.elbow
+            if sty:     # this person's resting arm, relaxed to the plain one around its own actions
+                k = 0 if s == "left" else 1
+                rest = 1.0 - np.max([envelope(t, t0 - 0.8, t1 + 0.8, 0.7) for t0, t1 in self.acting[s]] + [np.zeros(n)], 0)
+                a, out, flex = a + rest * sty.arm_fwd[k], rest * sty.arm_out[k], flex + rest * sty.elbow[k]
+            upper = np.stack([(0.12 + out) * sg * np.ones(n), -np.cos(a), np.sin(a)], -1)
+            fore = np.stack([(0.08 + 0.5 * out) * sg * np.ones(n), -np.cos(a + flex), np.sin(a + flex)], -1)
             J[:, elbow] = J[:, shoulder] + BONE[elbow] * unit(apply(Ry, upper))
             J[:, wrist] = J[:, elbow] + BONE[wrist] * unit(apply(Ry, fore))
         for side, U, F, w in self.arms:
