@@ -11,6 +11,7 @@ COMMANDS = {
     "viz": ("attt2m.motion.viz", "draw a motion file as a PNG contact sheet"),
     "text-cache": ("attt2m.data.text", "cache MiniLM word/sentence features for a dataset's captions"),
     "train": ("attt2m.training.cli", "train a stage: attt2m train vq|gpt"),
+    "weights": ("attt2m.training.weights", "keep a run's weights in the repository: attt2m weights pack|restore"),
     "recipe": ("attt2m.training.recipe", "run a chain of runs written as data: attt2m recipe run recipes/shipped.toml"),
     "generate": ("attt2m.runtime.generate", "generate a motion from a prompt"),
     "evaluate": ("attt2m.evaluation.evaluate", "FID, R-precision, MM-Dist, Diversity, MultiModality"),

@@ -261,9 +261,16 @@ class Trainer:
 
     def resume(self, ck: dict):
         self.model.load_state_dict(ck["model"])
+        self.step = int(ck["step"])
+        if "optimizer" not in ck:          # restored packed weights (attt2m.training.weights): fresh optimizer
+            self.sched.last_epoch = self.step
+            f = lr_lambda(self.cfg)
+            for g, base in zip(self.opt.param_groups, self.sched.base_lrs):
+                g["lr"] = base * f(self.step)
+            self.sched._last_lr = [g["lr"] for g in self.opt.param_groups]
+            return
         self.opt.load_state_dict(ck["optimizer"])
         self.sched.load_state_dict(ck["scheduler"])
-        self.step = int(ck["step"])
         # the next step's lr from this run's schedule (it differs from the saved one when the run is
         # extended, e.g. --set steps=... or decoder_steps=...; the same value otherwise)
         f = lr_lambda(self.cfg)

@@ -12,7 +12,9 @@ A recipe is a list of `[[step]]` tables, each one `attt2m` command, run in order
 - `command = [argv...]`: any other `attt2m` subcommand (corpus, text-cache, evaluate, export);
 - `unless = PATH`: the step is skipped when PATH exists.
 Strings may hold {data}, {run}, {threads}, {models}, {temperature} (the app's default sampling
-temperature) and {training_data} (the corpus's description, from {data}/corpus.json)."""
+temperature), {training_data} (the corpus's description, from {data}/corpus.json) and {weights}
+(where the chain keeps its weights in the repository: `weights/NAME` beside the recipe's folder, or
+--weights; `attt2m weights pack | restore`, so a chain longer than one session goes on elsewhere)."""
 from __future__ import annotations
 
 import argparse
@@ -67,7 +69,8 @@ class Values(dict):
             if self.get("dry_run") and not (data / "corpus.json").exists():
                 return f"<the description of {data}/corpus.json>"
             return training_data(data)
-        raise ValueError(f"recipe: unknown name {{{key}}} (known: data, run, threads, models, temperature, training_data)")
+        raise ValueError(f"recipe: unknown name {{{key}}} (known: data, run, threads, models, temperature, "
+                         "training_data, weights)")
 
 
 def fill(text, values: Values) -> str:
@@ -122,10 +125,14 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--out", default=None, help="the folder of the runs (default runs/NAME, NAME the recipe's)")
     r.add_argument("--threads", type=int, default=1, help="torch threads per step (default 1)")
     r.add_argument("--models", default="public/models", help="where an export step writes (default public/models)")
+    r.add_argument("--weights", default=None, help="the chain's weights in the repository (default: weights/NAME "
+                   "beside the recipe's folder)")
     r.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     a = ap.parse_args(argv)
     recipe = load_recipe(a.recipe)
-    values = Values(data=a.data, run=a.out or f"runs/{recipe.get('name', Path(a.recipe).stem)}",
+    name = recipe.get("name", Path(a.recipe).stem)
+    values = Values(data=a.data, run=a.out or f"runs/{name}",
+                    weights=a.weights or str(Path(a.recipe).resolve().parent.parent / "weights" / name),
                     threads=str(a.threads), models=a.models, temperature=str(DEFAULT_SAMPLING["temperature"]),
                     dry_run=a.dry_run)
     n = len(recipe["step"])

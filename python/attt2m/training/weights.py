@@ -1,0 +1,91 @@
+"""Weights kept in the repository, so a training chain longer than one session goes on from them on
+any machine: `pack` keeps a run's weights (fp16 for every float tensor of rank >= 2, the rest as
+they are) with what the next stage needs (config, step, mean / std, skeleton), and none of its
+optimizer, scheduler or RNG state; `restore` writes them back as a run folder.
+
+    attt2m weights pack RUN FILE                   # e.g. runs/next/vq weights/next/vq.pt
+    attt2m weights restore FILE RUN [--missing-ok]
+
+A restored run is a run like any other for `--vq`, `--init`, evaluation and export. `attt2m train`
+on it trains nothing when its steps are done, and otherwise goes on from its step with a fresh
+optimizer state (the one thing a packed run does not keep). Weights that were already fp16-rounded
+(`attt2m.export.round_fp16`, as the shipped model's are) come back bit for bit."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import torch
+
+from attt2m.training.checkpoint import CKPT, atomic_save, read_checkpoint
+
+KEEP = ("stage", "config", "step", "mean", "std", "skeleton", "vq", "weights", "decoder_only")
+FORMAT = "attt2m packed weights 1"
+
+
+def _half(t: torch.Tensor) -> torch.Tensor:
+    return t.half() if t.is_floating_point() and t.dim() >= 2 else t
+
+
+def pack(run, out) -> dict:
+    """RUN (folder or ckpt.pt) -> FILE; returns {tensors, halved, exact, bytes}."""
+    p = Path(run)
+    p = p / CKPT if p.is_dir() else p
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no checkpoint to pack (train the run first)")
+    ck = read_checkpoint(p)
+    if "model" not in ck or "stage" not in ck:
+        raise ValueError(f"{p}: not an attt2m training checkpoint")
+    model = {k: _half(v) for k, v in ck["model"].items()}
+    exact = all(torch.equal(model[k].to(v.dtype), v) for k, v in ck["model"].items())
+    packed = {"format": FORMAT, **{k: ck[k] for k in KEEP if k in ck}, "model": model, "fp16_exact": exact}
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_save(packed, out)
+    return {"tensors": len(model), "halved": sum(v.dtype == torch.float16 for v in model.values()),
+            "exact": exact, "bytes": out.stat().st_size}
+
+
+def restore(file, run) -> Path:
+    """FILE -> RUN/ckpt.pt (fp32 weights, no optimizer state). Refuses to overwrite a run."""
+    f = Path(file)
+    if not f.is_file():
+        raise FileNotFoundError(f"{f}: no packed weights")
+    ck = read_checkpoint(f)
+    if ck.get("format") != FORMAT:
+        raise ValueError(f"{f}: not packed weights (format {ck.get('format')!r}; pack a run with `attt2m weights pack`)")
+    out = Path(run) / CKPT
+    if out.exists():
+        raise ValueError(f"{out} exists: restore into a new run folder")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    model = {k: v.float() if v.dtype == torch.float16 else v for k, v in ck["model"].items()}
+    state = {k: ck[k] for k in KEEP if k in ck}
+    atomic_save({**state, "model": model, "restored_from": str(f)}, out)
+    return out
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="attt2m weights", description="keep a run's weights in the repository, and back")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("pack", help="RUN -> FILE: weights (fp16) and config, no optimizer state")
+    p.add_argument("run")
+    p.add_argument("file")
+    r = sub.add_parser("restore", help="FILE -> RUN/ckpt.pt")
+    r.add_argument("file")
+    r.add_argument("run")
+    r.add_argument("--missing-ok", action="store_true", help="no FILE: say so and do nothing (a chain's first session)")
+    a = ap.parse_args(argv)
+    if a.cmd == "pack":
+        s = pack(a.run, a.file)
+        print(f"{a.run} -> {a.file}: {s['tensors']} tensors ({s['halved']} in fp16, "
+              f"{'exact' if s['exact'] else 'rounded'}), {s['bytes'] / 1e6:.1f} MB")
+        return 0
+    if a.missing_ok and not Path(a.file).exists():
+        print(f"{a.file}: no packed weights yet; nothing restored", file=sys.stderr)
+        return 0
+    if a.missing_ok and (Path(a.run) / CKPT).exists():
+        print(f"{a.run} exists; not restored again", file=sys.stderr)
+        return 0
+    print(f"{a.file} -> {restore(a.file, a.run)}")
+    return 0

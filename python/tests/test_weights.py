@@ -1,0 +1,86 @@
+"""attt2m.training.weights: a run's weights packed for the repository (fp16, no optimizer state) and
+restored as a run that evaluation, export and the next training stage start from."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from attt2m.cli import main as attt2m
+from attt2m.export.round_fp16 import round_checkpoint
+from attt2m.training import checkpoint, cli, loop
+from attt2m.training import weights as W
+from train_helpers import write_dataset
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return write_dataset(tmp_path_factory.mktemp("ds"))
+
+
+@pytest.fixture(scope="module")
+def vq_run(data, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "vq"
+    assert cli.main(["vq", "--data", str(data), "--out", str(out), "--preset", "tiny", "--threads", "1",
+                     "--set", "steps=4", "--set", "decoder_steps=0"]) == 0
+    return out
+
+
+def test_fp16_rounded_weights_come_back_bit_for_bit(vq_run, tmp_path):
+    run = tmp_path / "rounded"
+    run.mkdir()
+    (run / checkpoint.CKPT).write_bytes((vq_run / checkpoint.CKPT).read_bytes())
+    round_checkpoint(run)
+    s = W.pack(run, tmp_path / "w" / "vq.pt")
+    assert s["exact"] and s["halved"] > 0
+    packed = torch.load(tmp_path / "w" / "vq.pt", weights_only=False)
+    assert "optimizer" not in packed and "rng" not in packed
+    W.restore(tmp_path / "w" / "vq.pt", tmp_path / "back")
+    a = torch.load(run / checkpoint.CKPT, weights_only=False)
+    b = torch.load(tmp_path / "back" / checkpoint.CKPT, weights_only=False)
+    assert a["model"].keys() == b["model"].keys()
+    for k, v in a["model"].items():
+        assert v.dtype == b["model"][k].dtype and torch.equal(v, b["model"][k]), k
+    assert b["step"] == a["step"] and b["config"] == a["config"]
+    assert (b["mean"] == a["mean"]).all() and (b["std"] == a["std"]).all()
+
+
+def test_unrounded_weights_are_packed_rounded_and_say_so(vq_run, tmp_path):
+    s = W.pack(vq_run, tmp_path / "vq.pt")
+    assert not s["exact"]
+    assert torch.load(tmp_path / "vq.pt", weights_only=False)["fp16_exact"] is False
+
+
+def test_training_starts_from_restored_weights(data, vq_run, tmp_path):
+    """The next stage reads a restored VQ run; a restored run whose steps are done trains nothing;
+    extended, it goes on from its step with a fresh optimizer."""
+    W.pack(vq_run, tmp_path / "vq.pt")
+    W.restore(tmp_path / "vq.pt", tmp_path / "vq")
+    assert cli.main(["gpt", "--data", str(data), "--vq", str(tmp_path / "vq"), "--out", str(tmp_path / "gpt"),
+                     "--preset", "tiny", "--threads", "1", "--set", "steps=2"]) == 0
+    assert checkpoint.read_checkpoint(tmp_path / "gpt" / checkpoint.CKPT)["step"] == 2
+    before = (tmp_path / "vq" / checkpoint.CKPT).read_bytes()
+    common = ["vq", "--data", str(data), "--out", str(tmp_path / "vq"), "--preset", "tiny", "--threads", "1",
+              "--set", "decoder_steps=0"]
+    assert cli.main(common + ["--set", "steps=4"]) == 0
+    assert (tmp_path / "vq" / checkpoint.CKPT).read_bytes() == before            # done: nothing trained
+    assert cli.main(common + ["--set", "steps=6"]) == 0
+    ck = checkpoint.read_checkpoint(tmp_path / "vq" / checkpoint.CKPT)
+    assert ck["step"] == 6 and "optimizer" in ck
+    steps = [m["step"] for m in loop.read_jsonl(tmp_path / "vq" / "metrics.jsonl") if m["split"] == "train"]
+    assert steps and min(steps) > 4
+
+
+def test_cli_and_bad_input(vq_run, tmp_path, capsys):
+    f = tmp_path / "w.pt"
+    assert attt2m(["weights", "pack", str(vq_run), str(f)]) == 0
+    assert "MB" in capsys.readouterr().out
+    assert attt2m(["weights", "restore", str(tmp_path / "none.pt"), str(tmp_path / "r"), "--missing-ok"]) == 0
+    assert not (tmp_path / "r").exists()
+    assert attt2m(["weights", "restore", str(f), str(tmp_path / "r")]) == 0
+    assert attt2m(["weights", "restore", str(f), str(tmp_path / "r")]) == 2          # never over a run
+    assert "exists" in capsys.readouterr().err
+    assert attt2m(["weights", "restore", str(vq_run / checkpoint.CKPT), str(tmp_path / "r2")]) == 2
+    assert "not packed weights" in capsys.readouterr().err
+    assert attt2m(["weights", "pack", str(tmp_path / "nothing"), str(f)]) == 2
