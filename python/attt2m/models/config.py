@@ -25,6 +25,11 @@ class VQConfig:
     code_dim: int = 256           # D_C
     ema_decay: float = 0.99
     reset_share: float = 0.125    # reset a code used less than this share of N / K per batch (vqvae.py)
+    # Residual quantisation (MoMask; not in the paper): R more EMA codebooks after the base one, layer r
+    # coding what the layers before it left of F_st; the decoder reads the sum (vqvae.py). 0 = one codebook.
+    residual_layers: int = 0
+    residual_codebook_size: int = 0  # K of each residual layer; 0 = codebook_size (MoMask's choice)
+    quantizer_dropout: float = 0.2  # training: with this probability a batch keeps a uniform 0..R residual layers
     dropout: float = 0.1
     # loss (Eq. 3-4); L_emb is replaced by the EMA codebook update, as in the paper / T2M-GPT
     alpha_vel: float = 0.5

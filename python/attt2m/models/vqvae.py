@@ -23,6 +23,15 @@ codes carry where a limb is but not how fast it gets there ("quickly" and "slowl
 codes), so a codes-only decoder draws every movement at one mean pace; with the caption and a loss
 on each window's peak speed (`alpha_end_peak`) it draws the pace the caption asks for
 (docs/models.md, "Where the pace is lost").
+
+Residual quantisation (MoMask, Guo et al. 2024; `VQConfig.residual_layers` R, default 0 = the paper's
+single codebook): after the base codebook C_0 codes F_st, residual layer r (its own EMA codebook C_r
+with dead-code reset) codes what the layers before it left, F_st - sum_{s<r} C_s[c_s]; the decoder
+reads the sum of the layers' vectors. Each layer's commitment term is on its own residual, and the
+loss sums them. Quantizer dropout (`quantizer_dropout`): in training a batch keeps, with that
+probability, only a uniform 0..R of its residual layers, so the decoder learns to draw from fewer.
+The base codes are the same as a single codebook's: `encode` gives them (what the GLA generator is
+trained on); `encode_residual` gives every layer's (B, M, 1 + R), and `decode` reads either.
 """
 from __future__ import annotations
 
@@ -176,8 +185,11 @@ class QuantizeEMAReset(nn.Module):
         self.codebook.copy_(usage * updated + (1 - usage) * random)
         return code_count
 
-    def forward(self, x):                                            # x (N, D_C)
-        if self.training:
+    def nearest(self, x, learn: bool = True):                       # x (N, D_C)
+        """-> the nearest codes' vectors x_q (N, D_C) (the codebook before this batch's update), codes (N,),
+        commitment ||x - sg[x_q]||^2 and the batch's perplexity; in training (and `learn`) the EMA update
+        and dead-code reset follow."""
+        if self.training and learn:
             if not bool(self.initted):
                 self._init(x.detach())
             codes = self.quantize(x.detach())
@@ -190,8 +202,11 @@ class QuantizeEMAReset(nn.Module):
             prob = torch.bincount(codes, minlength=self.K).type(x.dtype) / max(codes.numel(), 1)
         perplexity = torch.exp(-(prob * torch.log(prob + 1e-7)).sum())
         commit = F.mse_loss(x, x_q.detach())
-        x_q = x + (x_q - x).detach()                                 # straight-through
         return x_q, codes, commit, perplexity
+
+    def forward(self, x):                                            # x (N, D_C)
+        x_q, codes, commit, perplexity = self.nearest(x)
+        return x + (x_q - x).detach(), codes, commit, perplexity     # straight-through
 
 
 POS_VEL_BETA = 0.05  # normalised units; a frame-to-frame change of the ric dims is ~0.06 on average
@@ -226,21 +241,31 @@ class VQVAE(nn.Module):
             c_in = D
         self.encoder = TCNEncoder(c_in, cfg.width, cfg.code_dim, cfg.depth, cfg.down_t)
         self.quantizer = QuantizeEMAReset(cfg.codebook_size, cfg.code_dim, cfg.ema_decay, cfg.reset_share)
+        if cfg.residual_layers < 0 or not 0 <= cfg.quantizer_dropout <= 1:
+            raise ValueError(f"VQConfig: residual_layers {cfg.residual_layers} must be >= 0 and quantizer_dropout "
+                             f"{cfg.quantizer_dropout} in [0, 1]")
+        K_res = cfg.residual_codebook_size or cfg.codebook_size
+        self.residual_quantizers = nn.ModuleList(QuantizeEMAReset(K_res, cfg.code_dim, cfg.ema_decay, cfg.reset_share)
+                                                 for _ in range(cfg.residual_layers))
         self.decoder = TCNDecoder(cfg.code_dim, cfg.width, D, cfg.depth, cfg.down_t,
                                   cfg.decoder_text_dim, cfg.film_rank)
         self.codes_frozen = False
 
     def freeze_codes(self):
         """From here on only the decoder learns (TrainVQConfig.decoder_steps): BPST, encoder and
-        codebook get no gradient and stay in eval mode (no dropout, no EMA update, no reset), so
-        every motion keeps the codes the generator is trained on."""
+        codebooks (the residual ones too) get no gradient and stay in eval mode (no dropout, no EMA
+        update, no reset, no quantizer dropout), so every motion keeps the codes the generator is trained on."""
         self.codes_frozen = True
         for m in self._code_side():
             m.requires_grad_(False)
         return self.train(self.training)
 
     def _code_side(self) -> list[nn.Module]:                        # what turns a motion into codes
-        return [m for m in (self.spatial, self.encoder, self.quantizer) if m is not None]
+        return [m for m in (self.spatial, self.encoder, self.quantizer, self.residual_quantizers) if m is not None]
+
+    @property
+    def quantizers(self) -> list[QuantizeEMAReset]:                  # C_0 (the base), C_1 .. C_R
+        return [self.quantizer, *self.residual_quantizers]
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -260,17 +285,74 @@ class VQVAE(nn.Module):
         f = self.spatial(x) if self.spatial is not None else x       # (B, T, C_in)
         return self.encoder(f.transpose(1, 2)).transpose(1, 2)
 
+    def kept_layers(self, layers=None) -> int:
+        """q, the residual layers a pass codes: `layers` (0..R), or all R when None."""
+        R = self.cfg.residual_layers
+        if layers is None:
+            return R
+        if not 0 <= layers <= R:
+            raise ValueError(f"layers {layers}: this VQ-VAE has {R} residual layers")
+        return layers
+
+    def dropout_layers(self) -> int:
+        """Quantizer dropout (MoMask), one draw per batch: with probability `quantizer_dropout` a uniform
+        q in 0..R, else R; rank 0's draw under torch.distributed (every rank then updates the same layers)."""
+        R, p = self.cfg.residual_layers, self.cfg.quantizer_dropout
+        if not (R and p):
+            return R
+        drop, q = torch.rand(()) < p, torch.randint(0, R + 1, ())
+        q = torch.where(drop, q, R).to(self.quantizer.codebook.device)
+        if dist.is_available() and dist.is_initialized():
+            dist.broadcast(q, src=0)
+        return int(q)
+
+    def quantise(self, F_st, layers=None, learn: bool = True):
+        """F_st (B, M, D_C) -> z (B, M, D_C), codes (B, M, 1 + q), commit (), perplexities [1 + R].
+        C_0 codes F_st, residual layer r codes residual_r = F_st - sum_{s<r} x_q_s; z = F_st + sg[sum_s x_q_s
+        - F_st] (straight-through: the encoder's gradient passes once). commit sums each layer's
+        ||residual_r - sg[x_q_r]||^2. q: `layers`, else R, or in training (and `learn`) quantizer dropout's.
+        In training a dropped layer (r > q) is measured (its perplexity, no update) but neither learnt from
+        nor decoded. `learn=False`: no EMA update or reset, no dropout, whatever the mode; layers 0..q only."""
+        B, M, C = F_st.shape
+        learn = learn and self.quantizer.training
+        q = self.dropout_layers() if layers is None and learn else self.kept_layers(layers)
+        x = F_st.reshape(B * M, C)
+        residual, codes, perplexities = x, [], []
+        for r, quantizer in enumerate(self.quantizers if learn else self.quantizers[:1 + q]):
+            x_q, c, commit_r, perplexity = quantizer.nearest(residual, learn=learn and r <= q)
+            perplexities.append(perplexity)
+            if r <= q:
+                z_hat = x_q if r == 0 else z_hat + x_q                   # (N, D_C) the sum of the layers' vectors
+                commit = commit_r if r == 0 else commit + commit_r
+                codes.append(c)
+            residual = residual - x_q
+        z = x + (z_hat - x).detach()
+        return z.reshape(B, M, C), torch.stack(codes, -1).view(B, M, -1), commit, perplexities
+
+    def encode_residual(self, x_norm, layers=None):                 # (B, T, D) -> codes (B, T/4, 1 + q)
+        """Every layer's codes, the base first (q = `layers`, or all R); no codebook update in any mode."""
+        return self.quantise(self.features(x_norm), layers, learn=False)[1]
+
     def encode(self, x_norm):                                        # (B, T, D) -> codes (B, T/4)
-        F_st = self.features(x_norm)
-        B, M, _ = F_st.shape
-        return self.quantizer.quantize(F_st.reshape(B * M, -1)).view(B, M)
+        """The base codes (those of a single codebook, what the generator writes)."""
+        return self.encode_residual(x_norm, 0)[..., 0]
 
     @property
     def reads_sentence(self) -> bool:                                # the decoder's FiLM (VQConfig.decoder_text_dim)
         return self.decoder.film is not None
 
-    def decode(self, codes, sentence=None):                          # codes (B, M) [, s (B, S)] -> x_norm (B, 4M, D)
-        z = self.quantizer.dequantize(codes)                         # (B, M, D_C)
+    def dequantise(self, codes):                                     # codes (B, M) or (B, M, 1 + q) -> z (B, M, D_C)
+        """The sum of the layers' vectors: (B, M) base codes alone, (B, M, 1 + q) the base and q residual layers."""
+        if codes.dim() == 2:
+            return self.quantizer.dequantize(codes)
+        if not 1 <= codes.shape[-1] <= len(self.quantizers):
+            raise ValueError(f"codes {tuple(codes.shape)}: this VQ-VAE has 1 + {self.cfg.residual_layers} layers")
+        for r, (quantizer, c) in enumerate(zip(self.quantizers, codes.unbind(-1))):
+            z = quantizer.dequantize(c) if r == 0 else z + quantizer.dequantize(c)
+        return z
+
+    def decode(self, codes, sentence=None):                          # codes (B, M [, 1 + q]) [, s (B, S)] -> x_norm (B, 4M, D)
+        z = self.dequantise(codes)                                   # (B, M, D_C)
         return self.decoder(z.transpose(1, 2), sentence).transpose(1, 2)
 
     def end_speeds(self, x):                                         # x (B, T, D) -> (B, T-1, E)
@@ -294,17 +376,19 @@ class VQVAE(nn.Module):
     def forward(self, x, quantise: bool = True, sentence=None, codes=None):   # x (B, T, D), sentence (B, S)
         """quantise=False (training warm-up only): the decoder reads F_st itself, no codebook.
         `sentence`: the caption's sentence feature, for a decoder with FiLM (VQConfig.decoder_text_dim).
-        `codes` (B, T/4) int64: codes from elsewhere for the decoder to read (a generator's, during the
-        decoder-only steps, TrainVQConfig.generator); -1 keeps the encoder's code."""
+        `codes` (B, T/4 [, 1 + q]) int64: codes from elsewhere for the decoder to read, as `decode` reads
+        them (a generator's base codes during the decoder-only steps, TrainVQConfig.generator); a base
+        code -1 keeps the encoder's codes there."""
         F_st = self.features(x)
-        B, M, C = F_st.shape
         if quantise:
-            z, _, commit, perplexity = self.quantizer(F_st.reshape(B * M, C))
+            z, kept, commit, perplexities = self.quantise(F_st)
+            layers = kept.shape[-1] - 1
         else:
-            z, commit, perplexity = F_st, F_st.new_zeros(()), F_st.new_zeros(())
-        z = z.reshape(B, M, C)
+            z, commit, layers = F_st, F_st.new_zeros(()), 0
+            perplexities = [F_st.new_zeros(())] * len(self.quantizers)
         if codes is not None:
-            z = torch.where((codes >= 0)[..., None], self.quantizer.dequantize(codes.clamp(min=0)), z)
+            base = codes if codes.dim() == 2 else codes[..., 0]
+            z = torch.where((base >= 0)[..., None], self.dequantise(codes.clamp(min=0)), z)
         x_hat = self.decoder(z.transpose(1, 2), sentence).transpose(1, 2)  # (B, T, D)
         rec = F.smooth_l1_loss(x_hat, x)
         vel = F.smooth_l1_loss(x_hat[..., self.vel_slice], x[..., self.vel_slice])
@@ -320,5 +404,9 @@ class VQVAE(nn.Module):
         loss = (rec + self.cfg.alpha_vel * vel + self.cfg.alpha_pos_vel * pos_vel
                 + self.cfg.alpha_end_speed * end_speed + self.cfg.alpha_end_peak * end_peak
                 + self.cfg.beta_commit * commit)
-        return x_hat, {"loss": loss, "rec": rec, "vel": vel, "pos_vel": pos_vel, "end_speed": end_speed,
-                       "end_peak": end_peak, "commit": commit, "perplexity": perplexity}
+        out = {"loss": loss, "rec": rec, "vel": vel, "pos_vel": pos_vel, "end_speed": end_speed,
+               "end_peak": end_peak, "commit": commit, "perplexity": perplexities[0]}
+        if self.residual_quantizers:                                 # each residual layer's use, the layers kept
+            out.update({f"perplexity_{r}": p for r, p in enumerate(perplexities[1:], 1)},
+                       layers_kept=F_st.new_tensor(float(layers)))
+        return x_hat, out

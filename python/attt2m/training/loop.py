@@ -174,8 +174,9 @@ class Trainer:
         if bad:
             raise ValueError(f"--init {p}: its model does not match this config: {bad[:6]}")
         if self.rank == 0:
-            print(f"[train] initialised from {p} (step {ck['step']})" + (f"; new: {len(missing)} FiLM tensors"
-                  if missing else ""), file=sys.stderr)
+            new = sorted({pre for k in missing for pre in self.new_at_init if k.startswith(pre)})
+            print(f"[train] initialised from {p} (step {ck['step']})" + (f"; new: {len(missing)} tensors "
+                  f"({', '.join(n.rstrip('.') for n in new)})" if missing else ""), file=sys.stderr)
 
     def frozen_generator(self, path, role: str):
         """A GLA run that this run reads but does not train (a distillation teacher, a VQ decoder's

@@ -4,7 +4,9 @@ Windows of `window` frames from the training motions, normalised by the dataset'
 short autoencoder warm-up (`ae_warmup` steps without the codebook), then the codebook; after
 `steps`, `decoder_steps` more train the decoder alone on the frozen codes (not in the paper: a
 decoder that reads the caption, `decoder_text_dim`, learns there; `generator`: a share of the
-windows is decoded from a trained generator's codes, so the decoder meets what it will be given)."""
+windows is decoded from a trained generator's codes, so the decoder meets what it will be given).
+With residual layers (`VQConfig.residual_layers`) the loss sums every layer's commitment, quantizer
+dropout runs in the joint steps, and the metrics add each layer's `perplexity_r` and `layers_kept`."""
 from __future__ import annotations
 
 import hashlib
@@ -92,7 +94,9 @@ def tokenise(vq, entries, mean, std, device, phases: int = 4, batch: int = 64) -
 
 class VQTrainer(Trainer):
     stage = "vq"
-    new_at_init = ("decoder.film.",)                 # a decoder that now reads the caption: FiLM starts at zero
+    # a decoder that now reads the caption: FiLM starts at zero; residual layers added to a trained VQ-VAE:
+    # their codebooks are seeded at their first quantised step
+    new_at_init = ("decoder.film.", "residual_quantizers.")
 
     def setup(self):
         from attt2m.data.readers import read_mean_std
