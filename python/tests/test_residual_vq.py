@@ -210,10 +210,11 @@ def test_freeze_codes_freezes_every_codebook():
     assert all(not q.training for q in m.quantizers) and m.training
     before = {k: v.clone() for k, v in m.state_dict().items() if "quantizer" in k}
     assert any(k.startswith("residual_quantizers.1.") for k in before)
-    for _ in range(5):
-        _, L = m(x)
-        assert int(L["layers_kept"]) == 2                                  # no dropout: every layer decoded
+    kept = {int(m(x)[1]["layers_kept"]) for _ in range(30)}
+    assert kept == {0, 1, 2}                      # the decoder still reads every depth (quantizer dropout)
     assert all(torch.equal(v, m.state_dict()[k]) for k, v in before.items())
+    m.eval()
+    assert all(int(m(x)[1]["layers_kept"]) == 2 for _ in range(5))       # evaluation reads every layer
 
 
 def test_training_cli_checkpoint_and_init(data, tmp_path):

@@ -254,7 +254,9 @@ class VQVAE(nn.Module):
     def freeze_codes(self):
         """From here on only the decoder learns (TrainVQConfig.decoder_steps): BPST, encoder and
         codebooks (the residual ones too) get no gradient and stay in eval mode (no dropout, no EMA
-        update, no reset, no quantizer dropout), so every motion keeps the codes the generator is trained on."""
+        update, no reset), so every motion keeps the codes the generator is trained on. Quantizer
+        dropout still picks how many residual layers the decoder reads, so it stays good at every depth
+        (the base codes alone are what a generator without residual layers gives it)."""
         self.codes_frozen = True
         for m in self._code_side():
             m.requires_grad_(False)
@@ -381,7 +383,8 @@ class VQVAE(nn.Module):
         code -1 keeps the encoder's codes there."""
         F_st = self.features(x)
         if quantise:
-            z, kept, commit, perplexities = self.quantise(F_st)
+            frozen_depth = self.dropout_layers() if self.codes_frozen and self.training else None
+            z, kept, commit, perplexities = self.quantise(F_st, frozen_depth)
             layers = kept.shape[-1] - 1
         else:
             z, commit, layers = F_st, F_st.new_zeros(()), 0
