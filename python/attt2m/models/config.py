@@ -72,6 +72,27 @@ class GLAConfig:
 
 
 @dataclass
+class ResidualConfig:
+    """The residual generator (models/residual.py; MoMask's residual transformer, not in the paper).
+    The three code sizes come from the VQ checkpoint when training starts."""
+    codebook_size: int = 256      # K of the base layer (the GLA's codes)
+    residual_codebook_size: int = 256  # K_res of each residual layer
+    residual_layers: int = 3      # R: the layers 1..R this model writes, one pass each
+    max_codes: int = 49           # positions (codes of 4 frames) of a motion
+    text_dim: int = 384           # MiniLM feature size
+    d_model: int = 256
+    n_head: int = 4
+    n_layer: int = 4              # blocks: bidirectional self-attention, cross-attention to the words, FFN
+    ffn_mult: int = 4
+    dropout: float = 0.1
+    word_attention: bool = True   # False: no cross-attention to the words (the sentence token alone)
+
+    @property
+    def head_dim(self) -> int:
+        return self.d_model // self.n_head
+
+
+@dataclass
 class TrainVQConfig:
     model: VQConfig = field(default_factory=VQConfig)
     steps: int = 2400            # the shipped model (README); the paper: 300k
@@ -124,6 +145,25 @@ class TrainGPTConfig:
     ckpt_every: int = 100
 
 
+@dataclass
+class TrainResidualConfig:
+    model: ResidualConfig = field(default_factory=ResidualConfig)
+    steps: int = 3000             # ~1 hour at 1 thread for the cpu size (docs/models.md)
+    batch_size: int = 64
+    lr: float = 3e-4
+    warmup: int = 100
+    lr_decay_at: float = 0.75
+    lr_decay: float = 0.05
+    weight_decay: float = 1e-6
+    betas: tuple = (0.9, 0.99)
+    phases: int = 2               # frame offsets at which motions are tokenised (as TrainGPTConfig.phases)
+    cond_drop: float = 0.1        # a caption is replaced by the empty condition with this probability (guidance)
+    seed: int = 0
+    log_every: int = 10
+    eval_every: int = 250
+    ckpt_every: int = 100
+
+
 PRESETS = {
     "cpu": {},
     "paper": {
@@ -142,12 +182,15 @@ PRESETS = {
                          ckpt_every=2),
         "gpt": dict(codebook_size=32, d_model=32, n_head=2, n_layer_local=1, n_layer_global=2, max_codes=12),
         "gpt_train": dict(steps=6, batch_size=4, warmup=2, log_every=1, eval_every=3, ckpt_every=2, phases=4),
+        "residual": dict(codebook_size=32, residual_codebook_size=32, residual_layers=2, d_model=32, n_head=2,
+                         n_layer=2, max_codes=12),
+        "residual_train": dict(steps=6, batch_size=4, warmup=2, log_every=1, eval_every=3, ckpt_every=2, phases=4),
     },
 }
 
 
 def preset(stage: str, name: str = "cpu"):
-    """A training config for `stage` ('vq' | 'gpt') with the named preset applied."""
+    """A training config for `stage` ('vq' | 'gpt' | 'residual') with the named preset applied."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
     p = PRESETS[name]
@@ -155,7 +198,9 @@ def preset(stage: str, name: str = "cpu"):
         return TrainVQConfig(model=VQConfig(**p.get("vq", {})), **p.get("vq_train", {}))
     if stage == "gpt":
         return TrainGPTConfig(model=GLAConfig(**p.get("gpt", {})), **p.get("gpt_train", {}))
-    raise ValueError(f"unknown stage {stage!r}; choose 'vq' or 'gpt'")
+    if stage == "residual":
+        return TrainResidualConfig(model=ResidualConfig(**p.get("residual", {})), **p.get("residual_train", {}))
+    raise ValueError(f"unknown stage {stage!r}; choose 'vq', 'gpt' or 'residual'")
 
 
 def to_dict(cfg) -> dict:
@@ -171,6 +216,6 @@ def from_dict(cls, d: dict):
     kw = {}
     for k, v in d.items():
         t = names[k].type
-        sub = {"VQConfig": VQConfig, "GLAConfig": GLAConfig}.get(t if isinstance(t, str) else getattr(t, "__name__", ""))
+        sub = {"VQConfig": VQConfig, "GLAConfig": GLAConfig, "ResidualConfig": ResidualConfig}.get(t if isinstance(t, str) else getattr(t, "__name__", ""))
         kw[k] = from_dict(sub, v) if sub is not None and isinstance(v, dict) else (tuple(v) if k == "betas" else v)
     return cls(**kw)

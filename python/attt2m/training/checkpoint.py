@@ -1,7 +1,7 @@
 """Checkpoints: the one place that reads and writes them (`attt2m train`'s RUN/ckpt.pt, the exporter's
-and `from_onnx`'s rebuilt ones). A checkpoint is a dict with `stage` ("vq" | "gpt"), `config`
-(the training config as a dict), `model` (a state dict), `step`, and per stage: `mean` / `std` /
-`skeleton` (vq), `vq` (gpt: the VQ run it was trained on); a training run adds its optimizer,
+and `from_onnx`'s rebuilt ones). A checkpoint is a dict with `stage` ("vq" | "gpt" | "residual"),
+`config` (the training config as a dict), `model` (a state dict), `step`, and per stage: `mean` /
+`std` / `skeleton` (vq), `vq` (gpt, residual: the VQ run it was trained on); a training run adds its optimizer,
 scheduler and RNG states (attt2m.training.loop)."""
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from attt2m.models.config import TrainGPTConfig, TrainVQConfig, from_dict
+from attt2m.models.config import TrainGPTConfig, TrainResidualConfig, TrainVQConfig, from_dict
 
 CKPT = "ckpt.pt"
 
@@ -38,7 +38,7 @@ def read_checkpoint(path, device="cpu") -> dict:
 
 
 def open_checkpoint(path, stage: str, device="cpu"):
-    """RUN dir or its ckpt.pt -> (path, checkpoint dict) of a `stage` ("vq" | "gpt") run, else a clear error."""
+    """RUN dir or its ckpt.pt -> (path, checkpoint dict) of a `stage` ("vq" | "gpt" | "residual") run, else a clear error."""
     p = Path(path)
     p = p / CKPT if p.is_dir() else p
     if not p.exists():
@@ -79,5 +79,17 @@ def load_gpt(path, device="cpu"):
     p, ck = open_checkpoint(path, "gpt", device)
     cfg = from_dict(TrainGPTConfig, ck["config"])
     m = GLATransformer(cfg.model).to(device)
+    m.load_state_dict(ck["model"])
+    return m.eval(), {"config": ck["config"], "step": ck["step"], "path": str(p.resolve()), "vq": ck.get("vq")}
+
+
+def load_residual(path, device="cpu"):
+    """A trained residual generator from RUN/residual (or its ckpt.pt), in eval mode.
+    -> (model, meta {config, step, path, vq})."""
+    from attt2m.models.residual import ResidualTransformer
+
+    p, ck = open_checkpoint(path, "residual", device)
+    cfg = from_dict(TrainResidualConfig, ck["config"])
+    m = ResidualTransformer(cfg.model).to(device)
     m.load_state_dict(ck["model"])
     return m.eval(), {"config": ck["config"], "step": ck["step"], "path": str(p.resolve()), "vq": ck.get("vq")}

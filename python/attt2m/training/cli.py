@@ -1,10 +1,11 @@
-"""`attt2m train vq|gpt`: one stage's run.
+"""`attt2m train vq|gpt|residual`: one stage's run.
 
     attt2m train vq  --data DIR --out RUN/vq  [--preset cpu|paper|tiny] [--set steps=3000 ...] [--no-bpst]
     attt2m train gpt --data DIR --vq RUN/vq --out RUN/gpt [--preset ...] [--no-local] [--no-global]
+    attt2m train residual --data DIR --vq RUN/vq --out RUN/residual [--preset cpu|tiny]   (a VQ with residual layers)
     torchrun --nproc_per_node N -m attt2m.cli train ...     (data parallel: gloo on CPU, nccl on GPU)
 
-The loop and its exact resume: attt2m.training.loop; the stages: attt2m.training.vq, .gpt; a chain
+The loop and its exact resume: attt2m.training.loop; the stages: attt2m.training.vq, .gpt, .residual; a chain
 of runs as data: attt2m.training.recipe."""
 from __future__ import annotations
 
@@ -17,7 +18,8 @@ from pathlib import Path
 import torch
 import torch.distributed as dist
 
-from attt2m.models.config import GLAConfig, TrainGPTConfig, TrainVQConfig, VQConfig, from_dict, preset
+from attt2m.models.config import (GLAConfig, ResidualConfig, TrainGPTConfig, TrainResidualConfig, TrainVQConfig,
+                                  VQConfig, from_dict, preset)
 from attt2m.training.checkpoint import CKPT, open_checkpoint, read_checkpoint
 
 
@@ -49,7 +51,7 @@ def apply_overrides(cfg, sets: list[str]):
 
 
 def make_trainer(stage: str, cfg, args):
-    """The Trainer of `stage` ("vq" | "gpt") for a config and `attt2m train`'s arguments."""
+    """The Trainer of `stage` ("vq" | "gpt" | "residual") for a config and `attt2m train`'s arguments."""
     if stage == "vq":
         from attt2m.training.vq import VQTrainer
 
@@ -58,15 +60,20 @@ def make_trainer(stage: str, cfg, args):
         from attt2m.training.gpt import GPTTrainer
 
         return GPTTrainer(cfg, args)
-    raise ValueError(f"stage {stage!r}: expected vq or gpt")
+    if stage == "residual":
+        from attt2m.training.residual import ResidualTrainer
+
+        return ResidualTrainer(cfg, args)
+    raise ValueError(f"stage {stage!r}: expected vq, gpt or residual")
 
 
 def build_parser():
-    ap = argparse.ArgumentParser(prog="attt2m train", description="train the VQ-VAE (vq) or the GLA generator (gpt)")
-    ap.add_argument("stage", choices=["vq", "gpt"])
+    ap = argparse.ArgumentParser(prog="attt2m train", description="train the VQ-VAE (vq), the GLA generator (gpt) "
+                                 "or the residual codes' generator (residual)")
+    ap.add_argument("stage", choices=["vq", "gpt", "residual"])
     ap.add_argument("--data", required=True, help="dataset folder in the HumanML3D layout")
     ap.add_argument("--out", required=True, help="run folder (resumed when it holds ckpt.pt)")
-    ap.add_argument("--vq", help="gpt only: the VQ run folder or its ckpt.pt")
+    ap.add_argument("--vq", help="gpt, residual: the VQ run folder or its ckpt.pt")
     ap.add_argument("--init", help="start a new run (step 0, fresh optimiser and lr schedule) from this run's "
                     "weights and model config (--set on top; e.g. a VQ decoder that reads the caption: FiLM layers "
                     "start at zero; a generator trained longer: pass another --set seed for other batches)")
@@ -85,21 +92,21 @@ def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     if a.threads:
         torch.set_num_threads(a.threads)
-    if a.stage == "gpt" and not a.vq:
-        raise SystemExit("attt2m train gpt: --vq RUN/vq is required (the frozen VQ-VAE that tokenises motions)")
+    if a.stage in ("gpt", "residual") and not a.vq:
+        raise SystemExit(f"attt2m train {a.stage}: --vq RUN/vq is required (the frozen VQ-VAE that tokenises motions)")
     if int(os.environ.get("WORLD_SIZE", "1")) > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if torch.cuda.is_available() and a.device != "cpu" else "gloo")
     try:
         ck_path = Path(a.out) / CKPT
-        cls = TrainVQConfig if a.stage == "vq" else TrainGPTConfig
+        cls, model_cls = {"vq": (TrainVQConfig, VQConfig), "gpt": (TrainGPTConfig, GLAConfig),
+                          "residual": (TrainResidualConfig, ResidualConfig)}[a.stage]
         if ck_path.exists():                               # resume: the run's own config (+ --set steps=...)
             cfg = from_dict(cls, read_checkpoint(ck_path)["config"])
             a.init = None                                  # the run's own checkpoint wins
         else:
             cfg = preset(a.stage, a.preset)
             if a.init:                                     # the model the weights belong to
-                cfg.model = from_dict(VQConfig if a.stage == "vq" else GLAConfig,
-                                      open_checkpoint(a.init, a.stage)[1]["config"]["model"])
+                cfg.model = from_dict(model_cls, open_checkpoint(a.init, a.stage)[1]["config"]["model"])
         apply_overrides(cfg, a.set)
         if getattr(cfg, "init_global_layers", "") and not a.init and not ck_path.exists():
             raise ValueError(f"init_global_layers {cfg.init_global_layers!r}: only with --init (the run whose blocks to take)")

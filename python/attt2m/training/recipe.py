@@ -4,7 +4,7 @@
                                            [--models public/models] [--dry-run]
 
 A recipe is a list of `[[step]]` tables, each one `attt2m` command, run in order as its own process:
-- a train step: `train = "vq" | "gpt"`, `out` (the run folder, under --out), optional `vq` and `init`
+- a train step: `train = "vq" | "gpt" | "residual"`, `out` (the run folder, under --out), optional `vq` and `init`
   (run folders under --out), `preset` (cpu by default) and `set` (a table of config fields: `--set key=value` each); the
   command gets `--data` and `--threads` too. Train steps resume from their checkpoint, so the whole
   recipe can be run again after a crash and goes on where it stopped;
@@ -46,8 +46,8 @@ def load_recipe(path) -> dict:
                              f"has {kinds or 'none'}")
         if "train" in s:
             extra = set(s) - TRAIN_KEYS
-            if s["train"] not in ("vq", "gpt") or "out" not in s or extra:
-                raise ValueError(f"recipe {p}, step {i} ({s.get('name', '?')}): a train step needs train = vq | gpt "
+            if s["train"] not in ("vq", "gpt", "residual") or "out" not in s or extra:
+                raise ValueError(f"recipe {p}, step {i} ({s.get('name', '?')}): a train step needs train = vq | gpt | residual "
                                  f"and out, and takes only {sorted(TRAIN_KEYS)}" + (f" (not {sorted(extra)})" if extra else ""))
     return recipe
 

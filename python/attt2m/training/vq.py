@@ -60,9 +60,10 @@ class VQData:
 
 
 @torch.no_grad()
-def tokenise(vq, entries, mean, std, device, phases: int = 4, batch: int = 64) -> list:
+def tokenise(vq, entries, mean, std, device, phases: int = 4, batch: int = 64, residual: bool = False) -> list:
     """-> items: (code arrays at `phases` frame offsets in 0..3, [captions]) per entry (sub-clips are
-    entries). Windows of equal length are encoded together (no padding: codes do not depend on batching)."""
+    entries). Windows of equal length are encoded together (no padding: codes do not depend on batching).
+    `residual`: every layer's codes, arrays (M, 1 + R) (`VQVAE.encode_residual`), instead of the base codes (M,)."""
     vq.eval()
     fpc = vq.frames_per_code
     if not 1 <= phases <= fpc:
@@ -82,7 +83,7 @@ def tokenise(vq, entries, mean, std, device, phases: int = 4, batch: int = 64) -
         for c in range(0, len(idx), batch):
             chunk = idx[c:c + batch]
             xb = torch.from_numpy(np.stack([jobs[j][2] for j in chunk])).to(device)
-            out = vq.encode(xb).cpu().numpy().astype(np.int16)
+            out = (vq.encode_residual(xb) if residual else vq.encode(xb)).cpu().numpy().astype(np.int16)
             for j, row in zip(chunk, out):
                 codes[j] = row
     items: dict = {}
