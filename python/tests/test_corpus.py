@@ -64,11 +64,16 @@ def test_layout(corpus):
         assert f.dtype == np.float32 and f.shape[1] == 263 and 40 <= len(f) <= 200, (n, f.shape)
         assert j.shape == (len(f), 22, 3)
         lines = (corpus / "texts" / f"{n}.txt").read_text().splitlines()
-        assert len(lines) >= 3
+        labels = json.loads((corpus / "labels" / f"{n}.json").read_text())
+        whole = [ln for ln in lines if ln.endswith("#0.0#0.0")]
+        assert len(whole) >= 3 and lines[:len(whole)] == whole
         for line in lines:
             cap, toks, start, end = line.split("#")
-            assert cap and start == "0.0" and end == "0.0"
-            assert all("/" in t for t in toks.split()), line
+            assert cap and all("/" in t for t in toks.split()), line
+        # a "then" motion also has timed lines: per segment, captions of its action alone (test_continuation.py)
+        timed = lines[len(whole):]
+        assert len(timed) == (B.SEGMENT_CAPTIONS * 2 if labels["composition"] == "then" else 0), n
+        assert ("segments" in labels) == bool(timed)
     lengths = [len(np.load(corpus / "new_joint_vecs" / f"{n}.npy")) for n in names]
     assert np.mean(np.array(lengths) <= 196) > 0.9
 
@@ -76,7 +81,8 @@ def test_layout(corpus):
 def test_layout_reads_as_humanml3d(corpus):
     data = pytest.importorskip("attt2m.data.readers")
     entries = data.load_dataset(corpus, "train")
-    assert len(entries) == len((corpus / "train.txt").read_text().split())
+    whole = [e for e in entries if e.name == e.clip]           # (+ the "then" motions' segments: NAME@a-b)
+    assert len(whole) == len((corpus / "train.txt").read_text().split())
     assert entries[0].features.shape[1] == 263 and len(entries[0].captions) >= 3
 
 

@@ -317,6 +317,49 @@ def make_pair(seed: int, i: int, variety: float = 0.0) -> list[tuple[str, np.nda
     return out
 
 
+SEGMENT_CAPTIONS = 3   # timed captions per segment of a "then" motion
+
+
+def segment_frames(labels: dict, n_frames: int) -> list[tuple[int, int]]:
+    """The feature frames [a, b) of each segment of a "then" motion (two actions one after the
+    other), tiling its n_frames: segment 1 runs from the start to the middle of the gap between
+    the actions, segment 2 from there to the end. [] for any other motion."""
+    acts = labels["actions"]
+    if labels["composition"] != "then" or len(acts) != 2 or not all("start" in a and "end" in a for a in acts):
+        return []
+    b = int(round((acts[0]["end"] + acts[1]["start"]) / 2 * FPS))
+    b = min(max(b, 1), n_frames - 1)
+    return [(0, b), (b, n_frames)]
+
+
+def segments(labels: dict, n_frames: int, seed: int, i: int) -> list[dict]:
+    """labels["segments"] of a motion (see segment_frames): per segment its seconds [start, end)
+    (what its timed text lines say), frames [a, b), the index of its action in labels["actions"]
+    and SEGMENT_CAPTIONS captions of that action alone (the grammar's single-action captions),
+    drawn from a stream of their own (seed, i, mirrored, 20 + k), so that the whole motion's
+    captions are what they were before segments existed."""
+    out = []
+    for k, (a, b) in enumerate(segment_frames(labels, n_frames)):
+        rng = np.random.default_rng([seed, i, 1 if labels.get("mirrored") else 0, 20 + k])
+        caps = C.make_captions({"composition": "single", "actions": [labels["actions"][k]]}, rng, SEGMENT_CAPTIONS)
+        out.append({"start": round(a / FPS, 2), "end": round(b / FPS, 2), "frames": [a, b], "action": k,
+                    "captions": caps})
+    return out
+
+
+def segment_labels(labels: dict, k: int) -> dict:
+    """Segment k of a motion (labels["segments"][k]) as labels of a motion of its own, for
+    check_motion on its frames alone: its one action, timed from the segment's start, and the
+    duration of its frames (so a window of those frames is read at scale 1)."""
+    seg = labels["segments"][k]
+    a, b = seg["frames"]
+    dur = (b - a - 1) / FPS
+    act = dict(labels["actions"][seg["action"]])
+    act["start"] = min(max(act["start"] - a / FPS, 0.0), dur)
+    act["end"] = min(max(act["end"] - a / FPS, act["start"]), dur)
+    return {"composition": "single", "actions": [act], "duration": dur, "source": labels.get("source"), "segment": k}
+
+
 def _worker(args):
     from attt2m.motion.features import extract_features, recover_joints
     seed, i, out, variety = args
@@ -325,10 +368,14 @@ def _worker(args):
         feats = extract_features(j.astype(np.float32)).astype(np.float32)
         rec = recover_joints(feats).astype(np.float32)
         res = check_motion(rec, labels)
-        labels = dict(labels, captions=caps, held_out=held_out(labels), checks=res)
+        segs = segments(labels, len(feats), seed, i)
+        labels = dict(labels, captions=caps, held_out=held_out(labels), checks=res, **({"segments": segs} if segs else {}))
+        for k, s in enumerate(segs):                  # each segment judged on its own frames
+            s["checks"] = check_motion(rec[s["frames"][0]:s["frames"][1]], segment_labels(labels, k))
         np.save(out / "new_joint_vecs" / f"{name}.npy", feats)
         np.save(out / "new_joints" / f"{name}.npy", rec)
-        (out / "texts" / f"{name}.txt").write_text(C.text_lines(caps))
+        (out / "texts" / f"{name}.txt").write_text(
+            C.text_lines(caps) + "".join(C.timed_lines(s["captions"], s["start"], s["end"]) for s in segs))
         (out / "labels" / f"{name}.json").write_text(json.dumps(labels, indent=1, sort_keys=True) + "\n")
         rows.append((name, labels["group"], bool(labels["held_out"]), res["all"], len(feats)))
     return rows

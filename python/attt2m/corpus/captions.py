@@ -234,3 +234,9 @@ def tag(caption: str) -> str:
 
 def text_lines(captions: list[str]) -> str:
     return "".join(f"{c}#{tag(c)}#0.0#0.0\n" for c in captions)
+
+
+def timed_lines(captions: list[str], start: float, end: float) -> str:
+    """HumanML3D's timed lines `caption#tokens#start#end`: each caption describes the seconds
+    [start, end) of the motion alone (attt2m.data.readers makes them an entry of their own)."""
+    return "".join(f"{c}#{tag(c)}#{start!r}#{end!r}\n" for c in captions)
