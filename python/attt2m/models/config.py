@@ -139,6 +139,9 @@ class TrainGPTConfig:
     teacher_guidance: float = 1.5
     init_global_layers: str = ""  # with --init from a deeper generator: which of its Trans_global blocks
                                   # this model's n_layer_global blocks start from, e.g. "0,3" ("" = all)
+    continuation_share: float = 0.0  # continuation (not in the paper; training/gpt.py): this share of the samples
+                                  # is the last <= 12 codes of a timed segment, then the next segment's codes and
+                                  # end, given that segment's caption; no loss on the prefix. 0 = no continuation
     seed: int = 0
     log_every: int = 10
     eval_every: int = 250

@@ -5,8 +5,10 @@ entries) are tokenised by the frozen VQ-VAE once (RUN/codes_SPLIT.pt) at `phases
 4-frame phases (augmentation); a training sample is one caption of an entry and one phase. The
 loss is the next code's cross-entropy over [codes, end] with T2M-GPT's input corruption (`pkeep`).
 Not in the paper: `cond_drop` trains the empty caption of classifier-free guidance; `teacher`
-distils a guided generator's distribution into this one (KL divergence). Text features come from
-DATA/cache/text_minilm.npz (built on first use, see attt2m.data.text)."""
+distils a guided generator's distribution into this one (KL divergence); `continuation_share`
+trains continuing a prefix of codes under the next segment's caption (GPTData, continuation_items;
+docs/models.md "Continuation"). Text features come from DATA/cache/text_minilm.npz (built on first
+use, see attt2m.data.text)."""
 from __future__ import annotations
 
 import sys
@@ -24,25 +26,89 @@ from attt2m.training.vq import tokenise
 
 
 class GPTData:
-    """(caption, code sequence) pairs; the batch of a step is a function of (seed, step)."""
+    """(caption, code sequence) pairs; the batch of a step is a function of (seed, step).
 
-    def __init__(self, items, text_cache, cfg_model):
+    Continuation (not in the paper; `TrainGPTConfig.continuation_share` > 0, with `continuations`
+    from `continuation_items`): each sample is, with that probability, a prefix of codes (the end
+    of a segment of a sequence motion), the end token (the segment ended there), then the next
+    segment's codes and end, given that segment's timed caption. The prefix and its end token sit
+    in the sequence where earlier codes do (positions 1..L+1), so the batch also gives each row's
+    prefix length L + 1 and the loss leaves those positions out. At share 0 no draw is added: the
+    batches (and losses) are the ones before continuation existed."""
+
+    def __init__(self, items, text_cache, cfg_model, continuations=None, share: float = 0.0):
         self.items, self.text, self.cfg = items, text_cache, cfg_model
+        self.cont, self.share = continuations or [], float(share)
         if not self.items:
             raise ValueError("GPT data: no (caption, codes) pairs")
 
     def batch(self, gen: torch.Generator, B: int):
         K, end, pad, M = self.cfg.codebook_size, self.cfg.end_id, self.cfg.pad_id, self.cfg.max_codes
         target = torch.full((B, M + 1), pad, dtype=torch.long)             # codes, end, pad...
+        prefix = torch.zeros(B, dtype=torch.long)                           # continuation: prefix codes per row
         feats = []
         for b in range(B):
+            if self.share > 0 and self.cont and float(torch.rand(1, generator=gen)) < self.share:
+                phases, captions = self.cont[int(torch.randint(0, len(self.cont), (1,), generator=gen))]
+                pre, codes = phases[int(torch.randint(0, len(phases), (1,), generator=gen))]
+                cap = captions[int(torch.randint(0, len(captions), (1,), generator=gen))]
+                seq = np.concatenate([pre, [end], codes]).astype(np.int64)  # len <= M (continuation_items)
+                target[b, :len(seq)] = torch.from_numpy(seq)
+                target[b, len(seq)] = end
+                prefix[b] = len(pre) + 1                                   # the prefix and its end token
+                feats.append(self.text[cap])
+                continue
             phases, captions = self.items[int(torch.randint(0, len(self.items), (1,), generator=gen))]
             codes = phases[int(torch.randint(0, len(phases), (1,), generator=gen))][:M]   # clips <= 196 frames
             cap = captions[int(torch.randint(0, len(captions), (1,), generator=gen))]
             target[b, :len(codes)] = torch.from_numpy(codes.astype(np.int64))
             target[b, len(codes)] = end
             feats.append(self.text[cap])
+        if self.share > 0:
+            return (target, *caption_batch(feats), prefix)                 # + sentence, words, word_mask, prefix
         return (target, *caption_batch(feats))                            # + sentence, words, word_mask
+
+
+def timed_spans(entry, fps: float) -> list[tuple[int, int, list[str]]]:
+    """The distinct timed spans of a whole-clip entry as the readers cut them: (first frame, end
+    frame, captions), in time order."""
+    spans: dict = {}
+    for c in entry.timed:
+        a, b = int(c.start * fps), min(int(c.end * fps), len(entry.features))
+        spans.setdefault((a, b), []).append(c.text)
+    return [(a, b, caps) for (a, b), caps in sorted(spans.items())]
+
+
+def continuation_items(entries, phase_codes, fps: float, fpc: int, phases: int, max_codes: int,
+                       prefix_codes: int = 12, tolerance: int = 2):
+    """Continuation samples of whole-clip entries whose timed spans follow one another (the
+    corpus's "then" motions: segment 1 from the start, segment 2 from where it ends; a HumanML3D
+    clip's consecutive timed captions alike, within `tolerance` frames): for every pair of
+    consecutive spans (s, s+1), each phase gives the prefix = the clip's codes of the last
+    <= prefix_codes codes of span s (up to where span s+1 begins) and the target = the clip's codes
+    of span s+1; captions = span s+1's timed captions. A prefix is shortened so that prefix + its
+    end token + target <= max_codes (what the position embedding holds); a pair without a code on
+    either side is left out. `phase_codes[i]`: the code arrays of entries[i] at the offsets k * fpc // phases
+    (attt2m.training.vq.tokenise), code j covering frames [offset + fpc j, offset + fpc (j + 1)).
+    -> [([(prefix, target) per phase], captions)]."""
+    offsets = [k * fpc // phases for k in range(phases)]
+    out = []
+    for e, codes in zip(entries, phase_codes):
+        spans = timed_spans(e, fps)
+        for (a0, b0, _), (a1, b1, caps) in zip(spans, spans[1:]):
+            if abs(a1 - b0) > tolerance or a0 >= b0 or a1 >= b1:
+                continue
+            pairs = []
+            for off, c in zip(offsets, codes):
+                k0 = int(np.floor((a1 - off) / fpc + 0.5))                  # span s+1's first code
+                k1 = min(len(c), int(np.floor((b1 - off) / fpc + 0.5)))
+                n = k1 - k0
+                L = min(prefix_codes, k0, max_codes - 1 - n)
+                if n >= 1 and L >= 1:
+                    pairs.append((c[k0 - L:k0], c[k0:k1]))
+            if pairs:
+                out.append((pairs, caps))
+    return out
 
 
 def take_global_layers(state: dict, keep: str, n_layer_global: int, source) -> dict:
@@ -93,8 +159,16 @@ class GPTTrainer(Trainer):
         if getattr(args, "init", None):
             self.init_from(args.init)
         self.teacher = self.load_teacher() if cfg.teacher else None
-        self.train_data = GPTData(self.codes("train", vq_meta), text, cfg.model)
-        self.val_data = self._maybe(lambda: GPTData(self.codes("val", vq_meta), text, cfg.model))
+        share = cfg.continuation_share
+        if not 0.0 <= share < 1.0:
+            raise ValueError(f"continuation_share {share}: expected a share in [0, 1)")
+        cont = self.continuations("train", vq_meta) if share else None
+        if share and not cont:
+            raise ValueError(f"continuation_share {share}: {self.data_dir}/train has no clip with consecutive timed "
+                             "captions to continue (build the corpus with this version of attt2m corpus build)")
+        self.train_data = GPTData(self.codes("train", vq_meta), text, cfg.model, cont, share)
+        self.val_data = self._maybe(lambda: GPTData(self.codes("val", vq_meta), text, cfg.model,
+                                                    self.continuations("val", vq_meta) if share else None, share))
 
     def init_state(self, ck: dict, path) -> dict:
         if self.cfg.init_global_layers:
@@ -133,11 +207,37 @@ class GPTTrainer(Trainer):
             return tokenise(self.vq, entries, self.mean, self.std, self.device, self.cfg.phases)
         return self.cached(self.out / f"codes_{split}.pt", key, make)
 
+    def continuations(self, split, vq_meta):
+        """The split's continuation samples (`continuation_items`), cached in
+        OUT/continuation_{split}.pt keyed as the codes are."""
+        from attt2m.models.sample import PREFIX_CODES
+
+        cfg = self.cfg
+        key = (f"{vq_meta['path']}:{vq_meta['step']}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, split)}:"
+               f"{cfg.phases}:{cfg.model.max_codes}:{PREFIX_CODES}")
+
+        def make():
+            fpc = self.vq.frames_per_code
+            entries = [e for e in load_split(self.data_dir, split, self.skel)
+                       if e.name == e.clip and len(e.timed) and len(e.features) >= 2 * fpc]
+            if not entries:
+                return []
+            codes = [ph for ph, _ in tokenise(self.vq, entries, self.mean, self.std, self.device, cfg.phases)]
+            items = continuation_items(entries, codes, self.skel.fps, fpc, cfg.phases, cfg.model.max_codes, PREFIX_CODES)
+            if self.rank == 0:
+                print(f"[train] {len(items)} {split} continuations from {len(entries)} clips with timed captions",
+                      file=sys.stderr, flush=True)
+            return items
+        return self.cached(self.out / f"continuation_{split}.pt", key, make)
+
     def loss(self, batch):
         from attt2m.models.gla import empty_condition, with_empty_condition
 
-        target, sent, words, mask = (t.to(self.device) for t in batch)
+        target, sent, words, mask, *rest = (t.to(self.device) for t in batch)
         inp = target[:, :-1]
+        if rest:                                                             # continuation: the prefix codes are
+            pos = torch.arange(target.shape[1], device=target.device)        # inputs only, no loss on them
+            target = torch.where(pos[None] < rest[0][:, None], self.cfg.model.pad_id, target)
         if self.model.training:
             inp = self.model.corrupt(inp)
             if self.cfg.cond_drop:                                           # classifier-free guidance
