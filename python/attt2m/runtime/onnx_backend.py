@@ -105,13 +105,31 @@ class OnnxBackend:
     def stepper(self, text: Text, guided: bool = False) -> OnnxStepper:
         return OnnxStepper(self.sessions["generator_step"], self.gen, text, self.sessions["word_kv"], guided)
 
+    @property
+    def max_codes(self) -> int:                        # positions of the generator (codes of one motion)
+        return int(self.gen["max_codes"])
+
+    @property
+    def end_id(self) -> int:
+        return int(self.gen["end_id"])
+
+    @property
+    def frames_per_code(self) -> int:
+        return int(self.gen["frames_per_code"])
+
     def sample(self, text: Text, seed: int, temperature: float | None = None, top_k: int | None = None,
-               min_codes: int | None = None, guidance: float | None = None) -> tuple[list[int], np.ndarray]:
-        """Manifest sampling settings unless given. -> codes, attention (steps, L_local, H, N)."""
+               min_codes: int | None = None, guidance: float | None = None, prefix: list[int] | None = None,
+               max_codes: int | None = None) -> tuple[list[int], np.ndarray]:
+        """Manifest sampling settings unless given. `prefix`: codes the new ones continue (prefilled
+        into the KV cache, no draws; docs/contract.md), `max_codes`: at most this many new codes
+        (default: what the generator's positions leave after the prefix).
+        -> codes, attention (steps, L_local, H, N): one row per step run, the prefill's included."""
         s = settings(self.sampling, temperature, top_k, min_codes, guidance)
         check_guidance(s["guidance"], self.gen.get("cond_drop", 0.0), f"the generator of {self.dir}")
         step = self.stepper(text, guided=s["guidance"] != 1)
-        codes = sample_tokens(step, seed=seed, end_id=int(self.gen["end_id"]), max_codes=int(self.gen["max_codes"]), **s)
+        room = self.max_codes - len(prefix or [])
+        codes = sample_tokens(step, seed=seed, end_id=int(self.gen["end_id"]),
+                              max_codes=room if max_codes is None else min(int(max_codes), room), prefix=prefix, **s)
         return codes, np.stack(step.attention)
 
     @property
