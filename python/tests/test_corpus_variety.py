@@ -109,3 +109,26 @@ def test_cli_refuses_a_variety_out_of_range(tmp_path, capsys):
         main(["build", "--out", str(tmp_path / "c"), "--variety", "-1"])
     assert "--variety must be between 0 and 2" in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
+
+
+def test_crossed_corpus_gives_every_gait_a_backward_and_keeps_the_held_out_pairs_out():
+    """--crossed: runs go backward and jogs sideways too (the diagnosis of docs/journal.md
+    "composition-diagnosis": "backward" came with walking only); jog backward stays held out."""
+    from attt2m.motion.features import extract_features, recover_joints
+
+    def locos(crossed):
+        out = {}
+        for i in range(300):
+            spec = B.sample_spec(0, i, crossed)
+            for a in spec["actions"]:
+                if a["category"] == "locomotion":
+                    out.setdefault((a["gait"], a["direction"]), []).append(spec)
+        return out
+    plain, crossed = locos(False), locos(True)
+    for k in (("run", "backward"), ("jog", "left"), ("jog", "right")):
+        assert k not in plain and k in crossed, k
+    for k in (("run", "backward"), ("jog", "left")):
+        spec = crossed[k][0]
+        j, labels = B.render(spec, 1.0)
+        assert check_motion(recover_joints(extract_features(j.astype(np.float32))), labels)["all"], (k, spec)
+    assert B.sample_spec(0, 5, False) == B.sample_spec(0, 5)           # the default corpus is unchanged

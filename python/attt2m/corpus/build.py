@@ -74,11 +74,17 @@ def _standing_action(rng, cat: str | None = None) -> dict:
     return a
 
 
-def _locomotion_action(rng, straight_only: bool = False) -> dict:
+def _locomotion_action(rng, straight_only: bool = False, crossed: bool = False) -> dict:
+    """crossed: every gait also goes backward and jogs go sideways too (but for the held-out pairs),
+    so no direction word comes with one gait only."""
     gait = str(rng.choice(["walk", "jog", "run"], p=[0.5, 0.3, 0.2]))
     if gait == "walk":
         direction = str(rng.choice(["forward", "backward", "left", "right"], p=[0.45, 0.25, 0.15, 0.15]))
+    elif gait == "jog" and crossed:
+        direction = str(rng.choice(["forward", "backward", "left", "right"], p=[0.6, 0.2, 0.1, 0.1]))
     elif gait == "jog":
+        direction = str(rng.choice(["forward", "backward"], p=[0.75, 0.25]))
+    elif crossed:
         direction = str(rng.choice(["forward", "backward"], p=[0.75, 0.25]))
     else:
         direction = "forward"
@@ -150,17 +156,17 @@ def _loco_duration(a: dict, rng) -> float:
     return float(rng.uniform(3.0, 7.0))
 
 
-def sample_spec(seed: int, i: int) -> dict:
+def sample_spec(seed: int, i: int, crossed: bool = False) -> dict:
     """The spec of motion i: drawn again (same generator) until it fits in MAX_S, so slow
     actions are never squeezed."""
     rng = np.random.default_rng([seed, i])
     while True:
-        spec = _draw(rng, seed, i)
+        spec = _draw(rng, seed, i, crossed)
         if spec is not None:
             return spec
 
 
-def _draw(rng, seed: int, i: int) -> dict | None:
+def _draw(rng, seed: int, i: int, crossed: bool = False) -> dict | None:
     kind = str(rng.choice(["standing", "locomotion", "while", "then", "mocap"], p=[0.42, 0.18, 0.16, 0.18, 0.06]))
     pre = float(rng.uniform(0.25, 0.7))
     post = float(rng.uniform(0.4, 0.8))
@@ -169,11 +175,11 @@ def _draw(rng, seed: int, i: int) -> dict | None:
         d = action_duration(acts[0], rng)
         acts[0]["start"], acts[0]["end"] = pre, pre + d
     elif kind == "locomotion":
-        acts, comp = [_locomotion_action(rng)], "single"
+        acts, comp = [_locomotion_action(rng, crossed=crossed)], "single"
         d = _loco_duration(acts[0], rng)
         acts[0]["start"], acts[0]["end"] = 0.1, 0.1 + d
     elif kind == "while":
-        loco = _locomotion_action(rng)
+        loco = _locomotion_action(rng, crossed=crossed)
         loco["direction"] = "forward" if rng.random() < 0.8 else loco["direction"]
         if loco["direction"] != "forward":
             loco.pop("turn", None), loco.update(path="straight")
@@ -195,7 +201,7 @@ def _draw(rng, seed: int, i: int) -> dict | None:
         comp = "then"
         r = rng.random()
         if r < 0.25:
-            a1 = _locomotion_action(rng, straight_only=True)
+            a1 = _locomotion_action(rng, straight_only=True, crossed=crossed)
             a1["speed"] = "normal"
             a2 = _standing_action(rng)
             while a2["action"] in ("jump_forward",):
@@ -204,7 +210,7 @@ def _draw(rng, seed: int, i: int) -> dict | None:
             a1 = _standing_action(rng)
             while a1["action"] in ("sit_down",):
                 a1 = _standing_action(rng)
-            a2 = _locomotion_action(rng, straight_only=True)
+            a2 = _locomotion_action(rng, straight_only=True, crossed=crossed)
             a2["speed"] = "normal"
         else:
             a1 = _standing_action(rng)
@@ -305,8 +311,8 @@ def mirror_labels(labels: dict) -> dict:
     return out
 
 
-def make_pair(seed: int, i: int, variety: float = 0.0) -> list[tuple[str, np.ndarray, dict, list[str]]]:
-    spec = sample_spec(seed, i)
+def make_pair(seed: int, i: int, variety: float = 0.0, crossed: bool = False) -> list[tuple[str, np.ndarray, dict, list[str]]]:
+    spec = sample_spec(seed, i, crossed)
     j, labels = render(spec, variety)
     out = []
     for name, jj, ll in ((f"{i:06d}", j, labels), (f"M{i:06d}", mirror(j), mirror_labels(labels))):
@@ -362,9 +368,9 @@ def segment_labels(labels: dict, k: int) -> dict:
 
 def _worker(args):
     from attt2m.motion.features import extract_features, recover_joints
-    seed, i, out, variety = args
+    seed, i, out, variety, crossed = args
     rows = []
-    for name, j, labels, caps in make_pair(seed, i, variety):
+    for name, j, labels, caps in make_pair(seed, i, variety, crossed):
         feats = extract_features(j.astype(np.float32)).astype(np.float32)
         rec = recover_joints(feats).astype(np.float32)
         res = check_motion(rec, labels)
@@ -400,14 +406,14 @@ def write_stats(out: Path, train: list[str], skel=None) -> None:
 
 
 def build(out: Path, seed: int = 0, limit: int | None = None, n_motions: int = 10400,
-          workers: int = 2, variety: float = 0.0, log=print) -> dict:
+          workers: int = 2, variety: float = 0.0, crossed: bool = False, log=print) -> dict:
     out = Path(out)
     for d in ("new_joint_vecs", "new_joints", "texts", "labels"):
         (out / d).mkdir(parents=True, exist_ok=True)
     total = n_motions if limit is None else min(limit, n_motions)
     n_pairs = (total + 1) // 2
     t0 = time.time()
-    jobs = [(seed, i, out, variety) for i in range(n_pairs)]
+    jobs = [(seed, i, out, variety, crossed) for i in range(n_pairs)]
     if workers > 1:
         with mp.get_context("fork").Pool(workers) as pool:
             rows = [r for rr in pool.imap(_worker, jobs, chunksize=16) for r in rr]
@@ -434,7 +440,8 @@ def build(out: Path, seed: int = 0, limit: int | None = None, n_motions: int = 1
     if not names["train"]:
         raise ValueError(f"corpus {out}: no training motion (limit {limit} too small?)")
     write_stats(out, names["train"])
-    stats = {"motions": len(rows), "seed": seed, **({"variety": variety} if variety else {}), "splits": {s: len(v) for s, v in names.items()},
+    stats = {"motions": len(rows), "seed": seed, **({"variety": variety} if variety else {}),
+             **({"crossed": True} if crossed else {}), "splits": {s: len(v) for s, v in names.items()},
              "checks_passed": int(sum(r[3] for r in rows)), "frames": int(sum(r[4] for r in rows)),
              "held_out": list(HELD_OUT)}
     (out / "corpus.json").write_text(json.dumps(stats, indent=1) + "\n")

@@ -129,7 +129,7 @@ def _phrases(a: dict) -> list[str]:
         if d == "forward":
             return [v + " forward", v + " straight ahead", v + " forwards"]
         if d == "backward":
-            return [v + " backward", v + " backwards", "{step} backward" if a["gait"] == "walk" else "{move} backward at a jog"]
+            return [v + " backward", v + " backwards", {"walk": "{step} backward", "jog": "{move} backward at a jog", "run": "{move} backward, running"}[a["gait"]]]
         return [v + " sideways to the " + d, "{step} sideways to the " + d, "{move} sideways to {poss} " + d]
     if cat == "mocap":
         return {

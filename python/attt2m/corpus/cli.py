@@ -1,4 +1,4 @@
-"""attt2m corpus build --out DIR [--seed S] [--limit N] [--workers W] [--variety V]
+"""attt2m corpus build --out DIR [--seed S] [--limit N] [--workers W] [--variety V] [--crossed]
 attt2m corpus stats DIR   (rewrite Mean.npy / Std.npy from the train split, HumanML3D's way)"""
 from __future__ import annotations
 
@@ -16,6 +16,8 @@ def main(argv: list[str]) -> int:
     b.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     b.add_argument("--variety", type=float, default=0.0,
                    help="how differently each clip is performed (0 = the shipped model's corpus, 1 = human variety)")
+    b.add_argument("--crossed", action="store_true",
+                   help="every gait also backward, jogs also sideways (outside the held-out pairs)")
     st = sub.add_parser("stats", help="rewrite DIR/Mean.npy and DIR/Std.npy from DIR/train.txt (HumanML3D's group Std)")
     st.add_argument("dir", type=Path)
     args = ap.parse_args(argv)
@@ -34,5 +36,6 @@ def main(argv: list[str]) -> int:
     if args.out.exists() and any(args.out.iterdir()):
         ap.error(f"--out {args.out} exists and is not empty; give a new folder")
     from .build import build
-    build(args.out, seed=args.seed, limit=args.limit, workers=args.workers, variety=args.variety)
+    build(args.out, seed=args.seed, limit=args.limit, workers=args.workers, variety=args.variety,
+          crossed=args.crossed)
     return 0
