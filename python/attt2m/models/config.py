@@ -142,6 +142,9 @@ class TrainGPTConfig:
     continuation_share: float = 0.0  # continuation (not in the paper; training/gpt.py): this share of the samples
                                   # is the last <= 12 codes of a timed segment, then the next segment's codes and
                                   # end, given that segment's caption; no loss on the prefix. 0 = no continuation
+    attribute_mask_share: float = 0.0  # attribute masking (not in the paper; training/gpt.py): this share of the
+                                  # samples reads the sentence feature of its caption without the speed,
+                                  # repetition, direction, path and side phrases (data.text.attribute_free)
     seed: int = 0
     log_every: int = 10
     eval_every: int = 250

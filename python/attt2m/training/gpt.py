@@ -19,7 +19,7 @@ import torch
 import torch.distributed as dist
 import torch.nn.functional as F
 
-from attt2m.data.text import caption_batch
+from attt2m.data.text import attribute_free, caption_batch
 from attt2m.training.checkpoint import load_vq, refuse_decoder_only
 from attt2m.training.loop import Trainer, data_fingerprint, load_split
 from attt2m.training.vq import tokenise
@@ -34,11 +34,18 @@ class GPTData:
     segment's codes and end, given that segment's timed caption. The prefix and its end token sit
     in the sequence where earlier codes do (positions 1..L+1), so the batch also gives each row's
     prefix length L + 1 and the loss leaves those positions out. At share 0 no draw is added: the
-    batches (and losses) are the ones before continuation existed."""
+    batches (and losses) are the ones before continuation existed.
 
-    def __init__(self, items, text_cache, cfg_model, continuations=None, share: float = 0.0):
+    Attribute masking (not in the paper; `TrainGPTConfig.attribute_mask_share` > 0): each sample's
+    sentence feature is, with that probability, the one of its caption without the attribute
+    phrases (`attribute_free`: speed, repetitions, direction, path, side), its words unchanged, so
+    the attributes have to come through the motion-word cross-attention. At 0 no draw is added."""
+
+    def __init__(self, items, text_cache, cfg_model, continuations=None, share: float = 0.0,
+                 attribute_mask: float = 0.0):
         self.items, self.text, self.cfg = items, text_cache, cfg_model
         self.cont, self.share = continuations or [], float(share)
+        self.attribute_mask = float(attribute_mask)
         if not self.items:
             raise ValueError("GPT data: no (caption, codes) pairs")
 
@@ -56,17 +63,23 @@ class GPTData:
                 target[b, :len(seq)] = torch.from_numpy(seq)
                 target[b, len(seq)] = end
                 prefix[b] = len(pre) + 1                                   # the prefix and its end token
-                feats.append(self.text[cap])
+                feats.append(self.features(cap, gen))
                 continue
             phases, captions = self.items[int(torch.randint(0, len(self.items), (1,), generator=gen))]
             codes = phases[int(torch.randint(0, len(phases), (1,), generator=gen))][:M]   # clips <= 196 frames
             cap = captions[int(torch.randint(0, len(captions), (1,), generator=gen))]
             target[b, :len(codes)] = torch.from_numpy(codes.astype(np.int64))
             target[b, len(codes)] = end
-            feats.append(self.text[cap])
+            feats.append(self.features(cap, gen))
         if self.share > 0:
             return (target, *caption_batch(feats), prefix)                 # + sentence, words, word_mask, prefix
         return (target, *caption_batch(feats))                            # + sentence, words, word_mask
+
+    def features(self, cap: str, gen: torch.Generator):
+        """(words (N, 384), sentence (384,)) of a caption; the sentence attribute-free at attribute_mask."""
+        if self.attribute_mask > 0 and float(torch.rand(1, generator=gen)) < self.attribute_mask:
+            return self.text[cap][0], self.text[attribute_free(cap)][1]
+        return self.text[cap]
 
 
 def timed_spans(entry, fps: float) -> list[tuple[int, int, list[str]]]:
@@ -150,10 +163,13 @@ class GPTTrainer(Trainer):
             cfg.model.codebook_size = K
         self.skel = get_skeleton(vq_meta["config"]["model"]["skeleton"])
         self.mean, self.std = vq_meta["mean"], vq_meta["std"]
-        text = ensure_cache(self.data_dir) if self.rank == 0 else None
+        if not 0.0 <= cfg.attribute_mask_share <= 1.0:
+            raise ValueError(f"attribute_mask_share {cfg.attribute_mask_share}: expected a share in [0, 1]")
+        masked = cfg.attribute_mask_share > 0                 # the captions' attribute-free forms cached too
+        text = ensure_cache(self.data_dir, attribute_free_too=masked) if self.rank == 0 else None
         if self.world > 1:
             dist.barrier()
-            text = text or ensure_cache(self.data_dir)
+            text = text or ensure_cache(self.data_dir, attribute_free_too=masked)
         torch.manual_seed(cfg.seed)
         self.model = GLATransformer(cfg.model).to(self.device)
         if getattr(args, "init", None):
@@ -166,7 +182,7 @@ class GPTTrainer(Trainer):
         if share and not cont:
             raise ValueError(f"continuation_share {share}: {self.data_dir}/train has no clip with consecutive timed "
                              "captions to continue (build the corpus with this version of attt2m corpus build)")
-        self.train_data = GPTData(self.codes("train", vq_meta), text, cfg.model, cont, share)
+        self.train_data = GPTData(self.codes("train", vq_meta), text, cfg.model, cont, share, cfg.attribute_mask_share)
         self.val_data = self._maybe(lambda: GPTData(self.codes("val", vq_meta), text, cfg.model,
                                                     self.continuations("val", vq_meta) if share else None, share))
 
