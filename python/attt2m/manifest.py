@@ -45,9 +45,10 @@ def file_entry(out: Path, name: str) -> dict:
 
 def build_manifest(*, out: Path, files: dict[str, str], skel, mean, std,
                    text: dict, generator: dict, decoder: dict, sampling: dict, model_version: str,
-                   training_data: str, evaluation: dict | None, precision: dict) -> dict:
-    """`files`: manifest key -> file name in `out` (each is hashed here). The result is validated
-    (ManifestError naming the field), so an export never writes a manifest the readers refuse."""
+                   training_data: str, evaluation: dict | None, precision: dict, residual: dict | None = None) -> dict:
+    """`files`: manifest key -> file name in `out` (each is hashed here); `residual`: the residual
+    generator's fields, None without one. The result is validated (ManifestError naming the field),
+    so an export never writes a manifest the readers refuse."""
     m = {
         "format": FORMAT, "version": VERSION, "model_version": model_version,
         "created": dt.datetime.now(dt.timezone.utc).replace(microsecond=0).isoformat(),
@@ -58,6 +59,7 @@ def build_manifest(*, out: Path, files: dict[str, str], skel, mean, std,
         "generator": generator,
         "decoder": decoder,
         "sampling": sampling,
+        "residual": residual,
         "files": {key: file_entry(out, name) for key, name in files.items()},
         "training_data": training_data,
         "evaluation": evaluation,
@@ -143,9 +145,11 @@ def _schema_error(e, m: dict) -> str:
         return f"field {field} must be of type {want}, got {_short(e.instance)}"
     if e.validator == "const":
         why = ""
-        if {"then", "else"} & set(e.schema_path):   # decoder.inputs follows decoder.reads_sentence
-            why = f" as decoder.reads_sentence is {json.dumps(m['decoder']['reads_sentence'])}"
-        return f"field {field} is {_short(e.instance)}, must be {_short(e.validator_value)}{why}"
+        if {"then", "else"} & set(e.schema_path):   # decoder.inputs follows decoder.reads_sentence,
+            part, flag = {"decoder": ("decoder", "reads_sentence"),      # residual.inputs residual.word_attention
+                          "residual": ("residual", "word_attention")}[str(e.absolute_path[0])]
+            why = f" as {part}.{flag} is {json.dumps(m[part][flag])}"
+        return f"field {field} is {_short(e.instance)}, must be {json.dumps(e.validator_value)}{why}"
     if e.validator == "enum":
         return f"field {field} is {_short(e.instance)}, must be one of {', '.join(map(_short, e.validator_value))}"
     if e.validator in ("minLength", "minItems", "minProperties") and e.validator_value == 1:
@@ -202,6 +206,22 @@ def _semantic_errors(m: dict):
     for key in ("tokenizer", "tokenizer_config"):
         if m["text"]["files"][key] != m["files"][key]["path"]:
             yield f"field text.files.{key} = {m['text']['files'][key]!r} is not files.{key}.path {m['files'][key]['path']!r}"
+    res, L = m["residual"], m["decoder"]["code_layers"]
+    if res is None:
+        if L != 1:
+            yield f"field decoder.code_layers = {L} must be 1 without a residual generator (residual is null)"
+        for part in ("files", "precision"):
+            if "residual_step" in m[part]:
+                yield f"field {part}.residual_step is there, but residual is null (no residual generator)"
+    else:
+        if L != res["layers"] + 1:
+            yield f"field decoder.code_layers = {L} must equal residual.layers + 1 = {res['layers'] + 1}"
+        for part in ("files", "precision"):
+            if "residual_step" not in m[part]:
+                yield f"field {part}.residual_step missing (residual is not null)"
+        if res["sampling"]["guidance"] != 1 and not res["cond_drop"] > 0:
+            yield (f"field residual.sampling.guidance = {res['sampling']['guidance']} needs residual.cond_drop > 0 "
+                   "(a residual generator trained without empty captions)")
 
 
 def validate(m, where: str = "manifest.json") -> dict:
@@ -250,3 +270,72 @@ def verify_files(manifest: dict, model_dir: str | Path) -> None:
         if got != entry["sha256"]:
             raise ManifestError(f"{p}: sha256 {got} does not match manifest files.{key} {entry['sha256']} "
                                 "(the file changed after export: re-export or restore it)")
+
+
+# --- upgrading (a manifest of the version before, whose graphs this version reads as they are) ----
+
+UPGRADABLE = 7     # the version `upgrade` takes: version 8 only added fields a model without them has
+
+
+def upgrade(m: dict, where: str = "manifest.json") -> dict:
+    """A version-7 manifest as version 8, its graphs and every other field as they are: `residual`
+    null (no residual generator) and `decoder.code_layers` 1 (vq_decoder.onnx reads codes [1, M]).
+    A manifest of this VERSION is returned as it is; any other version is a ManifestError. The
+    result is validated, and its keys are in build_manifest's order."""
+    if not isinstance(m, dict):
+        raise ManifestError(f"{where}: expected a JSON object, got {type(m).__name__}")
+    if m.get("version") == VERSION:
+        return validate(m, where)
+    if m.get("format") != FORMAT or m.get("version") != UPGRADABLE:
+        raise ManifestError(f"{where}: manifest version {m.get('version')!r}: --upgrade turns version {UPGRADABLE} "
+                            f"into {VERSION} only (re-export an older one with attt2m export)")
+    if "residual" in m or "code_layers" in m.get("decoder", {}):
+        raise ManifestError(f"{where}: a version-{UPGRADABLE} manifest with version-{VERSION} fields: not upgraded")
+    order = ["format", "version", "model_version", "created", "skeleton", "normalisation", "text", "generator",
+             "decoder", "sampling", "residual", "files", "training_data", "evaluation", "precision"]
+    new = {**m, "version": VERSION, "decoder": {**m["decoder"], "code_layers": 1}, "residual": None}
+    new = {**{k: new[k] for k in order if k in new}, **{k: v for k, v in new.items() if k not in order}}
+    return validate(new, where)
+
+
+def upgrade_dir(model_dir: str | Path) -> bool:
+    """`model_dir`/manifest.json upgraded in place (`upgrade`); no file it names changes (their sizes and
+    sha256 are checked when they are there: a fixture folder may lack the shared text encoder).
+    -> True when it was rewritten, False when it already was this version."""
+    path = Path(model_dir) / "manifest.json"
+    if not path.is_file():
+        raise ManifestError(f"{path}: no manifest")
+    try:
+        m = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise ManifestError(f"{path}: not JSON ({e})") from None
+    new = upgrade(m, str(path))
+    if new is m:
+        return False
+    verify_files({**new, "files": {k: e for k, e in new["files"].items() if (Path(model_dir) / e["path"]).is_file()}},
+                 model_dir)
+    write_manifest(new, Path(model_dir))
+    return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m attt2m.manifest",
+                                 description="check or upgrade exported manifests (docs/contract.md \"Versions\")")
+    ap.add_argument("--upgrade", nargs="+", metavar="DIR", required=True,
+                    help=f"rewrite DIR/manifest.json of version {UPGRADABLE} as version {VERSION} (no graph changes)")
+    a = ap.parse_args(argv)
+    for d in a.upgrade:
+        try:
+            done = upgrade_dir(d)
+        except ManifestError as e:
+            print(f"attt2m.manifest: {e}", file=sys.stderr)
+            return 2
+        print(f"{d}/manifest.json: " + (f"version {UPGRADABLE} -> {VERSION}" if done else f"already version {VERSION}"))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

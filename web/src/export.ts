@@ -1,5 +1,5 @@
 // Downloads: the motion as BVH (an armature Blender imports) and as JSON joint positions
-// ({text, seed, fps, tokens, joints}, like the Python generate JSON).
+// ({text, seed, fps, tokens, joints}, like the Python generate JSON; residual_codes too with a residual generator).
 import { Euler, Matrix4, Quaternion, Vector3 } from "three";
 import { jointRotations, type Rig } from "./kinematics";
 
@@ -7,6 +7,7 @@ export interface ExportMotion {
   text: string;
   seed: number;
   tokens: number[];
+  residualCodes?: number[][] | null; // a residual generator's every-layer codes (M x (1 + R))
   frames: number;
   joints: Float32Array; // (T, J, 3)
 }
@@ -23,7 +24,8 @@ export function motionJson(m: ExportMotion, meta: JsonMeta): string {
   const J = meta.J;
   const r = (v: number): number => Math.round(v * 1e5) / 1e5;
   const joints = Array.from({ length: m.frames }, (_, t) => Array.from({ length: J }, (_, j) => [0, 1, 2].map((c) => r(m.joints[(t * J + j) * 3 + c]))));
-  return JSON.stringify({ text: m.text, seed: m.seed, fps: meta.fps, tokens: m.tokens, frames: m.frames, skeleton: meta.skeleton, backend: "onnxruntime-web", sampling: meta.sampling, joints });
+  const layers = m.residualCodes ? { residual_codes: m.residualCodes } : {}; // as attt2m generate: only with a residual generator
+  return JSON.stringify({ text: m.text, seed: m.seed, fps: meta.fps, tokens: m.tokens, ...layers, frames: m.frames, skeleton: meta.skeleton, backend: "onnxruntime-web", sampling: meta.sampling, joints });
 }
 
 /**

@@ -6,7 +6,7 @@
 // of another version is refused as such.
 
 /** The manifest version this app reads (the schema's `version.const`; docs/contract.md "Versions"). */
-export const MANIFEST_VERSION = 7;
+export const MANIFEST_VERSION = 8;
 
 import type { Rig } from "./kinematics";
 
@@ -16,7 +16,25 @@ export interface FileEntry {
   sha256: string;
 }
 
-export type FileKey = "text_encoder" | "word_kv" | "generator_step" | "vq_decoder" | "tokenizer" | "tokenizer_config" | "golden";
+export type FileKey = "text_encoder" | "word_kv" | "generator_step" | "vq_decoder" | "residual_step" | "tokenizer" | "tokenizer_config" | "golden";
+
+/** residual_step.onnx's inputs (docs/contract.md "Residual codes"): words / word_mask only with word attention. */
+export type ResidualInputs = ["codes", "layer", "sentence", "words", "word_mask", "code_mask"] | ["codes", "layer", "sentence", "code_mask"];
+
+/** The residual generator: R passes over the base codes, each writing one residual layer (pipeline.ts). */
+export interface Residual {
+  layers: number; // R = decoder.code_layers - 1
+  codebook_size: number; // K_res: logits per position
+  d_model: number;
+  n_layer: number;
+  n_head: number;
+  word_attention: boolean;
+  inputs: ResidualInputs;
+  /** training's share of empty captions (guidance != 1 needs > 0); the app does not read it */
+  cond_drop: number;
+  /** one Mulberry32 stream per motion, state (seed mod 2^32) XOR seed_xor; temperature 0 = argmax */
+  sampling: { rng: "mulberry32"; seed_xor: 2147483648; temperature: number; top_k: number; guidance: number };
+}
 
 export interface Manifest {
   format: "attt2m-manifest";
@@ -63,16 +81,19 @@ export interface Manifest {
     /** training's share of empty captions (guidance != 1 needs > 0); the app does not read it */
     cond_drop: number;
   };
-  /** vq_decoder.onnx's inputs: codes, and the prompt's sentence feature when the decoder reads it. */
-  decoder: { inputs: ["codes"] | ["codes", "sentence"]; reads_sentence: boolean };
+  /** vq_decoder.onnx's inputs: codes, and the prompt's sentence feature when the decoder reads it;
+   * code_layers 1: codes [1, M], else [1, M, L] for L in 1..code_layers (the residual layers too). */
+  decoder: { inputs: ["codes"] | ["codes", "sentence"]; reads_sentence: boolean; code_layers: number };
   sampling: { rng: "mulberry32"; temperature: number; top_k: number; min_codes: number; guidance: number };
-  /** golden.json is optional (only the tests read it). */
-  files: Record<Exclude<FileKey, "golden">, FileEntry> & { golden?: FileEntry };
+  /** the residual generator, null: none (the decoder reads the base codes) */
+  residual: Residual | null;
+  /** golden.json is optional (only the tests read it); residual_step exactly when residual is not null. */
+  files: Record<Exclude<FileKey, "golden" | "residual_step">, FileEntry> & { residual_step?: FileEntry; golden?: FileEntry };
   training_data: string;
   /** `attt2m evaluate`'s results.json, as it is; null when the export had none. */
   evaluation: Record<string, unknown> | null;
   /** weight storage per graph, for people; the app does not read it */
-  precision: { text_encoder: string; word_kv: string; generator_step: string; vq_decoder: string };
+  precision: { text_encoder: string; word_kv: string; generator_step: string; vq_decoder: string; residual_step?: string };
 }
 
 /** Parameters of the foot grounding after joint recovery (recovery.ts `groundFeet`). */
@@ -136,7 +157,12 @@ function numArray(obj: Json, path: string, length?: number): number[] {
   return v as number[];
 }
 
-export const FILE_KEYS: readonly FileKey[] = ["text_encoder", "word_kv", "generator_step", "vq_decoder", "tokenizer", "tokenizer_config", "golden"];
+export const FILE_KEYS: readonly FileKey[] = ["text_encoder", "word_kv", "generator_step", "vq_decoder", "residual_step", "tokenizer", "tokenizer_config", "golden"];
+
+/** The files the app loads for this manifest: every one but golden.json, residual_step.onnx only with a residual generator. */
+export function appFiles(m: Manifest): Exclude<FileKey, "golden">[] {
+  return FILE_KEYS.filter((k): k is Exclude<FileKey, "golden"> => k !== "golden" && (k !== "residual_step" || m.residual !== null));
+}
 
 /** Validates a parsed manifest.json; throws ManifestError naming the first bad field. */
 export function parseManifest(m: Json): Manifest {
@@ -232,8 +258,30 @@ export function parseManifest(m: Json): Manifest {
   int(m, "sampling.top_k");
   int(m, "sampling.min_codes");
   if (num(m, "sampling.guidance") < 0) throw new ManifestError(`manifest.json: "sampling.guidance" must be >= 0 (1 = no guidance)`);
+  const L = int(m, "decoder.code_layers", 1);
+  const res = at(m, "residual");
+  if (res === null) {
+    if (L !== 1) throw new ManifestError(`manifest.json: "decoder.code_layers" must be 1 without a residual generator (residual is null), got ${L}`);
+    if ("residual_step" in (at(m, "files") as object)) throw new ManifestError(`manifest.json: "files.residual_step" is there, but residual is null`);
+  } else {
+    const R = int(m, "residual.layers", 1);
+    if (L !== R + 1) throw new ManifestError(`manifest.json: "decoder.code_layers" must equal residual.layers + 1 = ${R + 1}, got ${L}`);
+    int(m, "residual.codebook_size", 1);
+    const wa = at(m, "residual.word_attention");
+    if (typeof wa !== "boolean") throw new ManifestError(`manifest.json: "residual.word_attention" must be true or false`);
+    const want = wa ? ["codes", "layer", "sentence", "words", "word_mask", "code_mask"] : ["codes", "layer", "sentence", "code_mask"];
+    if (JSON.stringify(at(m, "residual.inputs")) !== JSON.stringify(want)) {
+      throw new ManifestError(`manifest.json: "residual.inputs" must be ${JSON.stringify(want)}, got ${JSON.stringify(at(m, "residual.inputs"))}`);
+    }
+    if (at(m, "residual.sampling.rng") !== "mulberry32") throw new ManifestError(`manifest.json: "residual.sampling.rng" must be "mulberry32", got ${JSON.stringify(at(m, "residual.sampling.rng"))}`);
+    if (at(m, "residual.sampling.seed_xor") !== 0x80000000) throw new ManifestError(`manifest.json: "residual.sampling.seed_xor" must be 2147483648, got ${JSON.stringify(at(m, "residual.sampling.seed_xor"))}`);
+    if (num(m, "residual.sampling.temperature") < 0) throw new ManifestError(`manifest.json: "residual.sampling.temperature" must be >= 0 (0 = argmax)`);
+    int(m, "residual.sampling.top_k");
+    if (num(m, "residual.sampling.guidance") < 0) throw new ManifestError(`manifest.json: "residual.sampling.guidance" must be >= 0 (1 = no guidance)`);
+  }
   for (const key of FILE_KEYS) {
     if (key === "golden") continue; // optional at run time: only the tests read it
+    if (key === "residual_step" && res === null) continue;
     str(m, `files.${key}.path`);
     int(m, `files.${key}.bytes`, 1);
     const h = str(m, `files.${key}.sha256`);

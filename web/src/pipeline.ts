@@ -1,12 +1,13 @@
 // Prompt -> motion with the exported graphs (docs/contract.md "ONNX graphs"): tokenise, text
 // encoder, the words' cross-attention keys/values (word_kv, once per prompt), the KV-cache
-// generator step driven by the seeded sampler, VQ decoder, recovery.
+// generator step driven by the seeded sampler, with a residual generator its R passes
+// (residual_step, docs/contract.md "Residual codes"), VQ decoder, recovery.
 // Free of any worker or DOM code, so the unit tests run it in Node against golden.json.
 import type * as ortTypes from "onnxruntime-web";
 import type { Manifest } from "./manifest";
 import type { Motion } from "./protocol";
 import type { PromptTokenizer } from "./text";
-import { sampleTokens } from "./sampler";
+import { residualRng, residualStep, sampleTokens } from "./sampler";
 import { motionJoints } from "./recovery";
 
 type Ort = typeof ortTypes;
@@ -18,6 +19,7 @@ export interface Sessions {
   wordKv: Session;
   generatorStep: Session;
   vqDecoder: Session;
+  residualStep?: Session; // residual_step.onnx, when the manifest has a residual generator
 }
 
 export interface RunHooks {
@@ -86,8 +88,9 @@ export class MotionGenerator {
       for (let j = 0; j < idx.length; j++) {
         const e = enc[idx[j]];
         if (res[j].tokens.length === 0) throw new Error(`the model ended at once for this prompt (seed ${seeds[idx[j]]}): try another seed or set a length`);
-        out[idx[j]] = await this.finish(e, seeds[idx[j]], g, temp, res[j].tokens, res[j].rows, generateMs);
-        if (stop()) return null;
+        const m = await this.finish(e, seeds[idx[j]], g, temp, res[j].tokens, res[j].rows, generateMs, stop);
+        if (m === null || stop()) return null;
+        out[idx[j]] = m;
       }
     }
     return out;
@@ -213,15 +216,81 @@ export class MotionGenerator {
     return done.map((t, b) => ({ tokens: t, rows: rows[b] }));
   }
 
-  /** VQ decoder, joint recovery and the attention layout of one motion. */
-  private async finish(e: Encoded, seed: number, guidance: number, temperature: number, tokens: number[], rows: Float32Array[], generateMs: number): Promise<Motion> {
+  /**
+   * Every layer's codes of one motion (M x (1 + R), column 0 = `tokens`) with the residual
+   * generator, exactly as Python's attt2m.models.residual_sample.sample_residual draws them: one
+   * Mulberry32 stream per motion (the seed XOR 2^31); pass r = 1..R runs residual_step.onnx once
+   * over the whole motion (layer [r], the prompt's sentence and word features, word_mask and
+   * code_mask all ones; guided: a second row, the empty caption), then for m = 0..M-1 one u and
+   * the draw from row m's logits. A motion runs alone (batch rows are not padded to one M, so each
+   * is bit for bit its seed's motion). -> null without a residual generator, or when superseded.
+   */
+  private async residualCodes(e: Encoded, seed: number, tokens: number[], stop: () => boolean): Promise<number[][] | null> {
+    const { ort, manifest: mf } = this;
+    const res = mf.residual;
+    if (res === null) return null;
+    const session = this.s.residualStep;
+    if (!session) throw new Error("the manifest names a residual generator, but residual_step.onnx has no session");
+    const { layers: R, codebook_size: K } = res;
+    const { temperature, top_k: topK, guidance, seed_xor: seedXor } = res.sampling;
+    const M = tokens.length;
+    const C = 1 + R;
+    const E = mf.text.dim;
+    const N = e.words.length / E;
+    const guided = guidance !== 1;
+    const rows = guided ? 2 : 1; // row 1: the empty caption (zero features, the same N)
+    const codes = new BigInt64Array(M * C); // (M, 1 + R); layers >= r are 0 until pass r writes them
+    tokens.forEach((c, m) => (codes[m * C] = BigInt(c)));
+    const padded = (x: Float32Array): Float32Array => {
+      const o = new Float32Array(rows * x.length);
+      o.set(x);
+      return o;
+    };
+    const fixed: Record<string, Tensor> = {
+      sentence: new ort.Tensor("float32", padded(e.sentence), [rows, E]),
+      words: new ort.Tensor("float32", padded(e.words), [rows, N, E]),
+      word_mask: new ort.Tensor("float32", new Float32Array(rows * N).fill(1), [rows, N]),
+      code_mask: new ort.Tensor("float32", new Float32Array(rows * M).fill(1), [rows, M]),
+    };
+    const rng = residualRng(seed, seedXor);
+    const opts = { temperature, topK, guidance };
+    for (let r = 1; r <= R; r++) {
+      const batch = new BigInt64Array(rows * M * C);
+      for (let b = 0; b < rows; b++) batch.set(codes, b * M * C);
+      const all: Record<string, Tensor> = { ...fixed, codes: new ort.Tensor("int64", batch, [rows, M, C]), layer: new ort.Tensor("int64", BigInt64Array.of(BigInt(r)), [1]) };
+      const feeds = Object.fromEntries(res.inputs.map((k) => [k, all[k]]));
+      const out = await session.run(feeds);
+      const logits = f32(out.logits); // (rows, M, K_res)
+      if (stop()) return null;
+      const x = new Float32Array(rows * K);
+      for (let m = 0; m < M; m++) {
+        const u = rng.next(); // first, always
+        x.set(logits.subarray(m * K, (m + 1) * K));
+        if (guided) x.set(logits.subarray((M + m) * K, (M + m + 1) * K), K);
+        codes[m * C + r] = BigInt(residualStep(u, x, opts));
+      }
+      out.logits.dispose();
+    }
+    return Array.from({ length: M }, (_, m) => Array.from(codes.subarray(m * C, (m + 1) * C), Number));
+  }
+
+  /** The residual passes (with a residual generator), VQ decoder, joint recovery and the attention layout of one motion; null when superseded. */
+  private async finish(e: Encoded, seed: number, guidance: number, temperature: number, tokens: number[], rows: Float32Array[], generateMs: number, stop: () => boolean): Promise<Motion | null> {
     const { ort, manifest: mf } = this;
     const g = mf.generator;
     const [nL, H] = [g.n_layer_local, g.n_head];
     const N = e.pieces.length;
     const M = tokens.length;
+    const t1 = performance.now();
+    const residualCodes = await this.residualCodes(e, seed, tokens, stop);
+    if (mf.residual !== null && residualCodes === null) return null;
     const t2 = performance.now();
-    const feeds: Record<string, Tensor> = { codes: new ort.Tensor("int64", BigInt64Array.from(tokens, BigInt), [1, M]) };
+    // a decoder of every layer (code_layers 1 + R) reads codes [1, M, 1 + R], else the base codes [1, M]
+    const feeds: Record<string, Tensor> = {
+      codes: residualCodes
+        ? new ort.Tensor("int64", BigInt64Array.from(residualCodes.flat(), BigInt), [1, M, residualCodes[0].length])
+        : new ort.Tensor("int64", BigInt64Array.from(tokens, BigInt), [1, M]),
+    };
     // a decoder that reads the caption (FiLM) gets the prompt's sentence feature
     if (mf.decoder.reads_sentence) feeds.sentence = new ort.Tensor("float32", e.sentence, [1, e.sentence.length]);
     const dec = await this.s.vqDecoder.run(feeds);
@@ -233,7 +302,7 @@ export class MotionGenerator {
     for (let k = 0; k < M; k++) for (let l = 0; l < nL; l++) for (let h = 0; h < H; h++) {
       attention.set(rows[k].subarray((l * H + h) * N, (l * H + h + 1) * N), ((l * H + h) * M + k) * N);
     }
-    const timings = { encode_ms: e.encodeMs, generate_ms: generateMs, decode_ms: performance.now() - t2 };
-    return { text: e.text, seed, guidance, temperature, tokens, frames: T, joints, pieces: e.pieces, truncated: e.truncated, attention, timings };
+    const timings = { encode_ms: e.encodeMs, generate_ms: generateMs + (t2 - t1), decode_ms: performance.now() - t2 };
+    return { text: e.text, seed, guidance, temperature, tokens, residualCodes, frames: T, joints, pieces: e.pieces, truncated: e.truncated, attention, timings };
   }
 }

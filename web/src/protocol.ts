@@ -20,6 +20,7 @@ export interface Motion {
   guidance: number; // the classifier-free guidance scale it was sampled with (1 = none)
   temperature: number; // the sampling temperature it was sampled with (the app's "variety")
   tokens: number[]; // generated codes (end excluded)
+  residualCodes: number[][] | null; // with a residual generator: M rows of 1 + R codes (column 0 = tokens), what the decoder read; else null
   frames: number; // = frames_per_code * tokens.length
   joints: Float32Array; // (frames, J, 3)
   pieces: string[]; // word pieces (CLS/SEP dropped)
@@ -31,7 +32,7 @@ export interface Motion {
 /** Milliseconds per phase of one generation (performance.now in the worker). */
 export interface PhaseTimings {
   encode_ms: number; // tokeniser + text_encoder.onnx
-  generate_ms: number; // the step loop (sampler + generator_step.onnx)
+  generate_ms: number; // the step loop (sampler + generator_step.onnx), and the residual passes (residual_step.onnx) when there are
   decode_ms: number; // vq_decoder.onnx + joint recovery
 }
 

@@ -95,3 +95,38 @@ export async function sampleTokens(
   }
   return codes;
 }
+
+export interface ResidualOptions {
+  temperature: number; // 0 = argmax (the u is still drawn)
+  topK: number; // 0 = off
+  guidance: number; // 1 = off; else two rows (caption, empty caption)
+}
+
+/** The residual stream's Mulberry32 state for the base sampler's seed: (seed mod 2^32) XOR 2^31 (docs/contract.md "Residual codes"). */
+export function residualRng(seed: number | bigint, seedXor = 0x80000000): Mulberry32 {
+  return new Mulberry32((Number(BigInt.asUintN(32, BigInt(seed))) ^ seedXor) >>> 0);
+}
+
+/**
+ * One residual code from its logits (K_res, or guided 2 K_res: the caption's row then the empty
+ * caption's) and its u: Python's attt2m.models.residual_sample.draw. Temperature 0 is the first
+ * index of the (mixed) maximum; otherwise the base sampler's draw with nothing masked (a residual
+ * layer has no end: `choose(end_id=0, allow_end=True)`).
+ */
+export function residualStep(u: number, logits: ArrayLike<number>, o: ResidualOptions): number {
+  if (o.temperature === 0) {
+    const guided = o.guidance !== 1;
+    const n = guided ? logits.length / 2 : logits.length;
+    let best = 0;
+    let max = -Infinity;
+    for (let j = 0; j < n; j++) {
+      const x = guided ? logits[n + j] + o.guidance * (logits[j] - logits[n + j]) : logits[j];
+      if (x > max) {
+        max = x;
+        best = j;
+      }
+    }
+    return best;
+  }
+  return sampleStep(0, u, logits, { endId: 0, minCodes: 0, maxCodes: -1, temperature: o.temperature, topK: o.topK, guidance: o.guidance });
+}

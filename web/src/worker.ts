@@ -1,10 +1,11 @@
-// Inference worker: loads and verifies the model files (src/loader.ts), opens the four graphs in
-// onnxruntime-web (WASM) and runs requests through src/pipeline.ts. Requests are handled one at a
-// time; a newer request supersedes the one in flight, which notices between steps and stops.
+// Inference worker: loads and verifies the model files (src/loader.ts), opens the four graphs (five
+// with a residual generator: residual_step.onnx) in onnxruntime-web (WASM) and runs requests through
+// src/pipeline.ts. Requests are handled one at a time; a newer request supersedes the one in
+// flight, which notices between steps and stops.
 import * as ort from "onnxruntime-web/wasm";
 import ortWasmUrl from "onnxruntime-web/ort-wasm-simd-threaded.wasm?url";
 import ortMjsUrl from "onnxruntime-web/ort-wasm-simd-threaded.mjs?url";
-import { FILE_KEYS, parseManifest, ManifestError, type FileKey, type Manifest } from "./manifest";
+import { appFiles, parseManifest, ManifestError, type FileKey, type Manifest } from "./manifest";
 import { loadFile, LoadError, pruneCache } from "./loader";
 import { PromptTokenizer } from "./text";
 import { MotionGenerator } from "./pipeline";
@@ -15,7 +16,7 @@ interface Model {
   generator: MotionGenerator;
 }
 
-const GRAPHS = ["text_encoder", "word_kv", "generator_step", "vq_decoder"] as const;
+const GRAPHS = ["text_encoder", "word_kv", "generator_step", "vq_decoder", "residual_step"] as const; // residual_step: only when the manifest has a residual generator
 type GraphKey = (typeof GRAPHS)[number];
 const isGraph = (k: FileKey): k is GraphKey => (GRAPHS as readonly string[]).includes(k);
 
@@ -61,8 +62,8 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
     throw new LoadError(`models/manifest.json is not valid JSON: ${(e as Error).message}`, "Re-run the ONNX export.");
   }
   post({ type: "manifest", manifest });
-  const keys = FILE_KEYS.filter((k) => k !== "golden");
-  const total = keys.reduce((s, k) => s + manifest.files[k].bytes, 0);
+  const keys = appFiles(manifest); // residual_step.onnx only with a residual generator
+  const total = keys.reduce((s, k) => s + manifest.files[k]!.bytes, 0);
   const loaded: Record<string, number> = {};
   let allCached = true;
   const data = {} as Record<FileKey, ArrayBuffer>;
@@ -73,7 +74,7 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
     try {
       return await ort.InferenceSession.create(new Uint8Array(data[k]), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
     } catch (e) {
-      throw new LoadError(`onnxruntime could not open ${manifest.files[k].path}: ${(e as Error).message ?? e}`, "WebAssembly may be blocked, or the file is not a valid ONNX model: re-run the export and reload.");
+      throw new LoadError(`onnxruntime could not open ${manifest.files[k]!.path}: ${(e as Error).message ?? e}`, "WebAssembly may be blocked, or the file is not a valid ONNX model: re-run the export and reload.");
     }
   };
   // Each graph's session is created as soon as its file is verified, while the larger files are
@@ -84,7 +85,7 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   const abort = new AbortController(); // the first failure stops the other downloads
   await Promise.all(
     keys.map(async (k) => {
-      const r = await loadFile(base, manifest.files[k], abort.signal, (n) => {
+      const r = await loadFile(base, manifest.files[k]!, abort.signal, (n) => {
         loaded[k] = n;
         post({ type: "progress", loaded: Object.values(loaded).reduce((a, b) => a + b, 0), total });
       });
@@ -101,7 +102,7 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
     abort.abort();
     throw e;
   });
-  void pruneCache(base, keys.map((k) => manifest.files[k]));
+  void pruneCache(base, keys.map((k) => manifest.files[k]!));
   const filesMs = performance.now() - t0;
   const dec = new TextDecoder();
   let tokenizer: PromptTokenizer;
@@ -110,8 +111,8 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   } catch (e) {
     throw new LoadError(`the tokenizer files could not be read: ${(e as Error).message}`, "Re-run the ONNX export.");
   }
-  const [textEncoder, wordKv, generatorStep, vqDecoder] = await Promise.all(GRAPHS.map((k) => sessions[k]!));
-  const opened = { textEncoder, wordKv, generatorStep, vqDecoder };
+  const [textEncoder, wordKv, generatorStep, vqDecoder, residualStep] = await Promise.all(GRAPHS.map((k) => sessions[k] ?? Promise.resolve(undefined)));
+  const opened = { textEncoder: textEncoder!, wordKv: wordKv!, generatorStep: generatorStep!, vqDecoder: vqDecoder!, residualStep };
   model = { manifest, generator: new MotionGenerator(ort, manifest, tokenizer, opened) };
   post({ type: "ready", manifest, fromCache: allCached, loadMs: performance.now() - t0, filesMs });
 }

@@ -138,6 +138,13 @@ describe("motionJson", () => {
     expect(j.joints[0].length).toBe(J);
     expect(j.joints[5][7][1]).toBeCloseTo(joints[5][7][1], 4);
   });
+  it("adds residual_codes after tokens with a residual generator, as attt2m generate does", () => {
+    const residualCodes = motion.tokens.map((c: number) => [c, 1, 2]);
+    const j = JSON.parse(motionJson({ ...motion, residualCodes }, { fps: 20, J, skeleton: "t2m", sampling: { top_k: 0 } }));
+    expect(Object.keys(j).slice(0, 5)).toEqual(["text", "seed", "fps", "tokens", "residual_codes"]);
+    expect(j.residual_codes).toEqual(residualCodes);
+    expect(Object.keys(JSON.parse(motionJson({ ...motion, residualCodes: null }, { fps: 20, J, skeleton: "t2m", sampling: {} })))).not.toContain("residual_codes");
+  });
   it("names files after the prompt and seed", () => {
     expect(fileStem("A person <waves>!", 3)).toBe("a-person-waves-seed3");
     expect(fileStem("😀", 1)).toBe("motion-seed1");

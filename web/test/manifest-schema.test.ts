@@ -15,6 +15,7 @@ type Schema = { [k: string]: Json };
 const schema = JSON.parse(readFileSync(new URL("../../python/attt2m/manifest.schema.json", import.meta.url), "utf8")) as Schema;
 const shipped = process.env.ATTT2M_PUBLIC_DIR ? pathToFileURL(`${process.env.ATTT2M_PUBLIC_DIR}/models/manifest.json`) : new URL("../../public/models/manifest.json", import.meta.url);
 const fixture = new URL("fixtures/guided/manifest.json", import.meta.url);
+const residualFixture = new URL("fixtures/residual/manifest.json", import.meta.url); // a model with a residual generator
 const read = (u: URL) => JSON.parse(readFileSync(u, "utf8")) as { [k: string]: Json };
 
 // ---- shapes: what a TypeScript type and a schema are compared by -------------------------------
@@ -203,7 +204,7 @@ describe("manifest.schema.json and web/src/manifest.ts", () => {
   });
 
   it("the fixture manifest and the shipped one are valid under the schema, and the app reads them", () => {
-    const manifests: [string, URL][] = [["web/test/fixtures/guided", fixture]];
+    const manifests: [string, URL][] = [["web/test/fixtures/guided", fixture], ["web/test/fixtures/residual", residualFixture]];
     if (existsSync(shipped)) manifests.push(["public/models", shipped]);
     for (const [name, url] of manifests) {
       const m = read(url);
@@ -230,6 +231,39 @@ describe("manifest.schema.json and web/src/manifest.ts", () => {
     expect(errors((m) => (m.evaluation = { any: ["thing"] }))).toEqual([]); // evaluation is results.json as it is
     expect(errors((m) => (m.decoder.reads_sentence = false))).toEqual(['decoder.inputs: must be ["codes"]']);
     expect(errors((m) => (m.skeleton.grounding.floor_quantile = 2))).toEqual(["skeleton.grounding.floor_quantile: > 1"]);
+    expect(errors((m) => delete m.residual)).toEqual(["residual: missing"]);
+    expect(errors((m) => delete m.decoder.code_layers)).toEqual(["decoder.code_layers: missing"]);
+    const res = read(residualFixture);
+    const resErrors = (edit: (m: any) => void) => {
+      const m = structuredClone(res);
+      edit(m);
+      return validate(m, schema);
+    };
+    expect(resErrors(() => undefined)).toEqual([]);
+    expect(resErrors((m) => (m.residual.word_attention = false))).toEqual(['residual.inputs: must be ["codes","layer","sentence","code_mask"]']);
+    expect(resErrors((m) => (m.residual.sampling.seed_xor = 1))).toEqual(["residual.sampling.seed_xor: must be 2147483648"]);
+    expect(resErrors((m) => (m.residual.sampling.temperature = 0))).toEqual([]); // argmax
+    expect(resErrors((m) => (m.residual.layers = 0))).toEqual(["residual.layers: < 1"]);
+  });
+
+  it("the app refuses a residual generator the manifest does not describe consistently", () => {
+    const res = read(residualFixture);
+    const parse = (edit: (m: any) => void) => () => {
+      const m = structuredClone(res);
+      edit(m);
+      return parseManifest(m);
+    };
+    expect(parse(() => undefined)().residual?.layers).toBe(2);
+    expect(parse((m) => (m.decoder.code_layers = 2))).toThrow('manifest.json: "decoder.code_layers" must equal residual.layers + 1 = 3, got 2');
+    expect(parse((m) => (m.residual = null))).toThrow('manifest.json: "decoder.code_layers" must be 1 without a residual generator (residual is null), got 3');
+    expect(parse((m) => ((m.residual = null), (m.decoder.code_layers = 1)))).toThrow('manifest.json: "files.residual_step" is there, but residual is null');
+    expect(parse((m) => delete m.files.residual_step)).toThrow('manifest.json: missing field "files.residual_step.path"');
+    expect(parse((m) => (m.residual.inputs = ["codes", "layer", "sentence", "code_mask"]))).toThrow('"residual.inputs" must be ["codes","layer","sentence","words","word_mask","code_mask"]');
+    expect(parse((m) => (m.residual.sampling.seed_xor = 0))).toThrow('"residual.sampling.seed_xor" must be 2147483648, got 0');
+    expect(parse((m) => (m.residual.sampling.temperature = -0.5))).toThrow('"residual.sampling.temperature" must be >= 0 (0 = argmax)');
+    expect(parse((m) => delete m.decoder.code_layers)).toThrow('manifest.json: missing field "decoder.code_layers"');
+    const shipped = read(fixture); // no residual generator: code_layers 1, no residual_step
+    expect(parseManifest(shipped).residual).toBeNull();
   });
 });
 

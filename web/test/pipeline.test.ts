@@ -2,40 +2,49 @@
 // sampler, recovery) run in Node on the shipped model, against golden.json written by Python; and
 // the same on fixtures/guided (make_guided_fixture.sh: a random tiny generator exported with
 // classifier-free guidance 1.5, so the two-row path is checked whatever the shipped model samples
-// with; its text encoder and tokenizer are the shipped files, checked by sha256).
+// with; its text encoder and tokenizer are the shipped files, checked by sha256); and on
+// fixtures/residual (make_residual_fixture.py: a random tiny model with a residual generator, its
+// residual passes guided at 1.5), whose golden.json also holds each case's residual codes.
 import { describe, expect, it } from "vitest";
 import { createHash } from "node:crypto";
 import { existsSync, readFileSync } from "node:fs";
 import path from "node:path";
 import { pathToFileURL } from "node:url";
 import * as ort from "onnxruntime-web";
-import { parseManifest } from "../src/manifest";
+import { parseManifest, type Manifest } from "../src/manifest";
 import { PromptTokenizer } from "../src/text";
 import { MotionGenerator } from "../src/pipeline";
 
 // ATTT2M_PUBLIC_DIR: a folder holding models/ (a scratch export), as for vite
 const models = process.env.ATTT2M_PUBLIC_DIR ? pathToFileURL(path.join(process.env.ATTT2M_PUBLIC_DIR, "models/")) : new URL("../../public/models/", import.meta.url);
 const guided = new URL("./fixtures/guided/", import.meta.url);
+const residual = new URL("./fixtures/residual/", import.meta.url);
 const present = (dir: URL) => existsSync(new URL("manifest.json", dir)) && existsSync(new URL("golden.json", dir));
 
-for (const [label, dir] of [["public/models", models], ["fixtures/guided (guidance 1.5)", guided]] as const)
-describe.skipIf(!present(dir) || !present(models))(`MotionGenerator on ${label} (skipped: no exported model)`, () => {
-  const setup = async () => {
-    const manifest = parseManifest(JSON.parse(readFileSync(new URL("manifest.json", dir), "utf8")));
-    // a file the folder lacks comes from public/models, and must be the one its manifest names
-    const file = (k: Exclude<keyof typeof manifest.files, "golden">) => {
-      const own = new URL(manifest.files[k].path, dir);
-      if (existsSync(own)) return readFileSync(own);
-      const b = readFileSync(new URL(manifest.files[k].path, models));
-      expect(createHash("sha256").update(b).digest("hex"), `${label}: public/models/${manifest.files[k].path} is not the file its manifest names (rerun web/test/make_guided_fixture.sh)`).toBe(manifest.files[k].sha256);
-      return b;
-    };
-    const tok = new PromptTokenizer(JSON.parse(file("tokenizer").toString()), JSON.parse(file("tokenizer_config").toString()), manifest.text);
-    ort.env.wasm.numThreads = 1;
-    const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
-    const sessions = { textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder") };
-    return { manifest, gen: new MotionGenerator(ort, manifest, tok, sessions) };
+/** A MotionGenerator on the model in `dir`: a file the folder lacks comes from public/models, and must be the one its manifest names. */
+async function openModel(dir: URL, label: string, edit: (m: Manifest) => Manifest = (m) => m) {
+  const manifest = edit(parseManifest(JSON.parse(readFileSync(new URL("manifest.json", dir), "utf8"))));
+  const file = (k: Exclude<keyof typeof manifest.files, "golden">) => {
+    const entry = manifest.files[k]!;
+    const own = new URL(entry.path, dir);
+    if (existsSync(own)) return readFileSync(own);
+    const b = readFileSync(new URL(entry.path, models));
+    expect(createHash("sha256").update(b).digest("hex"), `${label}: public/models/${entry.path} is not the file its manifest names (rerun its web/test/make_*_fixture script)`).toBe(entry.sha256);
+    return b;
   };
+  const tok = new PromptTokenizer(JSON.parse(file("tokenizer").toString()), JSON.parse(file("tokenizer_config").toString()), manifest.text);
+  ort.env.wasm.numThreads = 1;
+  const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder" | "residual_step") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
+  const sessions = {
+    textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder"),
+    residualStep: manifest.residual ? await open("residual_step") : undefined,
+  };
+  return { manifest, tok, sessions, gen: new MotionGenerator(ort, manifest, tok, sessions) };
+}
+
+for (const [label, dir] of [["public/models", models], ["fixtures/guided (guidance 1.5)", guided], ["fixtures/residual (2 residual layers)", residual]] as const)
+describe.skipIf(!present(dir) || !present(models))(`MotionGenerator on ${label} (skipped: no exported model)`, () => {
+  const setup = () => openModel(dir, label);
 
   it("reproduces golden.json's tokens and joints for every case, bit for bit in tokens", async () => {
     const { manifest, gen } = await setup();
@@ -44,6 +53,8 @@ describe.skipIf(!present(dir) || !present(models))(`MotionGenerator on ${label} 
     for (const c of golden.cases) {
       const m = (await gen.generate(c.text, c.seed, null, {}, c.guidance))!;
       expect(m.tokens, `${c.text} (seed ${c.seed})`).toEqual(c.tokens);
+      // with a residual generator: every layer's codes, bit for bit (and the joints are decoded from them)
+      expect(m.residualCodes, `${c.text} (seed ${c.seed}): residual codes`).toEqual(manifest.residual ? c.residual_codes : null);
       expect(m.frames).toBe(c.frames);
       c.joints_sample.frames.forEach((f: number, k: number) => {
         const want: number[] = c.joints_sample.values[k].flat();
@@ -100,11 +111,70 @@ describe.skipIf(!present(dir) || !present(models))(`MotionGenerator on ${label} 
     for (const [k, s] of seeds.entries()) {
       const one = (await gen.generate(p, s, null))!;
       expect(many[k].tokens, `seed ${s}`).toEqual(one.tokens);
+      expect(many[k].residualCodes, `seed ${s}: residual codes`).toEqual(one.residualCodes);
       expect(Array.from(many[k].joints), `seed ${s}: joints`).toEqual(Array.from(one.joints));
     }
     expect(new Set(many.map((m) => m.tokens.join())).size, "four seeds gave four motions").toBeGreaterThan(1);
     await expect(gen.generateMany([p, p], [1], null)).rejects.toThrow("1 seeds for 2 prompts");
   }, 120_000);
+});
+
+// fixtures/residual/cases.json (make_residual_fixture.py): Python's residual codes at residual
+// settings other than the manifest's, and the samples view's seeds, each computed alone
+describe.skipIf(!present(residual) || !present(models))("the residual passes on fixtures/residual", () => {
+  const want = JSON.parse(readFileSync(new URL("cases.json", residual), "utf8"));
+
+  it("give Python's residual codes bit for bit at every residual setting (unguided, argmax, temperature, top_k)", async () => {
+    const { manifest } = await openModel(residual, "fixtures/residual");
+    expect(want.model_version).toBe(manifest.model_version);
+    const cases = want.cases as { text: string; seed: number; tokens: number[]; residual: Record<string, number>; residual_codes: number[][] }[];
+    const settings = [...new Set(cases.map((c) => JSON.stringify(c.residual)))];
+    for (const setting of settings) {
+      const r = JSON.parse(setting) as Record<string, number>;
+      // the manifest's residual sampling with this case's settings (MotionGenerator reads the manifest's)
+      const { gen } = await openModel(residual, "fixtures/residual", (m) => ({ ...m, residual: { ...m.residual!, sampling: { ...m.residual!.sampling, ...r } } }));
+      for (const c of cases.filter((x) => JSON.stringify(x.residual) === setting)) {
+        const m = (await gen.generate(c.text, c.seed, null))!;
+        expect(m.tokens, `${c.text} (seed ${c.seed})`).toEqual(c.tokens);
+        expect(m.residualCodes, `${c.text} (seed ${c.seed}, ${setting})`).toEqual(c.residual_codes);
+      }
+    }
+    expect(settings.length).toBeGreaterThanOrEqual(4);
+    // the settings matter: each prompt's residual codes differ between most of them
+    for (const c of cases.filter((x) => x.residual === cases[0].residual)) {
+      const distinct = new Set(cases.filter((x) => x.text === c.text).map((x) => JSON.stringify(x.residual_codes)));
+      expect(distinct.size, c.text).toBeGreaterThan(settings.length / 2);
+    }
+  }, 120_000);
+
+  it("the samples view's batch: each seed's own stream, Python's codes for that seed alone; the compare view's batch too", async () => {
+    const { gen, manifest } = await openModel(residual, "fixtures/residual");
+    const { text, motions } = want.samples as { text: string; motions: { seed: number; residual_codes: number[][] }[] };
+    const seeds = motions.map((m) => m.seed);
+    const many = (await gen.generateMany(seeds.map(() => text), seeds, null))!;
+    many.forEach((m, k) => {
+      expect(m.residualCodes, `seed ${seeds[k]}`).toEqual(motions[k].residual_codes);
+      expect(m.residualCodes!.map((row) => row[0]), "column 0 is the base codes").toEqual(m.tokens);
+      expect(m.residualCodes!.every((row) => row.length === 1 + manifest.residual!.layers && row.slice(1).every((c) => c >= 0 && c < manifest.residual!.codebook_size))).toBe(true);
+    });
+    expect(new Set(many.map((m) => JSON.stringify(m.residualCodes))).size, "four seeds, four streams").toBe(seeds.length);
+    // the compare view's batch (one seed, two prompts of the same piece count) as each alone
+    const prompts = ["a person waves with the left hand", "a person waves with the right hand"];
+    const pair = (await gen.generateMany(prompts, 5, null))!;
+    for (const [k, p] of prompts.entries()) expect(pair[k].residualCodes, p).toEqual((await gen.generate(p, 5, null))!.residualCodes);
+  }, 120_000);
+
+  it("a request superseded during the residual passes stops after the pass in flight", async () => {
+    const { manifest, tok, sessions } = await openModel(residual, "fixtures/residual");
+    let passes = 0;
+    const residualStep = { run: (feeds: Record<string, ort.Tensor>) => (passes++, sessions.residualStep!.run(feeds)) } as unknown as ort.InferenceSession;
+    const gen = new MotionGenerator(ort, manifest, tok, { ...sessions, residualStep });
+    expect(await gen.generate("a person jumps", 1, null, { shouldStop: () => passes >= 1 })).toBeNull();
+    expect(passes).toBe(1);
+    passes = 0;
+    expect((await gen.generate("a person jumps", 1, null))!.residualCodes).not.toBeNull();
+    expect(passes).toBe(manifest.residual!.layers); // one run per layer, for the whole motion
+  }, 60_000);
 });
 
 // golden.json's cases are all at the manifest's temperature: fixtures/variety.json
@@ -114,7 +184,7 @@ describe.skipIf(!present(models) || !!process.env.ATTT2M_PUBLIC_DIR)("MotionGene
   it("gives Python's tokens at every temperature of fixtures/variety.json, bit for bit", async () => {
     const manifest = parseManifest(JSON.parse(readFileSync(new URL("manifest.json", models), "utf8")));
     expect(manifest.files.generator_step.sha256, `fixtures/variety.json was made with ${variety.model.model_version}, public/models holds ${manifest.model_version}: rerun .venv/bin/python web/test/make_variety_fixture.py`).toBe(variety.model.generator_step_sha256);
-    const file = (k: Exclude<keyof typeof manifest.files, "golden">) => readFileSync(new URL(manifest.files[k].path, models));
+    const file = (k: Exclude<keyof typeof manifest.files, "golden">) => readFileSync(new URL(manifest.files[k]!.path, models));
     const tok = new PromptTokenizer(JSON.parse(file("tokenizer").toString()), JSON.parse(file("tokenizer_config").toString()), manifest.text);
     ort.env.wasm.numThreads = 1;
     const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });

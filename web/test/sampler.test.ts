@@ -1,6 +1,6 @@
 import { describe, expect, it } from "vitest";
 import { readFileSync } from "node:fs";
-import { Mulberry32, sampleStep, sampleTokens } from "../src/sampler";
+import { Mulberry32, residualRng, residualStep, sampleStep, sampleTokens } from "../src/sampler";
 
 const py = JSON.parse(readFileSync(new URL("./fixtures/python.json", import.meta.url), "utf8"));
 
@@ -93,5 +93,37 @@ describe("sampleTokens", () => {
     const got = await sampleTokens(1, async () => (calls++, [0, 0, -100]), { endId: 2, minCodes: 0, maxCodes: 49, temperature: 1, topK: 0, guidance: 1 }, () => calls >= 3);
     expect(got).toBeNull();
     expect(calls).toBe(3);
+  });
+});
+
+// the residual codes' draw (docs/contract.md "Residual codes"; Python residual_sample.draw); the
+// whole residual path against Python's codes: pipeline.test.ts on fixtures/residual
+describe("residualRng and residualStep", () => {
+  it("the residual stream is Mulberry32 of (seed mod 2^32) XOR 2^31", () => {
+    for (const seed of [0, 7, 2 ** 31, 2 ** 32 - 1, 2 ** 32 + 9, -1]) {
+      const a = residualRng(seed);
+      const b = new Mulberry32(Number((BigInt.asUintN(32, BigInt(seed)) ^ 0x80000000n)));
+      expect([0, 1, 2].map(() => a.nextUint32()), `seed ${seed}`).toEqual([0, 1, 2].map(() => b.nextUint32()));
+    }
+    expect(residualRng(9).next()).not.toBe(new Mulberry32(9).next());
+  });
+  it("draws with nothing masked (index 0 is a code, not end), as the base draw otherwise", () => {
+    const x = [5, 0, 0, 0];
+    expect(residualStep(0.1, x, { temperature: 1, topK: 0, guidance: 1 })).toBe(0);
+    const uniform = [0, 0, 0, 0, 0, 0, 0, 0];
+    for (const u of [0, 0.124, 0.126, 0.5, 0.999]) expect(residualStep(u, uniform, { temperature: 1, topK: 0, guidance: 1 })).toBe(Math.floor(u * 8));
+    const y = [0.3, -1.2, 2.5, 0.9, 1.1];
+    for (const o of [{ temperature: 0.7, topK: 0, guidance: 1 }, { temperature: 1, topK: 2, guidance: 1 }]) {
+      for (const u of [0.05, 0.4, 0.95]) expect(residualStep(u, y, o)).toBe(sampleStep(0, u, y, { endId: 0, minCodes: 0, maxCodes: 1000, ...o }));
+    }
+  });
+  it("temperature 0 is the first maximum, of the guided mix when guided; u plays no part", () => {
+    const o = { temperature: 0, topK: 0, guidance: 1 };
+    expect(residualStep(0.99, [1, 3, 3, 2], o)).toBe(1);
+    expect(residualStep(0.0, [1, 3, 3, 2], o)).toBe(1);
+    // the caption's row, then the empty caption's: x = x_u + g (x_c - x_u); g = 2: [0, 2, 4]
+    const rows = [0, 3, 2, /* empty */ 0, 4, 0];
+    expect(residualStep(0.5, rows, { ...o, guidance: 2 })).toBe(2);
+    expect(residualStep(0.5, rows.slice(0, 3), o)).toBe(1); // the caption alone
   });
 });

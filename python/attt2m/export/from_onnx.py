@@ -166,6 +166,9 @@ def rebuild(models: Path, encoder_run, out: Path, decoder_only: bool = False) ->
     from .vq_decoder import DecoderGraph
 
     manifest = read_manifest(models)                                    # validated (attt2m.manifest)
+    if manifest["residual"] is not None:       # its decoder reads codes [1, M, L] and residual_step.onnx is a model more
+        raise ValueError(f"{models}: a model with a residual generator (manifest residual, {manifest['residual']['layers']} "
+                         "layers): from_onnx rebuilds models without one only")
     gpt = gpt_from_graphs(models, manifest["generator"])
     vq, vq_ck = vq_from_graph(models, encoder_run, decoder_only)
     mean, std = np.asarray(vq_ck["mean"], np.float32), np.asarray(vq_ck["std"], np.float32)

@@ -1,7 +1,9 @@
 """`golden.json`: what the web tests compare against (docs/contract.md), computed by running the
 exported files through `attt2m.runtime.onnx_backend` (the same path the browser takes: int8 text encoder,
 generator_step with its KV cache, the Mulberry32 sampler, vq_decoder) and
-`attt2m.motion.features.motion_joints` (recovery, the rigid skeleton, grounding, the foot lock)."""
+`attt2m.motion.features.motion_joints` (recovery, the rigid skeleton, grounding, the foot lock).
+With a residual generator each case also holds `residual_codes` (M x (1 + R): the base codes, then the
+residual passes' codes with the manifest's residual.sampling); its joints are decoded from every layer."""
 from __future__ import annotations
 
 import json
@@ -42,16 +44,18 @@ def golden_case(backend, skel, text: str, seed: int, guidance: float | None = No
     g = backend.generate(text, seed, guidance=guidance)
     joints = motion_joints(g.features, skel) if len(g.features) else np.zeros((0, skel.n_joints, 3))
     frames = sample_frames(len(joints))
-    return {"text": text, "seed": seed, "guidance": guidance, "ids": g.text.ids, "tokens": g.codes, "frames": len(g.features),
-            "joints_sample": {"frames": frames, "values": joints[frames].astype(float).tolist()}}
+    layers = {} if g.residual_codes is None else {"residual_codes": g.residual_codes.tolist()}   # (M, 1 + R)
+    return {"text": text, "seed": seed, "guidance": guidance, "ids": g.text.ids, "tokens": g.codes, **layers,
+            "frames": len(g.features), "joints_sample": {"frames": frames, "values": joints[frames].astype(float).tolist()}}
 
 
 def build_golden(backend, skel, prompts=PROMPTS) -> dict:
     from attt2m.motion.features import ground_feet, recover_joints
 
     cases = [golden_case(backend, skel, *p) for p in prompts]
-    # recovery fixture: the decoded features of the first case that has frames
-    feats = next((backend.decode(c["tokens"], backend.text(c["text"]).sentence) for c in cases if c["tokens"]), None)
+    # recovery fixture: the decoded features of the first case that has frames (every layer's codes)
+    feats = next((backend.decode(c.get("residual_codes", c["tokens"]), backend.text(c["text"]).sentence)
+                  for c in cases if c["tokens"]), None)
     if feats is None:
         raise ValueError("golden: every golden prompt ended at once (no codes), no recovery fixture")
     from attt2m.motion.features import motion_joints

@@ -1,12 +1,14 @@
 """Export trained checkpoints to what the web app serves (docs/contract.md, docs/export.md):
 
     .venv/bin/python -m attt2m.export --vq runs/vq --gpt runs/gpt --out public/models \
-        [--eval runs/eval/results.json] [--training-data "..."] [--vocabulary DATA] [--model-version V]
+        [--residual runs/residual] [--eval runs/eval/results.json] [--training-data "..."] [--vocabulary DATA]
+        [--model-version V]
 
 writes text_encoder.onnx (int8 weights), word_kv.onnx, generator_step.onnx, vq_decoder.onnx, tokenizer.json,
-tokenizer_config.json, golden.json and manifest.json (sizes + sha256 of every file) into --out.
-Before the manifest is written, the fp32 graphs are checked against PyTorch (logits, decoded
-features within 1e-4): a failed check writes no manifest.
+tokenizer_config.json, golden.json and manifest.json (sizes + sha256 of every file) into --out; with
+--residual (a residual generator of the VQ-VAE's residual layers) also residual_step.onnx, and the
+decoder then reads every layer's codes. Before the manifest is written, the graphs are checked
+against PyTorch (logits, decoded features within 1e-4): a failed check writes no manifest.
 """
 from __future__ import annotations
 
@@ -22,12 +24,14 @@ import numpy as np
 
 from attt2m import manifest as manifest_mod
 from attt2m.data.vocabulary import training_vocabulary
+from attt2m.models.residual_sample import RESIDUAL_STREAM, default_residual_sampling
 from attt2m.models.sample import DEFAULT_SAMPLING, check_guidance, default_guidance
 
 from . import golden as golden_mod
 from . import text_encoder as te
 from .generator_step import export_generator_step, export_word_kv
 from .quantize import BLOCK, MATMUL_MODES, round_weights_fp16, store_fp16
+from .residual_step import export_residual_step, residual_inputs
 from .vq_decoder import DecoderGraph, decoder_inputs, export_vq_decoder
 
 MAX_BYTES = 40_000_000
@@ -35,12 +39,37 @@ PARITY_ATOL = 1e-4
 FILES = {"text_encoder": "text_encoder.onnx", "word_kv": "word_kv.onnx", "generator_step": "generator_step.onnx",
          "vq_decoder": "vq_decoder.onnx", "tokenizer": "tokenizer.json",
          "tokenizer_config": "tokenizer_config.json"}
+RESIDUAL_FILE = "residual_step.onnx"     # files.residual_step, with --residual only
 
 
-def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARITY_ATOL) -> dict:
+def vq_residual_sizes(vq_cfg) -> dict:
+    """The code sizes of a VQ-VAE's layers, as a residual generator's config names them."""
+    return {"codebook_size": vq_cfg.codebook_size,
+            "residual_codebook_size": vq_cfg.residual_codebook_size or vq_cfg.codebook_size,
+            "residual_layers": vq_cfg.residual_layers}
+
+
+def check_residual(res_model, res_path: str, vq_model, vq_path: str, max_codes: int) -> None:
+    """--residual must write the VQ-VAE's residual layers: the same K, K_res and R, and positions
+    for every code the generator writes; else a ValueError naming both checkpoints."""
+    want = vq_residual_sizes(vq_model.cfg)
+    if want["residual_layers"] < 1:
+        raise ValueError(f"--residual {res_path}: the VQ-VAE {vq_path} has no residual layers (residual_layers 0): "
+                         "its decoder reads the base codes only; export without --residual, or with a residual VQ-VAE")
+    bad = [f"{k} {getattr(res_model.cfg, k)} != {v}" for k, v in want.items() if getattr(res_model.cfg, k) != v]
+    if bad:
+        raise ValueError(f"--residual {res_path}: {', '.join(bad)} of the VQ-VAE {vq_path} (a residual generator "
+                         "writes its VQ-VAE's codes: train it with `attt2m train residual --vq` on this VQ)")
+    if res_model.cfg.max_codes < max_codes:
+        raise ValueError(f"--residual {res_path}: max_codes {res_model.cfg.max_codes} < the generator's {max_codes} "
+                         "(a motion's every code needs a position)")
+
+
+def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARITY_ATOL, residual=None) -> dict:
     """Max |onnx - torch| of the written generator/decoder graphs on random inputs (the thorough
-    version is export/tests/test_parity.py). Raises when a difference exceeds `atol` (None: only
-    measure)."""
+    version is export/tests/test_parity.py); with `residual` (a ResidualTransformer) also
+    residual_step.onnx's logits of every pass r = 1..R, and the decoder at every depth L = 1..1 + R.
+    Raises when a difference exceeds `atol` (None: only measure)."""
     import onnxruntime as ort
     import torch
 
@@ -68,13 +97,31 @@ def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARIT
         past = (k, v)
         code = int(torch.randint(0, cfg.codebook_size, (1,), generator=g))
     dec = ort.InferenceSession(str(out / FILES["vq_decoder"]), providers=["CPUExecutionProvider"])
-    codes = torch.randint(0, cfg.codebook_size, (1, 7), generator=g)
-    feeds = {"codes": codes.numpy()}
-    if graph.vq.reads_sentence:
-        feeds["sentence"] = sentence.numpy()
-    with torch.no_grad():
-        ref = graph(codes, sentence if graph.vq.reads_sentence else None).numpy()
-    worst["features"] = float(np.abs(dec.run(None, feeds)[0] - ref).max())
+    s_dec = sentence if graph.vq.reads_sentence else None
+    if graph.residual:                          # codes (1, 7, 1 + R), each layer's from its codebook
+        codes = torch.stack([torch.randint(0, q.K, (1, 7), generator=g) for q in graph.vq.quantizers], -1)
+        depths = [codes[..., :L] for L in range(1, codes.shape[-1] + 1)]
+    else:
+        depths = [torch.randint(0, cfg.codebook_size, (1, 7), generator=g)]
+    for c in depths:
+        feeds = {"codes": c.numpy(), **({"sentence": sentence.numpy()} if s_dec is not None else {})}
+        with torch.no_grad():
+            ref = graph(c, s_dec).numpy()
+        worst["features"] = max(worst["features"], float(np.abs(dec.run(None, feeds)[0] - ref).max()))
+    if residual is not None:
+        rc = residual.cfg
+        sess = ort.InferenceSession(str(out / RESIDUAL_FILE), providers=["CPUExecutionProvider"])
+        M = min(rc.max_codes, 7)
+        codes = torch.cat([torch.randint(0, rc.codebook_size, (1, M, 1), generator=g),
+                           torch.randint(0, rc.residual_codebook_size, (1, M, rc.residual_layers), generator=g)], -1)
+        inputs = {"codes": codes, "sentence": sentence, "words": words, "word_mask": mask, "code_mask": torch.ones(1, M)}
+        worst["residual_logits"] = 0.0
+        for r in range(1, rc.residual_layers + 1):
+            layer = torch.tensor([r])
+            with torch.no_grad():
+                ref = residual.forward_layer(layer, codes, sentence, words, mask, inputs["code_mask"]).numpy()
+            got = sess.run(None, {k: (layer if k == "layer" else inputs[k]).numpy() for k in residual_inputs(rc)})[0]
+            worst["residual_logits"] = max(worst["residual_logits"], float(np.abs(got - ref).max()))
     bad = {k: v for k, v in worst.items() if atol is not None and not v <= atol}
     if bad:
         raise RuntimeError(f"export parity check failed (max |onnx - torch| > {atol}): {bad}")
@@ -87,7 +134,11 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
            temperature: float = DEFAULT_SAMPLING["temperature"], top_k: int = DEFAULT_SAMPLING["top_k"],
            min_codes: int = DEFAULT_SAMPLING["min_codes"], guidance: float | None = None,
            max_bytes: int = MAX_BYTES,
-           graph_weights: str = "fp32", text_matmul: str = "folded", prompts=golden_mod.PROMPTS) -> dict:
+           graph_weights: str = "fp32", text_matmul: str = "folded", prompts=golden_mod.PROMPTS,
+           residual: str | Path | None = None, residual_temperature: float | None = None,
+           residual_top_k: int | None = None, residual_guidance: float | None = None) -> dict:
+    """`residual`: a residual generator run (`attt2m train residual`) of the VQ-VAE's residual layers;
+    its sampling defaults are `default_residual_sampling` unless given."""
     import copy
 
     import onnx
@@ -95,7 +146,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
 
     from attt2m.runtime.onnx_backend import OnnxBackend
     from attt2m.motion.skeleton import get_skeleton
-    from attt2m.training.checkpoint import load_gpt, load_vq
+    from attt2m.training.checkpoint import load_gpt, load_residual, load_vq
 
     torch.set_num_threads(min(torch.get_num_threads(), 2))
     out = Path(out)
@@ -119,31 +170,51 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     if vq_model.cfg.codebook_size != cfg.codebook_size:
         raise ValueError(f"{vq_meta['path']}: codebook_size {vq_model.cfg.codebook_size} != "
                          f"{gpt_meta['path']}: {cfg.codebook_size}")
+    res_model = res_sampling = None
+    if residual is not None:             # refused before any file is written
+        res_model, res_meta = load_residual(residual)
+        check_residual(res_model, res_meta["path"], vq_model, vq_meta["path"], cfg.max_codes)
+        res_cond_drop = float(res_meta["config"].get("cond_drop", 0.0))
+        res_sampling = default_residual_sampling(res_model.cfg.residual_codebook_size)
+        for k, v in (("temperature", residual_temperature), ("top_k", residual_top_k), ("guidance", residual_guidance)):
+            if v is not None:
+                res_sampling[k] = type(res_sampling[k])(v)
+        if not (res_sampling["temperature"] >= 0 and res_sampling["top_k"] >= 0):
+            raise ValueError(f"--residual-temperature {res_sampling['temperature']} and --residual-top-k "
+                             f"{res_sampling['top_k']} must be >= 0")
+        check_guidance(res_sampling["guidance"], res_cond_drop, f"the residual generator {res_meta['path']}",
+                       flag="--residual-guidance")
 
     for stale in ("manifest.json", "golden.json"):  # a half-finished export must not look complete
         (out / stale).unlink(missing_ok=True)
+    files = dict(FILES, **({"residual_step": RESIDUAL_FILE} if res_model is not None else {}))
+    if res_model is None:
+        (out / RESIDUAL_FILE).unlink(missing_ok=True)   # an earlier export's, which this manifest would not name
     with tempfile.TemporaryDirectory() as work:
         te.export_text_encoder(out, Path(work), matmul=text_matmul)
     te.write_tokenizer_files(out)
     export_word_kv(gpt_model, out / FILES["word_kv"])
     export_generator_step(gpt_model, out / FILES["generator_step"])
-    decoder = DecoderGraph(vq_model, mean, std)
+    decoder = DecoderGraph(vq_model, mean, std, residual=res_model is not None)
     export_vq_decoder(decoder, out / FILES["vq_decoder"])
+    if res_model is not None:
+        export_residual_step(res_model, out / RESIDUAL_FILE)
+    graphs = [k for k in ("word_kv", "generator_step", "vq_decoder", "residual_step") if k in files]
     if graph_weights == "fp32":
-        parity = check_parity(gpt_model, decoder, out)
+        parity = check_parity(gpt_model, decoder, out, residual=res_model)
         deviation = None
     else:  # fp16 storage: exact against torch with the same rounded weights; say how far from fp32
-        for key in ("word_kv", "generator_step", "vq_decoder"):
-            onnx.save(store_fp16(onnx.load(str(out / FILES[key]))), str(out / FILES[key]))
-        ref_gpt, ref_decoder = copy.deepcopy(gpt_model), copy.deepcopy(decoder)
-        round_weights_fp16(ref_gpt)
-        round_weights_fp16(ref_decoder)
-        parity = check_parity(ref_gpt, ref_decoder, out)
-        deviation = check_parity(gpt_model, decoder, out, atol=None)
+        for key in graphs:
+            onnx.save(store_fp16(onnx.load(str(out / files[key]))), str(out / files[key]))
+        ref_gpt, ref_decoder, ref_res = copy.deepcopy(gpt_model), copy.deepcopy(decoder), copy.deepcopy(res_model)
+        for m in (ref_gpt, ref_decoder, ref_res):
+            if m is not None:
+                round_weights_fp16(m)
+        parity = check_parity(ref_gpt, ref_decoder, out, residual=ref_res)
+        deviation = check_parity(gpt_model, decoder, out, atol=None, residual=res_model)
 
-    if model_version is None:  # content-addressed: the three graphs' sha256
-        model_version = "attt2m-" + manifest_mod.hash_files([out / FILES[k] for k in
-                                                             ("text_encoder", "word_kv", "generator_step", "vq_decoder")])[:12]
+    if model_version is None:  # content-addressed: the graphs' sha256 (residual_step.onnx's too when there)
+        model_version = "attt2m-" + manifest_mod.hash_files([out / files[k] for k in ["text_encoder", *graphs]])[:12]
     if training_data is None:  # the checkpoints do not record their dataset
         training_data = "not recorded (export without --training-data)"
     common = dict(
@@ -160,19 +231,24 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
                    "cond_drop": cond_drop},
         sampling={"rng": "mulberry32", "temperature": float(temperature), "top_k": int(top_k),
                   "min_codes": int(min_codes), "guidance": float(guidance)},
-        decoder={"inputs": decoder_inputs(vq_model), "reads_sentence": vq_model.reads_sentence},
+        decoder={"inputs": decoder_inputs(vq_model), "reads_sentence": vq_model.reads_sentence,
+                 "code_layers": 1 + (res_model.cfg.residual_layers if res_model is not None else 0)},
+        residual=None if res_model is None else {
+            "layers": res_model.cfg.residual_layers, "codebook_size": res_model.cfg.residual_codebook_size,
+            "d_model": res_model.cfg.d_model, "n_layer": res_model.cfg.n_layer, "n_head": res_model.cfg.n_head,
+            "word_attention": bool(res_model.cfg.word_attention), "inputs": residual_inputs(res_model.cfg),
+            "cond_drop": res_cond_drop,
+            "sampling": {"rng": "mulberry32", "seed_xor": RESIDUAL_STREAM, **res_sampling}},
         model_version=model_version, training_data=training_data, evaluation=evaluation_dict,
         precision={"text_encoder": f"int8 weights (blocks of {BLOCK}), fp32 compute" if text_matmul == "folded"
                    else f"int8 weights (blocks of {BLOCK}, MatMulNBits 8-bit), fp32 compute",
-                   "word_kv": f"{graph_weights} weights, fp32 compute",
-                   "generator_step": f"{graph_weights} weights, fp32 compute",
-                   "vq_decoder": f"{graph_weights} weights, fp32 compute"})
+                   **{k: f"{graph_weights} weights, fp32 compute" for k in graphs}})
 
     # golden.json comes from the exported files themselves, read through a manifest of them
-    manifest_mod.write_manifest(manifest_mod.build_manifest(files=FILES, **common), out)
+    manifest_mod.write_manifest(manifest_mod.build_manifest(files=files, **common), out)
     backend = OnnxBackend(out)
     golden_mod.write_golden(golden_mod.build_golden(backend, skel, prompts), out)
-    files = {**FILES, "golden": "golden.json"}
+    files = {**files, "golden": "golden.json"}
     manifest = manifest_mod.build_manifest(files=files, **common)
     try:
         total = manifest_mod.check_budget(manifest["files"], max_bytes)
@@ -181,7 +257,9 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
         raise
     manifest_mod.write_manifest(manifest, out)
     return {"out": str(out), "model_version": model_version, "gpt": gpt_meta["path"], "gpt_step": gpt_meta["step"],
-            "vq": vq_meta["path"], "vq_step": vq_meta["step"], "graph_weights": graph_weights, "text_matmul": text_matmul,
+            "vq": vq_meta["path"], "vq_step": vq_meta["step"],
+            **({"residual": res_meta["path"], "residual_step": res_meta["step"]} if res_model is not None else {}),
+            "graph_weights": graph_weights, "text_matmul": text_matmul,
             "max_abs_vs_fp32_torch": deviation, "total_bytes": total, "parity_max_abs": parity,
             "files": {k: e["bytes"] for k, e in manifest["files"].items()}}
 
@@ -191,6 +269,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--vq", default=None, help="attt2m train vq run dir (RUN/ckpt.pt) or checkpoint file "
                     "(default: the VQ-VAE the gpt checkpoint names)")
     ap.add_argument("--gpt", required=True, help="attt2m train gpt run dir or checkpoint file")
+    ap.add_argument("--residual", default=None, metavar="RUN/residual",
+                    help="attt2m train residual run dir or checkpoint file: residual_step.onnx, and a decoder that "
+                         "reads every layer (its K, K_res and R must be the VQ-VAE's)")
+    ap.add_argument("--residual-temperature", type=float, default=None,
+                    help="the residual codes' sampling temperature (default 1; 0 = argmax)")
+    ap.add_argument("--residual-top-k", type=int, default=None, help="default: ceil(0.1 K_res)")
+    ap.add_argument("--residual-guidance", type=float, default=None,
+                    help="the residual passes' classifier-free guidance (default 1 = none; != 1 needs cond_drop)")
     ap.add_argument("--out", default="public/models", help="output folder (default public/models)")
     ap.add_argument("--eval", default=None, help="results.json of `attt2m evaluate run` (else evaluation: null)")
     ap.add_argument("--training-data", default=None, help="description of the training data for the manifest")
@@ -226,7 +312,8 @@ def main(argv: list[str] | None = None) -> int:
     report = export(a.vq, a.gpt, a.out, evaluation=a.eval, training_data=a.training_data, vocabulary_from=a.vocabulary,
                     model_version=a.model_version, temperature=a.temperature, top_k=a.top_k,
                     min_codes=a.min_codes, guidance=a.guidance, max_bytes=a.max_bytes, graph_weights=a.graph_weights,
-                    text_matmul=a.text_matmul)
+                    text_matmul=a.text_matmul, residual=a.residual, residual_temperature=a.residual_temperature,
+                    residual_top_k=a.residual_top_k, residual_guidance=a.residual_guidance)
     print(json.dumps(report, indent=1))
     return 0
 

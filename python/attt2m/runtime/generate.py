@@ -10,7 +10,9 @@ Outputs, chosen by extension (several `--out` files at once):
 - .npy: joints (T, J, 3) float32, metres, y up, frame 0 facing +z (HumanML3D `new_joints`);
 - .json: {text, seed, fps, tokens, joints (T x J x 3), frames, skeleton, backend, sampling}, sampling =
   {temperature, top_k, min_codes, guidance}: every setting it sampled with (temperature is the
-  variety, `--variety`), enough to sample it again;
+  variety, `--variety`), enough to sample it again; with a residual generator (the onnx backend on
+  a manifest with `residual`) also `residual_codes` (M x (1 + R), column 0 = tokens), which the joints
+  are decoded from;
 - .bvh: the rigid skeleton's rotations, the rig's offsets (attt2m.motion.bvh); re-read, it gives the
   joints back.
 A timeline (`PROMPT [--seconds S] --then TEXT [--seconds S] ...`, up to 8 segments of 0.4-9.8 s):
@@ -141,9 +143,11 @@ def run(backend, prompt: str, seed: int, outs: list[str], **sampling) -> dict:
     codes, attention = backend.sample(text, seed, **sampling)
     if not codes:
         raise ValueError(f"generate: the model ended at once for {prompt!r} (seed {seed}); use --min-codes > 0")
-    features = backend.decode(codes, text.sentence)
+    layers = backend.residual_codes(text, codes, seed) if hasattr(backend, "residual_codes") else None
+    features = backend.decode(codes if layers is None else layers, text.sentence)   # a residual model: every layer
     joints = motion_joints(features, skel)                                       # (T, J, 3)
     result = {"text": prompt, "seed": int(seed), "fps": float(skel.fps), "tokens": [int(c) for c in codes],
+              **({} if layers is None else {"residual_codes": layers.tolist()}),  # (M, 1 + R), column 0 = tokens
               "frames": int(len(joints)), "skeleton": skel.name, "backend": getattr(backend, "name", "?"),
               "sampling": settings(backend.sampling, **sampling),                 # what it sampled with
               "joints": np.round(joints.astype(np.float64), 5).tolist()}

@@ -7,6 +7,11 @@ No torch here (tested): numpy, onnxruntime, tokenizers only.
     m = OnnxBackend()                       # public/models/: manifest validated (attt2m.manifest), sha256 of every file checked
     r = m.generate("a person jumps", seed=7)
     r.codes, r.features (4M, D), r.attention (M+1, n_layer_local, H, N), r.pieces
+    r.residual_codes                        # (M, 1 + R) with a residual generator (manifest `residual`), else None
+
+With a residual generator the base codes are followed by its R passes over residual_step.onnx
+(`attt2m.models.residual_sample.sample_residual`, the manifest's `residual.sampling`), and the
+decoder reads every layer (codes [1, M, 1 + R]).
 """
 from __future__ import annotations
 
@@ -16,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from attt2m.manifest import ManifestError, read_manifest, sha256, verify_files  # noqa: F401 (re-exported)
+from attt2m.models.residual_sample import sample_residual
 from attt2m.models.sample import check_guidance, sample_tokens, settings
 
 DEFAULT_MODELS = Path(__file__).resolve().parents[3] / "public" / "models"
@@ -36,7 +42,8 @@ class Generation:
     seed: int
     codes: list[int]
     attention: np.ndarray     # (steps, n_layer_local, H, N): each step's cross-attention
-    features: np.ndarray      # (4 * len(codes), D) f32, de-normalised
+    features: np.ndarray      # (4 * len(codes), D) f32, de-normalised (from every layer's codes)
+    residual_codes: np.ndarray | None = None   # (M, 1 + R) int64, column 0 = codes; None: no residual generator
 
     @property
     def pieces(self) -> list[str]:
@@ -72,6 +79,33 @@ class OnnxStepper:
         return logits if self.guided else logits[0]
 
 
+class OnnxResidualPass:
+    """A pass function for `residual_sample.sample_residual` over residual_step.onnx for one prompt:
+    (codes (B, M, 1 + R), code_mask (B, M), r) -> logits (B, M, K_res), or with `guided` (B, 2, M,
+    K_res): each row's caption and empty caption (zero sentence and words, the same N and word_mask),
+    run as one batch of 2B rows. The words are the generator's (CLS/SEP dropped)."""
+
+    def __init__(self, session, inputs: list[str], text: Text, guided: bool = False):
+        self.session, self.inputs, self.guided = session, inputs, guided
+        words, sentence = text.words[None].astype(np.float32), text.sentence[None].astype(np.float32)
+        if guided:
+            words = np.concatenate([words, np.zeros_like(words)])              # (2, N, 384)
+            sentence = np.concatenate([sentence, np.zeros_like(sentence)])     # (2, 384)
+        self.sentence, self.words = sentence, words
+        self.word_mask = np.ones(words.shape[:2], np.float32)
+
+    def __call__(self, codes: np.ndarray, code_mask: np.ndarray, layer: int) -> np.ndarray:
+        B = len(codes)
+        rows = 2 if self.guided else 1
+        if B != 1:                                   # one prompt: its text features are one row
+            raise ValueError(f"OnnxResidualPass: {B} motions, one prompt's features")
+        rep = lambda x: np.concatenate([x] * rows)
+        feeds = {"codes": rep(codes.astype(np.int64)), "layer": np.array([layer], np.int64), "sentence": self.sentence,
+                 "words": self.words, "word_mask": self.word_mask, "code_mask": rep(code_mask.astype(np.float32))}
+        (logits,) = self.session.run(None, {k: feeds[k] for k in self.inputs})   # (rows, M, K_res)
+        return logits[None] if self.guided else logits
+
+
 class OnnxBackend:
     def __init__(self, model_dir: str | Path | None = None, threads: int = 1, verify: bool = True):
         import onnxruntime as ort
@@ -89,8 +123,10 @@ class OnnxBackend:
         so = ort.SessionOptions()
         so.intra_op_num_threads = threads
         so.inter_op_num_threads = 1
+        self.residual = m["residual"]                  # None: no residual generator
+        graphs = GRAPHS + (("residual_step",) if self.residual is not None else ())
         self.sessions = {k: ort.InferenceSession(str(self.dir / m["files"][k]["path"]), so,
-                                                 providers=["CPUExecutionProvider"]) for k in GRAPHS}
+                                                 providers=["CPUExecutionProvider"]) for k in graphs}
 
     def text(self, prompt: str) -> Text:
         enc = self.tokenizer.encode(prompt)
@@ -136,15 +172,37 @@ class OnnxBackend:
     def reads_sentence(self) -> bool:                  # the decoder also reads the caption (FiLM)
         return bool(self.manifest["decoder"]["reads_sentence"])
 
-    def decode(self, codes: list[int], sentence: np.ndarray | None = None) -> np.ndarray:
-        """codes (M,) [+ the prompt's sentence feature (S,), for a decoder that reads it] ->
-        de-normalised features (4M, D); M = 0 gives (0, D)."""
-        if not codes:
+    def residual_codes(self, text: Text, codes: list[int], seed: int, temperature: float | None = None,
+                       top_k: int | None = None, guidance: float | None = None) -> np.ndarray | None:
+        """Every layer's codes (M, 1 + R) int64 from the base `codes` sampled with `seed`: the R passes of
+        the residual generator (`sample_residual`, the manifest's residual.sampling unless given;
+        docs/contract.md "Residual codes"). None without a residual generator or without codes."""
+        if self.residual is None or not codes:
+            return None
+        s = self.residual["sampling"]
+        s = {"temperature": float(s["temperature"] if temperature is None else temperature),
+             "top_k": int(s["top_k"] if top_k is None else top_k),
+             "guidance": float(s["guidance"] if guidance is None else guidance)}
+        check_guidance(s["guidance"], self.residual["cond_drop"], f"the residual generator of {self.dir}")
+        step = OnnxResidualPass(self.sessions["residual_step"], self.residual["inputs"], text, guided=s["guidance"] != 1)
+        return sample_residual(step, [list(codes)], [seed], residual_layers=int(self.residual["layers"]), **s)[0]
+
+    def decode(self, codes, sentence: np.ndarray | None = None) -> np.ndarray:
+        """codes (M,) base codes, or (M, L) every layer's (L in 1..decoder.code_layers) [+ the prompt's
+        sentence feature (S,), for a decoder that reads it] -> de-normalised features (4M, D); M = 0
+        gives (0, D)."""
+        c = np.asarray(codes, np.int64)
+        if c.size == 0:
             return np.zeros((0, self.feature_dim), np.float32)
-        K = int(self.gen["codebook_size"])
-        if min(codes) < 0 or max(codes) >= K:
-            raise ValueError(f"decode: codes must lie in [0, {K}), got min {min(codes)} max {max(codes)}")
-        feeds = {"codes": np.array([codes], np.int64)}
+        c = c[:, None] if c.ndim == 1 else c                                    # (M, L)
+        layers = int(self.manifest["decoder"]["code_layers"])
+        if c.ndim != 2 or not 1 <= c.shape[1] <= layers:
+            raise ValueError(f"decode: codes {c.shape}: this decoder reads (M,) or (M, L), L in 1..{layers}")
+        for l in range(c.shape[1]):
+            K = int(self.gen["codebook_size"] if l == 0 else self.residual["codebook_size"])
+            if c[:, l].min() < 0 or c[:, l].max() >= K:
+                raise ValueError(f"decode: layer {l}'s codes must lie in [0, {K}), got min {c[:, l].min()} max {c[:, l].max()}")
+        feeds = {"codes": c[None] if layers > 1 else c[None, :, 0]}           # (1, M, L) or (1, M)
         if self.reads_sentence:
             if sentence is None:
                 raise ValueError("decode: this model's decoder reads the caption: pass the prompt's sentence feature")
@@ -155,4 +213,6 @@ class OnnxBackend:
     def generate(self, prompt: str, seed: int, **sampling) -> Generation:
         text = self.text(prompt)
         codes, attention = self.sample(text, seed, **sampling)
-        return Generation(text=text, seed=seed, codes=codes, attention=attention, features=self.decode(codes, text.sentence))
+        layers = self.residual_codes(text, codes, seed)
+        return Generation(text=text, seed=seed, codes=codes, attention=attention, residual_codes=layers,
+                          features=self.decode(codes if layers is None else layers, text.sentence))

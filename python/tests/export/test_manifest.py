@@ -47,6 +47,8 @@ def test_manifest_fields(manifest, exported, torch_models):
         "n_head": c.n_head, "head_dim": c.d_model // c.n_head, "d_model": c.d_model, "cond_drop": 0.0}
     assert manifest["sampling"] == {"rng": "mulberry32", "temperature": DEFAULT_SAMPLING["temperature"], "top_k": 0,
                                     "min_codes": 2, "guidance": 1.0}    # trained without cond_drop: unguided
+    assert manifest["decoder"] == {"inputs": ["codes"], "reads_sentence": False, "code_layers": 1}
+    assert manifest["residual"] is None and "residual_step" not in manifest["precision"]   # no --residual
     assert manifest["training_data"] == "random init (test)"
     assert manifest["evaluation"] == exported.evaluation
     assert manifest["created"].endswith("+00:00")
@@ -74,7 +76,8 @@ def test_exported_and_shipped_manifests_validate_against_the_schema(manifest, ex
     v = schema_validator()
     assert [e.message for e in v.iter_errors(manifest)] == []
     assert manifest_mod.read_manifest(exported.out) == manifest
-    for d in (REPO / "public" / "models", REPO / "web" / "test" / "fixtures" / "guided"):
+    for d in (REPO / "public" / "models", REPO / "web" / "test" / "fixtures" / "guided",
+              REPO / "web" / "test" / "fixtures" / "residual"):
         if (d / "manifest.json").is_file():
             m = json.loads((d / "manifest.json").read_text())
             assert [e.message for e in v.iter_errors(m)] == [], d

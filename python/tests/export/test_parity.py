@@ -191,7 +191,7 @@ def test_caption_reading_decoder_exports_with_its_sentence_input(tmp_path):
     out = tmp_path / "models"
     export(vq_run, gpt_run, out, min_codes=2)
     b = OnnxBackend(out)
-    assert b.manifest["decoder"] == {"inputs": ["codes", "sentence"], "reads_sentence": True}
+    assert b.manifest["decoder"] == {"inputs": ["codes", "sentence"], "reads_sentence": True, "code_layers": 1}
     assert [i.name for i in b.sessions["vq_decoder"].get_inputs()] == ["codes", "sentence"]
     vq, meta = load_vq(vq_run)
     codes = [3, 1, 4, 1, 5]
