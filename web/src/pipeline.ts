@@ -27,9 +27,18 @@ export interface RunHooks {
   onStep?: (step: number, prompt: number) => void; // prompt: index of the first prompt of the running batch
 }
 
+/** A timeline segment's sampling (continuation.ts segmentPlan / segmentPrefix): the codes it
+ * continues (the motion's last L codes, then end; [] = none) and its limits on new codes. */
+export interface Continuation {
+  prefix: readonly number[];
+  minCodes: number;
+  maxCodes: number;
+}
+
 const f32 = (t: Tensor): Float32Array => t.data as Float32Array;
 
-interface Encoded {
+/** A prompt's text features (encode). */
+export interface Encoded {
   text: string;
   pieces: string[];
   truncated: boolean;
@@ -97,7 +106,7 @@ export class MotionGenerator {
   }
 
   /** Tokeniser + text encoder: the sentence feature and the word pieces' features. */
-  private async encode(text: string): Promise<Encoded> {
+  async encode(text: string): Promise<Encoded> {
     const { ort, manifest: mf } = this;
     const t0 = performance.now();
     const enc = this.tokenizer.encode(text);
@@ -120,9 +129,12 @@ export class MotionGenerator {
    * (seeds[b]). A row that has ended is fed a dummy code until the others end. With
    * classifier-free guidance (guidance != 1) the batch has B more rows, the
    * empty caption (zero features, the same N) of each prompt, stepped with that prompt's codes.
+   * `cont` (a timeline's segment, timeline-run.ts): every row continues `prefix` (positions
+   * 0..P-1 prefilled one at a time, fed prefix[q-1], logits not read, no draw; then step i at
+   * position P + i, fed prefix[P-1] at i = 0) and samples minCodes..maxCodes new codes.
    * -> per row the codes and the cross-attention rows (code k over the pieces, (nL, H, N) each).
    */
-  private async sampleBatch(items: Encoded[], seeds: readonly number[], codes: number | null, guidance: number, temperature: number, stop: () => boolean, onStep: (step: number) => void): Promise<{ tokens: number[]; rows: Float32Array[] }[] | null> {
+  private async sampleBatch(items: Encoded[], seeds: readonly number[], codes: number | null, guidance: number, temperature: number, stop: () => boolean, onStep: (step: number) => void, cont: Continuation | null = null): Promise<{ tokens: number[]; rows: Float32Array[] }[] | null> {
     const { ort, manifest: mf } = this;
     const g = mf.generator;
     const E = mf.text.dim;
@@ -145,13 +157,17 @@ export class MotionGenerator {
     let pastValue: Tensor = new ort.Tensor("float32", new Float32Array(0), [nG, R, H, 0, Dh]);
     const rows: Float32Array[][] = items.map(() => []);
     const code = new BigInt64Array(R);
+    const prefix = cont?.prefix ?? [];
+    const P = prefix.length; // step i runs at position P + i
+    const first = P ? prefix[P - 1] : 0; // what step 0 is fed (ignored at position 0)
 
-    // one batched run for the codes in `prev` (null: a row that is not stepping, fed code 0)
-    const run = async (i: number, prev: (readonly number[] | null)[]): Promise<Float32Array> => {
-      prev.forEach((c, b) => (code[b] = code[guided ? B + b : b] = BigInt(c && i > 0 ? c[i - 1] : 0)));
+    // one batched run for the codes in `prev` (null: a row that is not stepping, fed code 0);
+    // prefill: position i of the prefix, every row fed prefix[i - 1]
+    const run = async (i: number, prev: (readonly number[] | null)[], prefill = false): Promise<Float32Array> => {
+      prev.forEach((c, b) => (code[b] = code[guided ? B + b : b] = BigInt(prefill ? (i > 0 ? prefix[i - 1] : 0) : c ? (i > 0 ? c[i - 1] : first) : 0)));
       const out = await this.s.generatorStep.run({
         code: new ort.Tensor("int64", code.slice(), [R, 1]),
-        position: new ort.Tensor("int64", BigInt64Array.of(BigInt(i)), [1]),
+        position: new ort.Tensor("int64", BigInt64Array.of(BigInt(prefill ? i : P + i)), [1]),
         sentence,
         word_key: wordKey,
         word_value: wordValue,
@@ -163,6 +179,7 @@ export class MotionGenerator {
       pastValue.dispose();
       pastKey = out.present_key; // (nG, R, H, i+1, Dh)
       pastValue = out.present_value;
+      if (prefill) return f32(out.logits); // not read
       if (i > 0) {
         const ca = f32(out.cross_attention); // (nL, R, H, N)
         prev.forEach((c, b) => {
@@ -197,7 +214,11 @@ export class MotionGenerator {
         (e: unknown) => calls.forEach((c) => c?.reject(e)),
       );
     };
-    const opts = { endId: g.end_id, minCodes: codes ?? mf.sampling.min_codes, maxCodes: codes ?? g.max_codes, temperature, topK: mf.sampling.top_k, guidance };
+    for (let q = 0; q < P; q++) {
+      await run(q, items.map(() => null), true);
+      if (stop()) return null;
+    }
+    const opts = { endId: g.end_id, minCodes: cont?.minCodes ?? codes ?? mf.sampling.min_codes, maxCodes: cont?.maxCodes ?? codes ?? g.max_codes, temperature, topK: mf.sampling.top_k, guidance };
     const tokens = await Promise.all(
       items.map((_, b) =>
         sampleTokens(seeds[b], (i, prev) => new Promise<Float32Array>((resolve, reject) => ((waiting[b] = { i, prev, resolve, reject }), flush())), opts, stop).finally(() => {
@@ -209,7 +230,7 @@ export class MotionGenerator {
     if (tokens.some((t) => t === null)) return null;
     const done = tokens as number[][];
     // a row stopped by the length limit has no attention for its last code yet: one more step at
-    // position max_codes (pos_emb has max_codes + 1 rows), for those rows only
+    // position P + its codes (<= max_codes: pos_emb has max_codes + 1 rows), for those rows only
     const short = done.map((t, b) => (t.length > 0 && rows[b].length < t.length ? t : null));
     if (short.some((t) => t)) await run(short.find((t) => t)!.length, short);
     if (stop()) return null;
@@ -304,5 +325,25 @@ export class MotionGenerator {
     }
     const timings = { encode_ms: e.encodeMs, generate_ms: generateMs + (t2 - t1), decode_ms: performance.now() - t2 };
     return { text: e.text, seed, guidance, temperature, tokens, residualCodes, frames: T, joints, pieces: e.pieces, truncated: e.truncated, attention, timings };
+  }
+
+  /** One timeline segment's codes (timeline-run.ts): the step loop for one prompt after `cont`'s
+   * prefix, seeded with `seed` (the segment's own stream). -> its codes and their attention rows
+   * (code k over the pieces, (nL, H, N) each), or null when superseded. */
+  async sampleSegment(e: Encoded, seed: number, cont: Continuation, guidance: number, temperature: number, stop: () => boolean, onStep: (step: number) => void): Promise<{ tokens: number[]; rows: Float32Array[] } | null> {
+    const r = await this.sampleBatch([e], [seed], null, guidance, temperature, stop, onStep, cont);
+    return r && r[0];
+  }
+
+  /** vq_decoder.onnx on base codes (and the sentence feature, for a decoder that reads it) ->
+   * de-normalised features (4M, D), flattened. A decoder of every layer (code_layers > 1) reads
+   * them as [1, M, 1]: the base layer alone, as Python's decode_timeline does. */
+  async decodeFeatures(tokens: readonly number[], sentence: Float32Array): Promise<Float32Array> {
+    const { ort, manifest: mf } = this;
+    const M = tokens.length;
+    const feeds: Record<string, Tensor> = { codes: new ort.Tensor("int64", BigInt64Array.from(tokens, BigInt), mf.decoder.code_layers > 1 ? [1, M, 1] : [1, M]) };
+    if (mf.decoder.reads_sentence) feeds.sentence = new ort.Tensor("float32", sentence, [1, sentence.length]);
+    const dec = await this.s.vqDecoder.run(feeds);
+    return f32(dec.features).slice();
   }
 }

@@ -12,7 +12,17 @@ export interface GenerateRequest {
   temperature: number | null; // the sampling temperature (the app's "variety"), null = the manifest's
 }
 
-export type ToWorker = { type: "init"; modelsUrl: string; threads: number } | GenerateRequest; // threads: ORT wasm numThreads
+/** A timeline of prompts (docs/contract.md "Timeline"), answered segment by segment ("segment"). */
+export interface TimelineRequest {
+  type: "timeline";
+  id: number;
+  segments: { text: string; seconds: number | null }[]; // checked by the page (continuation.ts checkTimeline); null = the model decides
+  seed: number;
+  guidance: number | null;
+  temperature: number | null;
+}
+
+export type ToWorker = { type: "init"; modelsUrl: string; threads: number } | GenerateRequest | TimelineRequest; // threads: ORT wasm numThreads
 
 export interface Motion {
   text: string;
@@ -29,6 +39,22 @@ export interface Motion {
   timings: PhaseTimings;
 }
 
+/** One segment of a timeline, as it is ready (timeline-run.ts). */
+export interface SegmentMotion {
+  index: number; // 0-based
+  text: string;
+  seconds: number | null; // the length asked for; null = the model decided
+  seed: number; // its own sampler's seed (continuation.ts segmentSeed)
+  prefix: number; // L: codes of the motion before it that it continued (0 = none)
+  tokens: number[]; // its new codes
+  start: number; // its frames [start, end) of the whole motion
+  end: number;
+  pieces: string[];
+  truncated: boolean;
+  attention: Float32Array; // (n_layer_local, n_head, tokens.length, N): its code k over its pieces
+  timings: PhaseTimings; // decode_ms: the decode, the splice and the whole motion's joints
+}
+
 /** Milliseconds per phase of one generation (performance.now in the worker). */
 export interface PhaseTimings {
   encode_ms: number; // tokeniser + text_encoder.onnx
@@ -42,5 +68,7 @@ export type FromWorker =
   | { type: "ready"; manifest: Manifest; fromCache: boolean; loadMs: number; filesMs: number } // filesMs: manifest + downloads + sha256 (the rest of loadMs opens the sessions)
   | { type: "step"; id: number; prompt: number; step: number }
   | { type: "result"; id: number; motions: Motion[]; ms: number; wasmBytes: number } // wasmBytes: ORT's WebAssembly memory after the run
+  // a timeline's segment `segment.index` of `count`, with the whole motion so far (its joints recomputed: docs/contract.md "Timeline")
+  | { type: "segment"; id: number; count: number; segment: SegmentMotion; guidance: number; temperature: number; frames: number; joints: Float32Array; ms: number; wasmBytes: number }
   | { type: "superseded"; id: number }
   | { type: "error"; id: number | null; message: string; hint: string };

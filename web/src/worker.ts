@@ -9,7 +9,8 @@ import { appFiles, parseManifest, ManifestError, type FileKey, type Manifest } f
 import { loadFile, LoadError, pruneCache } from "./loader";
 import { PromptTokenizer } from "./text";
 import { MotionGenerator } from "./pipeline";
-import type { FromWorker, GenerateRequest, Motion, ToWorker } from "./protocol";
+import type { FromWorker, GenerateRequest, Motion, TimelineRequest, ToWorker } from "./protocol";
+import { runTimeline } from "./timeline-run";
 
 interface Model {
   manifest: Manifest;
@@ -24,7 +25,7 @@ const post = (m: FromWorker, transfer: Transferable[] = []): void => (self as un
 
 let model: Model | null = null;
 let latest = -1; // id of the newest request
-let pending: GenerateRequest | null = null;
+let pending: GenerateRequest | TimelineRequest | null = null;
 let running = false;
 
 // ORT creates its WebAssembly.Memory in JS and passes it as an import; remember it so that each
@@ -126,6 +127,10 @@ async function pump(): Promise<void> {
     const t0 = performance.now();
     try {
       if (!model) throw new Error("the model is not loaded yet");
+      if (req.type === "timeline") {
+        await timeline(model, req, t0);
+        continue;
+      }
       // the compare view's prompts as batches (src/pipeline.ts generateMany)
       const motions: Motion[] =
         (await model.generator.generateMany(req.prompts, req.seeds ?? req.seed, req.codes, {
@@ -141,6 +146,20 @@ async function pump(): Promise<void> {
   running = false;
 }
 
+/** A timeline of prompts (src/timeline-run.ts): one "segment" message per segment as it is ready,
+ * with the whole motion so far, so that the page plays the first while the next is sampled. */
+async function timeline(m: Model, req: TimelineRequest, t0: number): Promise<void> {
+  const done = await runTimeline(m.generator, req.segments, req.seed, {
+    shouldStop: () => latest !== req.id,
+    onStep: (step, segment) => post({ type: "step", id: req.id, prompt: segment, step }),
+    onSegment: (segment, motion) => {
+      const joints = motion.joints;
+      post({ type: "segment", id: req.id, count: req.segments.length, segment, guidance: req.guidance ?? m.manifest.sampling.guidance, temperature: req.temperature ?? m.manifest.sampling.temperature, frames: motion.frames, joints, ms: performance.now() - t0, wasmBytes: wasmBytes() }, [joints.buffer, segment.attention.buffer]);
+    },
+  }, req.guidance, req.temperature);
+  if (done === null) post({ type: "superseded", id: req.id });
+}
+
 self.onmessage = (ev: MessageEvent<ToWorker>): void => {
   const msg = ev.data;
   if (msg.type === "init") {
@@ -148,7 +167,7 @@ self.onmessage = (ev: MessageEvent<ToWorker>): void => {
       const err = e instanceof LoadError ? e : new LoadError(String((e as Error).message ?? e), "Reload the page; if it persists, re-run the ONNX export.");
       post({ type: "error", id: null, message: err.message, hint: err.hint });
     });
-  } else if (msg.type === "generate") {
+  } else if (msg.type === "generate" || msg.type === "timeline") {
     latest = msg.id;
     pending = msg;
     void pump();

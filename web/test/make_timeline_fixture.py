@@ -13,9 +13,13 @@ python/tests/test_timeline_fixture.py. Rerun after an export of public/models:
   for three seeds: each segment's codes, prefix length and frames, the whole motion's tokens; for
   the first seed also the spliced features at the frames around each boundary and the joints
   (motion_joints of the whole motion) at a few frames; with the model_version and the sha256 of
-  the graphs it was made with.
+  the graphs it was made with;
+- residual: the same timeline (seed 3) on web/test/fixtures/residual (a decoder of every layer,
+  code_layers 3: a timeline decodes its base codes alone, [1, M, 1], as decode_timeline does), its
+  text encoder and tokenizer public/models' files: codes, frames and features around the boundaries.
 """
 import json
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -92,11 +96,36 @@ for k, seed in enumerate([3, 7, 2026]):
         case["joints_sample"] = dict(frames=jf, values=joints[jf].astype(float).tolist())
     cases.append(case)
 
+
+
+def boundary_sample(r) -> dict:
+    feats, T = r["features"], len(r["features"])
+    near = sorted({b + d for _, b in r["bounds"][:-1] for d in (-25, -24, -17, -16, -9, -1, 0, 1) if 0 <= b + d < T})
+    return dict(frames=near, values=feats[near].astype(float).tolist())
+
+
+# the residual fixture's graphs with public/models' text encoder and tokenizer (its manifest names them)
+RES = Path(__file__).with_name("fixtures") / "residual"
+with tempfile.TemporaryDirectory() as tmp:
+    rm = json.loads((RES / "manifest.json").read_text())
+    for k, f in rm["files"].items():
+        src = RES / f["path"] if (RES / f["path"]).exists() else backend.dir / f["path"]
+        (Path(tmp) / f["path"]).symlink_to(src.resolve())
+    (Path(tmp) / "manifest.json").symlink_to((RES / "manifest.json").resolve())
+    rb = OnnxBackend(tmp, threads=1)
+    r = G.sample_timeline(rb, [G.Segment(t, s) for t, s in TIMELINE], 3)
+    residual = dict(model_version=rm["model_version"], seed=3, code_layers=rm["decoder"]["code_layers"],
+                    segments=[dict(text=t, seconds=s, codes=[int(c) for c in p["codes"]], prefix=p["prefix"],
+                                   start_frame=int(a), end_frame=int(b))
+                              for (t, s), p, (a, b) in zip(TIMELINE, r["plan"], r["bounds"])],
+                    frames=int(len(r["features"])), features_sample=boundary_sample(r))
+
 OUT.parent.mkdir(exist_ok=True)
 OUT.write_text(json.dumps(dict(
     rules=dict(max_codes=49, frames_per_code=4, seeds=seeds, seconds=secs, plans=plans, checks=checks),
     splice=dict(D=D, cases=splice_cases),
     model=dict(model_version=m["model_version"], generator_step_sha256=m["files"]["generator_step"]["sha256"],
                vq_decoder_sha256=m["files"]["vq_decoder"]["sha256"], sampling=m["sampling"], cases=cases),
+    residual=residual,
 )))
 print(f"wrote {OUT} ({OUT.stat().st_size // 1024} KB)")
