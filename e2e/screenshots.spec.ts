@@ -51,3 +51,12 @@ test("error state", async ({ page }) => {
   await page.waitForFunction(() => window.__attt2m.error !== null);
   await page.screenshot({ path: out("error") });
 });
+
+test("timeline view: three segments, the second under the playhead", async ({ page }) => {
+  await openReady(page, "/?view=timeline&seed=3&seg=auto:a%20person%20walks%20forward&seg=2.0:jumps%20in%20place&seg=auto:waves%20the%20right%20hand");
+  await page.waitForFunction(() => window.__attt2m.last !== null);
+  await page.getByTestId("play").click(); // pause
+  await page.getByTestId("segment-mark").nth(1).click();
+  await page.waitForTimeout(1500);
+  await page.screenshot({ path: out("timeline"), fullPage: true });
+});

@@ -28,6 +28,23 @@ export function motionJson(m: ExportMotion, meta: JsonMeta): string {
   return JSON.stringify({ text: m.text, seed: m.seed, fps: meta.fps, tokens: m.tokens, ...layers, frames: m.frames, skeleton: meta.skeleton, backend: "onnxruntime-web", sampling: meta.sampling, joints });
 }
 
+/** One segment of a timeline in the JSON (docs/contract.md "Timeline"). */
+export interface JsonSegment {
+  text: string;
+  seconds: number | null; // the length asked for; null = the model decided
+  start_frame: number;
+  end_frame: number;
+  tokens: number[];
+}
+
+/** A timeline's JSON, as `attt2m generate ... --then ... --out m.json` writes it: motionJson's
+ * fields for the whole motion (text = segment 1's prompt, tokens = every segment's codes), then
+ * `segments`, then the joints. */
+export function timelineJson(m: ExportMotion, meta: JsonMeta, segments: JsonSegment[]): string {
+  const { joints, ...rest } = JSON.parse(motionJson(m, meta)) as Record<string, unknown>;
+  return JSON.stringify({ ...rest, segments, joints });
+}
+
 /**
  * BVH of the motion. With the skeleton's rig (t2m): the rig's rest offsets and the rigid skeleton's
  * rotations (kinematics.ts jointRotations), so re-reading the file gives the joints back (Python's

@@ -11,6 +11,7 @@ export interface HeatmapData {
   M: number;
   N: number;
   secondsPerToken: number; // frames_per_code / fps: the time axis
+  startSeconds?: number; // the time of token 0 (a timeline's segment: where it starts in the motion); absent = 0
   unseen?: readonly string[]; // word forms the model was not trained on (underlined)
 }
 
@@ -33,7 +34,7 @@ export function wordAttention(d: HeatmapData, layer: number, head: number): Floa
 }
 
 /** Tick labels under the token columns, in seconds: every 1, 2, 5 or 10 s, whichever leaves room. */
-function timeAxis(M: number, secondsPerToken: number): HTMLElement {
+function timeAxis(M: number, secondsPerToken: number, start = 0): HTMLElement {
   const axis = document.createElement("div");
   axis.className = "hm-row hm-axis";
   axis.dataset.testid = "heatmap-axis";
@@ -45,7 +46,7 @@ function timeAxis(M: number, secondsPerToken: number): HTMLElement {
   const total = M * secondsPerToken;
   const step = [1, 2, 5, 10, 20].find((s) => total / s <= 8) ?? 30;
   const tickAt = new Map<number, number>(); // token -> the time it holds: token k spans [k, k + 1) * secondsPerToken
-  for (let t = 0; t < total; t += step) tickAt.set(Math.floor(t / secondsPerToken + 1e-9), t);
+  for (let t = Math.ceil(start / step - 1e-9) * step; t < start + total; t += step) tickAt.set(Math.floor((t - start) / secondsPerToken + 1e-9), t);
   for (let k = 0; k < M; k++) {
     const t = document.createElement("span");
     t.className = "hm-tick";
@@ -148,7 +149,7 @@ export class Heatmap {
       row.append(label, bar, cells);
       grid.append(row);
     });
-    grid.append(timeAxis(data.M, data.secondsPerToken), legend(max));
+    grid.append(timeAxis(data.M, data.secondsPerToken, data.startSeconds), legend(max));
     grid.addEventListener("pointerover", (ev) => {
       const k = (ev.target as HTMLElement).dataset.token;
       if (k === undefined) return;

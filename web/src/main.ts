@@ -1,7 +1,7 @@
 // The page: wires the prompt controls, the inference worker, the players, the heatmap and the
 // share/export buttons. Nothing here blocks on inference: the worker answers with messages.
 import type { Manifest } from "./manifest";
-import type { FromWorker, Motion, PhaseTimings, ToWorker } from "./protocol";
+import type { FromWorker, Motion, PhaseTimings, SegmentMotion, ToWorker } from "./protocol";
 import { Player, webglAvailable } from "./player";
 import { Timeline } from "./timeline";
 import { Heatmap } from "./heatmap";
@@ -11,7 +11,10 @@ import { renderCompare } from "./compare";
 import { renderSamples, SAMPLES } from "./samples";
 import { installShortcuts } from "./shortcuts";
 import { readShare, withShow, writeShare, MAX_PROMPT_CHARS, SHOWS, VARIETY_MAX, VARIETY_MIN, type Show, type View } from "./share";
-import { download, fileStem, motionBvh, motionJson } from "./export";
+import { download, fileStem, motionBvh, motionJson, timelineJson } from "./export";
+import { TimelinePanel } from "./timeline-panel";
+import { SegmentBar } from "./segment-bar";
+import { checkTimeline, finalFrames, segmentAt, toSpecs } from "./continuation";
 
 const $ = <T extends HTMLElement = HTMLElement>(id: string): T => {
   const el = document.getElementById(id);
@@ -60,6 +63,10 @@ const ui = {
   hmPrompt: $<HTMLSelectElement>("hm-prompt"),
   heatmap: $("heatmap"),
   stageMsg: $("stage-msg"),
+  promptBlock: $("prompt-block"),
+  lengthPick: $("length-pick"),
+  timelinePanel: $("timeline-panel"),
+  segbar: $("segbar"),
 };
 
 function stageMessage(title: string | null, detail = "", kind: "info" | "error" = "info"): void {
@@ -80,6 +87,18 @@ const EXAMPLES = [
   "a man kicks with the right leg",
 ];
 
+/** A timeline's segment in window.__attt2m.last (the e2e tests and the bench read it). */
+interface LastSegment {
+  text: string;
+  seconds: number | null;
+  seed: number;
+  prefix: number;
+  tokens: number[];
+  start_frame: number;
+  end_frame: number;
+  ms: number; // when it arrived, from the click (ms)
+  timings: PhaseTimings;
+}
 interface LastResult {
   text: string;
   seed: number;
@@ -88,13 +107,23 @@ interface LastResult {
   tokens: number[];
   joints: number[][][];
   timings: PhaseTimings;
+  segments?: LastSegment[]; // a timeline's
+}
+/** Each arrival of a timeline's segment: when (ms from the click), the motion's frames then, and
+ * the playback clock (whether it was playing, the frame shown). */
+interface Arrival {
+  index: number;
+  ms: number;
+  frames: number;
+  playing: boolean;
+  shown: number;
 }
 declare global {
   interface Window {
-    __attt2m: { ready: boolean; error: string | null; last: LastResult | null; results: LastResult[]; manifest: Manifest | null; fromCache: boolean | null; renders: () => number; loadMs: number | null; filesMs: number | null; wasmBytes: number | null };
+    __attt2m: { ready: boolean; error: string | null; last: LastResult | null; results: LastResult[]; manifest: Manifest | null; fromCache: boolean | null; renders: () => number; loadMs: number | null; filesMs: number | null; wasmBytes: number | null; arrivals: Arrival[] };
   }
 }
-window.__attt2m = { ready: false, error: null, last: null, results: [], manifest: null, fromCache: null, renders: () => Player.renders, loadMs: null, filesMs: null, wasmBytes: null };
+window.__attt2m = { ready: false, error: null, last: null, results: [], manifest: null, fromCache: null, renders: () => Player.renders, loadMs: null, filesMs: null, wasmBytes: null, arrivals: [] };
 
 type StatusKind = "info" | "busy" | "error" | "ok";
 function setStatus(text: string, kind: StatusKind = "info", hint = ""): void {
@@ -109,6 +138,7 @@ let motions: Motion[] = [];
 let requestId = 0;
 let requestPrompts = 1; // prompts in the newest request
 let requestCodes: number | null = null; // the fixed length of the newest request (null = model decides)
+let requestTimeline = false; // the newest request is a timeline
 let motionCodes: number | null = null; // ... of the motions shown
 let timeline = new Timeline(20);
 let mainPlayer: Player | null = null;
@@ -125,6 +155,22 @@ let variety = Number(ui.variety.value);
 let defaultVariety = variety;
 let linkNotes: string[] = []; // what the link held that could not be used: said with the next result
 const heatmap = new Heatmap(ui.heatmap);
+// the timeline view: its panel, the scrub bar's segments, and the timeline shown (segments so far)
+const panel = new TimelinePanel(ui.timelinePanel);
+const segbar = new SegmentBar(ui.segbar);
+interface ShownTimeline {
+  count: number; // segments asked for
+  seed: number;
+  guidance: number;
+  temperature: number;
+  segments: SegmentMotion[]; // arrived so far, in order
+  frames: number;
+  joints: Float32Array; // the whole motion so far
+  sentAt: number; // performance.now() of the request
+}
+let shownTimeline: ShownTimeline | null = null;
+let heatmapSegment = -1; // the segment the heatmap shows (timeline view)
+let heatmapStart = 0; // the frame the heatmap's column 0 starts at
 
 // ---------- worker ----------
 let failed = false;
@@ -185,7 +231,11 @@ function onWorker(m: FromWorker): void {
       onReady(m.manifest, m.fromCache, m.loadMs);
       break;
     case "step":
-      if (m.id === requestId && manifest) {
+      if (m.id === requestId && manifest && requestTimeline) {
+        const max = manifest.generator.max_codes;
+        setStatus(`Generating segment ${m.prompt + 1} of ${requestPrompts}: motion token ${m.step + 1}…`, "busy");
+        progress((m.prompt + Math.min(1, m.step / max)) / requestPrompts, `segment ${m.prompt + 1} / ${requestPrompts}`);
+      } else if (m.id === requestId && manifest) {
         const n = requestPrompts > 1 ? ` (prompt ${m.prompt + 1} of ${requestPrompts})` : "";
         setStatus(`Generating${n}: motion token ${m.step + 1}…`, "busy");
         const max = requestCodes ?? manifest.generator.max_codes;
@@ -199,12 +249,16 @@ function onWorker(m: FromWorker): void {
         onResult(m.motions, m.ms);
       }
       break;
+    case "segment":
+      if (m.id === requestId) onSegment(m);
+      break;
     case "superseded":
       break;
     case "error":
       if (m.id === null) fatal(m.message, m.hint);
       else if (m.id === requestId) {
         progress(null);
+        if (requestTimeline) endTimeline(); // what arrived stays, playable to its end
         setStatus(`Could not generate: ${m.message}`, "error", m.hint);
       }
       break;
@@ -234,7 +288,15 @@ function onReady(mf: Manifest, fromCache: boolean, ms: number): void {
   linkNotes = s.problems ?? [];
   const ready = `Model ready (${fromCache ? "from the browser cache" : "downloaded"}, ${(ms / 1000).toFixed(1)} s). Type a prompt and press Generate`;
   setStatus(linkNotes.length ? `${ready}; note: ${linkNotes.join("; ")}` : `${ready}.`, linkNotes.length ? "info" : "ok");
-  if (s.prompts?.length) {
+  if (s.view === "timeline" && (s.segments?.length || s.prompts?.length)) {
+    // the link's timeline, as it was typed: a bad value is named by Generate, the rest kept
+    panel.segments = s.segments ?? [{ text: s.prompts![0], length: "" }];
+    ui.prompt.value = panel.segments[0]?.text ?? "";
+    if (s.seed !== undefined) ui.seed.value = String(s.seed);
+    if (s.guided !== undefined) ui.guidance.checked = s.guided;
+    setView("timeline");
+    generate();
+  } else if (s.prompts?.length) {
     ui.prompt.value = s.prompts[0];
     variants = s.prompts.slice(1);
     if (s.seed !== undefined) ui.seed.value = String(s.seed);
@@ -296,6 +358,8 @@ function seedValue(): number | null {
 
 function generate(): void {
   if (!manifest) return;
+  if (view === "timeline") return generateTimeline();
+  requestTimeline = false;
   const ps = prompts();
   const bad = ps.findIndex((p) => p.trim().length === 0);
   if (bad >= 0) {
@@ -311,6 +375,7 @@ function generate(): void {
     setStatus("Add a second prompt to compare (or click a swap suggestion)", "error");
     return;
   }
+  endTimeline(); // a timeline still arriving ends where it is
   requestId += 1;
   requestCodes = lengthCodes();
   requestPrompts = ps.length;
@@ -322,12 +387,144 @@ function generate(): void {
   history.replaceState(null, "", writeShare({ prompts: ps, seed, length: ui.length.value, view, guided, show, variety }, { variety: defaultVariety }));
 }
 
-function toNested(m: Motion, J: number): number[][][] {
+/** The timeline view's Generate: the panel's segments checked (every bad one named, on its row
+ * and in the status line, nothing else changed), then one timeline request; its segments arrive
+ * one by one (onSegment). */
+function generateTimeline(): void {
+  if (!manifest) return;
+  const rows = panel.segments;
+  const problems = checkTimeline(rows);
+  panel.mark(problems);
+  if (problems.length) {
+    setStatus(`Could not generate the timeline: ${problems.map((p) => p.message).join("; ")}`, "error");
+    panel.focusFirstProblem();
+    return;
+  }
+  const seed = seedValue();
+  if (seed === null) {
+    setStatus(`Seed “${ui.seed.value.slice(0, 20)}” is not a whole number: use e.g. 0, 7 or 123456`, "error");
+    return;
+  }
+  endTimeline(); // a timeline still arriving ends where it is
+  requestId += 1;
+  requestTimeline = true;
+  requestCodes = null;
+  requestPrompts = rows.length;
+  const guided = guidedOn();
+  const specs = toSpecs(rows).map((x) => ({ text: x.text.slice(0, MAX_PROMPT_CHARS), seconds: x.seconds }));
+  window.__attt2m.arrivals = [];
+  pendingTimeline = { count: specs.length, seed, sentAt: performance.now() };
+  send({ type: "timeline", id: requestId, segments: specs, seed, guidance: guided ? null : 1, temperature: variety });
+  setStatus(`Generating segment 1 of ${specs.length}…`, "busy");
+  for (const b of [ui.share, ui.bvh, ui.json]) b.disabled = true; // until the whole motion is in
+  history.replaceState(null, "", writeShare({ prompts: [rows[0].text], seed, length: "auto", view: "timeline", guided, show, variety, segments: rows }, { variety: defaultVariety }));
+}
+let pendingTimeline: { count: number; seed: number; sentAt: number } | null = null;
+
+/** The timeline still arriving gets no more segments (an error, or another request): the ones in
+ * are the whole of it, playable to the end and downloadable. */
+function endTimeline(): void {
+  if (!pendingTimeline) return;
+  pendingTimeline = null;
+  const t = shownTimeline;
+  if (!t || t.segments.length === 0) return;
+  t.count = t.segments.length;
+  if (view === "timeline") {
+    timeline.hold = null;
+    showTimelineBar();
+    for (const b of [ui.share, ui.bvh, ui.json]) b.disabled = false;
+  }
+}
+
+/** A segment of the newest timeline is in: the whole motion so far replaces the one shown;
+ * playback starts with the first segment and waits, if it gets there, before the frames that the
+ * next segment will still change (continuation.ts finalFrames). */
+function onSegment(m: Extract<FromWorker, { type: "segment" }>): void {
+  if (!manifest || !pendingTimeline) return;
+  const k = m.segment.index;
+  const first = k === 0;
+  const prev = first ? [] : (shownTimeline?.segments ?? []);
+  shownTimeline = { count: m.count, seed: pendingTimeline.seed, guidance: m.guidance, temperature: m.temperature, segments: [...prev.slice(0, k), m.segment], frames: m.frames, joints: m.joints, sentAt: pendingTimeline.sentAt };
+  const done = k === m.count - 1;
+  const ms = performance.now() - pendingTimeline.sentAt;
+  window.__attt2m.wasmBytes = m.wasmBytes;
+  if (view === "timeline") {
+    if (first) {
+      mainPlayer?.setMotion(shownTimeline);
+      if (webglAvailable()) stageMessage(null);
+      timeline.reset(m.frames);
+    } else {
+      mainPlayer?.updateMotion(shownTimeline);
+      timeline.extend(m.frames);
+    }
+    timeline.hold = done ? null : finalFrames(m.frames);
+    if (first && !timeline.playing) timeline.toggle();
+    showTimelineBar();
+    heatmapSegment = -1; // redrawn for the segment under the playhead
+    followPlayhead(timeline.shown);
+  }
+  window.__attt2m.arrivals.push({ index: k, ms, frames: m.frames, playing: timeline.playing, shown: timeline.shown });
+  const segs = shownTimeline.segments;
+  const fps = manifest.skeleton.fps;
+  if (!done) {
+    progress((k + 1) / m.count, `segment ${k + 2} / ${m.count}`);
+    setStatus(`Segment ${k + 1} of ${m.count} ready (${m.segment.tokens.length} tokens, ${((m.segment.end - m.segment.start) / fps).toFixed(1)} s), playing; generating segment ${k + 2}…`, "busy");
+    return;
+  }
+  progress(null);
+  pendingTimeline = null;
+  const J = manifest.skeleton.n_joints;
+  const tokens = segs.flatMap((x) => x.tokens);
+  const sum = (f: (t: PhaseTimings) => number) => segs.reduce((a, x) => a + f(x.timings), 0);
+  const arrivals = window.__attt2m.arrivals;
+  window.__attt2m.last = {
+    text: segs[0].text, seed: shownTimeline.seed, guidance: m.guidance, temperature: m.temperature, tokens,
+    joints: toNested({ frames: m.frames, joints: m.joints }, J),
+    timings: { encode_ms: sum((t) => t.encode_ms), generate_ms: sum((t) => t.generate_ms), decode_ms: sum((t) => t.decode_ms) },
+    segments: segs.map((x, i) => ({ text: x.text, seconds: x.seconds, seed: x.seed, prefix: x.prefix, tokens: x.tokens, start_frame: x.start, end_frame: x.end, ms: arrivals.find((a) => a.index === i)?.ms ?? NaN, timings: x.timings })),
+  };
+  window.__attt2m.results = [window.__attt2m.last];
+  const notes: string[] = [];
+  segs.forEach((x, i) => {
+    if (x.truncated) notes.push(`segment ${i + 1} was cut to its first ${manifest!.text.max_tokens - 2} word pieces`);
+    if (x.pieces.includes("[UNK]")) notes.push(`segment ${i + 1}: some characters were not recognised ([UNK])`);
+    const vocab = vocabularyNote(x.text, manifest!.text.vocabulary);
+    if (vocab) notes.push(`segment ${i + 1}: ${vocab.text}`);
+  });
+  notes.push(...linkNotes);
+  linkNotes = [];
+  setStatus(`Generated ${segs.length} segments, ${tokens.length} tokens, ${(m.frames / fps).toFixed(1)} s in ${(ms / 1000).toFixed(1)} s${notes.length ? `; note: ${notes.join("; ")}` : ""}`, notes.length ? "info" : "ok");
+  for (const b of [ui.share, ui.bvh, ui.json]) b.disabled = false;
+}
+
+/** The scrub bar's segments and the heatmap's segment pick, for the timeline shown. */
+function showTimelineBar(): void {
+  const t = view === "timeline" ? shownTimeline : null;
+  segbar.set(t ? t.segments.map((x) => ({ text: x.text, start: x.start, end: x.end })) : null, t ? t.count - t.segments.length : 0);
+  if (t) ui.hmPrompt.replaceChildren(...t.segments.map((x, k) => new Option(`${k + 1}: ${x.text.slice(0, 40)}`, String(k))));
+}
+
+/** The timeline view follows the playhead: the scrub bar's segment, and the heatmap shows the
+ * segment under it (its words against its codes), its column under the playhead outlined. */
+function followPlayhead(f: number): void {
+  const t = shownTimeline;
+  if (!t || !manifest) return;
+  const k = segmentAt(t.segments, f);
+  segbar.setCurrent(k);
+  if (k !== heatmapSegment && k >= 0) {
+    heatmapSegment = k;
+    ui.hmPrompt.value = String(k);
+    showHeatmap();
+  }
+}
+
+function toNested(m: { frames: number; joints: Float32Array }, J: number): number[][][] {
   return Array.from({ length: m.frames }, (_, t) => Array.from({ length: J }, (_, j) => Array.from(m.joints.subarray((t * J + j) * 3, (t * J + j) * 3 + 3))));
 }
 
 function onResult(ms: Motion[], elapsed: number): void {
   if (!manifest) return;
+  window.__attt2m.arrivals = [];
   motions = ms;
   motionCodes = requestCodes;
   const J = manifest.skeleton.n_joints;
@@ -347,18 +544,41 @@ function onResult(ms: Motion[], elapsed: number): void {
   showMotions();
   // one column (a phone): the controls are above the player, so bring the motion into view
   if (matchMedia("(max-width: 860px)").matches) ui.views.scrollIntoView({ block: "nearest", behavior: "smooth" });
+  if (view === "timeline") return; // the single / compare result waits for its view
+  timeline.hold = null;
   timeline.reset(Math.max(...ms.map((m) => m.frames)));
   if (!timeline.playing) timeline.toggle();
 }
 
 // ---------- views ----------
 function setView(v: View): void {
+  const crossed = (v === "timeline") !== (view === "timeline"); // another motion on the clock
   view = v;
   document.querySelectorAll<HTMLButtonElement>(".tabs [data-view]").forEach((b) => b.setAttribute("aria-selected", String(b.dataset.view === v)));
-  ui.viewSingle.hidden = v !== "single";
-  ui.viewCompare.hidden = v === "single"; // the compare and the samples views share this grid
+  ui.viewSingle.hidden = v !== "single" && v !== "timeline"; // the timeline plays in the single player
+  ui.viewCompare.hidden = v === "single" || v === "timeline"; // the compare and the samples views share this grid
   ui.comparePrompts.hidden = v !== "compare";
   ui.hmPromptPick.hidden = v === "single";
+  // the timeline view: the panel instead of the prompt, its length, the swaps and the examples
+  const tl = v === "timeline";
+  ui.timelinePanel.hidden = !tl;
+  ui.promptBlock.hidden = tl;
+  ui.lengthPick.hidden = tl;
+  ui.swaps.hidden = tl;
+  ui.hmPromptPick.firstChild!.textContent = tl ? "Segment " : "Prompt "; // the heatmap's pick
+  ui.examples.closest("details")!.hidden = tl;
+  if (tl && panel.segments.length === 0) {
+    // a first timeline: the prompt (and its length), then something to continue it with
+    panel.segments = [{ text: ui.prompt.value, length: ui.length.value === "auto" ? "" : ui.length.value }, { text: "jumps in place", length: "2" }];
+  }
+  if (crossed) {
+    const frames = tl ? (shownTimeline?.frames ?? 0) : Math.max(0, ...motions.map((m) => m.frames));
+    timeline.hold = tl && shownTimeline && shownTimeline.segments.length < shownTimeline.count ? finalFrames(frames) : null;
+    timeline.reset(frames);
+    heatmapSegment = -1;
+    const has = tl ? !!shownTimeline && !pendingTimeline : motions.length > 0;
+    for (const b of [ui.share, ui.bvh, ui.json]) b.disabled = !has;
+  }
   document.body.dataset.view = v;
   if (v === "compare" && variants.length === 0) {
     const s = findSwaps(ui.prompt.value)[0];
@@ -450,8 +670,12 @@ function showMotions(): void {
   }
   pool.forEach((p) => p.dispose());
   comparePlayers.forEach((p) => (p.show = show));
-  mainPlayer?.setMotion(motions[0] ?? null);
-  if (motions.length && webglAvailable()) stageMessage(null);
+  const main = view === "timeline" ? shownTimeline : (motions[0] ?? null);
+  mainPlayer?.setMotion(main);
+  if (main && webglAvailable()) stageMessage(null);
+  showTimelineBar();
+  heatmapSegment = -1;
+  if (view === "timeline") followPlayhead(timeline.shown);
   showHeatmap();
 }
 
@@ -480,6 +704,17 @@ function pickSample(k: number): void {
 }
 
 function showHeatmap(): void {
+  heatmapStart = 0;
+  if (manifest && view === "timeline") {
+    // the segment under the playhead (followPlayhead), or the one picked
+    const t = shownTimeline;
+    const seg = t?.segments[Math.max(0, Math.min(Number(ui.hmPrompt.value || 0), t.segments.length - 1))];
+    if (!seg) return heatmap.set(null, -1, -1);
+    heatmapStart = seg.start;
+    const g = manifest.generator;
+    heatmap.set({ words: wordsAsTyped(seg.text, piecesToWords(seg.pieces)), attention: seg.attention, nLayer: g.n_layer_local, nHead: g.n_head, M: seg.tokens.length, N: seg.pieces.length, secondsPerToken: g.frames_per_code / manifest.skeleton.fps, startSeconds: seg.start / manifest.skeleton.fps, unseen: vocabularyNote(seg.text, manifest.text.vocabulary)?.unseen }, Number(ui.hmLayer.value), Number(ui.hmHead.value));
+    return;
+  }
   if (!manifest || !motions.length) {
     heatmap.set(null, -1, -1);
     return;
@@ -514,11 +749,12 @@ function setShow(s: Show): void {
 function animate(now: number): void {
   timeline.tick(now);
   const f = timeline.shown;
-  if (view === "single") {
+  if (view === "single" || view === "timeline") {
     mainPlayer?.setFrame(f);
     mainPlayer?.render(now);
   } else comparePlayers.forEach((p) => (p.setFrame(f), p.render(now)));
-  if (manifest) heatmap.setPlayhead(Math.floor(f / manifest.generator.frames_per_code));
+  if (view === "timeline") followPlayhead(f);
+  if (manifest) heatmap.setPlayhead(Math.floor((f - heatmapStart) / manifest.generator.frames_per_code));
   requestAnimationFrame(animate);
 }
 
@@ -558,16 +794,27 @@ ui.follow.addEventListener("change", () => {
   if (mainPlayer) mainPlayer.follow = ui.follow.checked;
   comparePlayers.forEach((p) => (p.follow = ui.follow.checked));
 });
-for (const s of [ui.hmLayer, ui.hmHead, ui.hmPrompt]) s.addEventListener("change", showHeatmap);
+for (const s of [ui.hmLayer, ui.hmHead]) s.addEventListener("change", showHeatmap);
+ui.hmPrompt.addEventListener("change", () => {
+  // the timeline view: a segment picked plays from its start (and the heatmap follows it there)
+  const seg = view === "timeline" ? shownTimeline?.segments[Number(ui.hmPrompt.value)] : undefined;
+  if (seg) timeline.seek(seg.start);
+  showHeatmap();
+});
+segbar.onPick = (k) => {
+  const seg = shownTimeline?.segments[k];
+  if (seg) timeline.seek(seg.start);
+};
+panel.onGenerate = generate;
 heatmap.onHover = (k) => {
   if (!manifest) return;
-  timeline.preview = k === null ? null : k * manifest.generator.frames_per_code;
+  timeline.preview = k === null ? null : heatmapStart + k * manifest.generator.frames_per_code;
   syncTransport();
 };
 heatmap.onPick = (k) => {
   if (!manifest) return;
   timeline.playing = false;
-  timeline.seek(k * manifest.generator.frames_per_code);
+  timeline.seek(heatmapStart + k * manifest.generator.frames_per_code);
 };
 ui.share.addEventListener("click", async () => {
   const url = location.href;
@@ -579,11 +826,26 @@ ui.share.addEventListener("click", async () => {
   }
 });
 ui.bvh.addEventListener("click", () => {
+  const t = view === "timeline" ? shownTimeline : null;
+  if (t && manifest) {
+    const first = t.segments[0];
+    download(`${fileStem(`${first.text} then ${t.segments.length - 1} more`, t.seed)}.bvh`, motionBvh({ text: first.text, seed: t.seed, tokens: t.segments.flatMap((x) => x.tokens), frames: t.frames, joints: t.joints }, manifest.skeleton.fps, manifest.skeleton.parents, manifest.skeleton.joint_names, manifest.skeleton.rig), "text/plain");
+    return;
+  }
   const m = current();
   if (!m || !manifest) return;
   download(`${fileStem(m.text, m.seed)}.bvh`, motionBvh(m, manifest.skeleton.fps, manifest.skeleton.parents, manifest.skeleton.joint_names, manifest.skeleton.rig), "text/plain");
 });
 ui.json.addEventListener("click", () => {
+  const t = view === "timeline" ? shownTimeline : null;
+  if (t && manifest) {
+    // the whole motion's fields, as attt2m generate --then writes them, and its segments
+    const first = t.segments[0];
+    const sampling = { temperature: t.temperature, top_k: manifest.sampling.top_k, min_codes: manifest.sampling.min_codes, max_codes: manifest.generator.max_codes, guidance: t.guidance };
+    const segments = t.segments.map((x) => ({ text: x.text, seconds: x.seconds, start_frame: x.start, end_frame: x.end, tokens: x.tokens }));
+    download(`${fileStem(`${first.text} then ${t.segments.length - 1} more`, t.seed)}.json`, timelineJson({ text: first.text, seed: t.seed, tokens: segments.flatMap((x) => x.tokens), frames: t.frames, joints: t.joints }, { fps: manifest.skeleton.fps, J: manifest.skeleton.n_joints, skeleton: manifest.skeleton.name, sampling }, segments), "application/json");
+    return;
+  }
   const m = current();
   if (!m || !manifest) return;
   const codes = motionCodes;

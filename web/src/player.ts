@@ -246,6 +246,23 @@ export class Player {
     this.setFrame(0);
   }
 
+  /** The same motion, grown or changed (a timeline's next segment): new joints, the frame shown
+   * kept (clamped), the camera where it is. */
+  updateMotion(m: PlayerMotion): void {
+    if (!this.motion) return this.setMotion(m);
+    const f = Math.max(0, this.frame);
+    this.motion = m;
+    this.rots = undefined;
+    const pts: THREE.Vector3[] = [];
+    for (let t = 0; t < m.frames; t++) pts.push(new THREE.Vector3(m.joints[t * this.J * 3], 0.004, m.joints[t * this.J * 3 + 2]));
+    this.trajectory.geometry.dispose();
+    this.trajectory.geometry = new THREE.BufferGeometry().setFromPoints(pts);
+    if (!this.followRoot) this.frameWhole(); // Follow off frames the whole motion, which grew
+    this.frame = -1; // pose the new joints
+    this.setFrame(f);
+    this.dirty = true;
+  }
+
   /** On: the camera follows the root. Off: it frames the whole motion, from where it looks now. */
   get follow(): boolean {
     return this.followRoot;

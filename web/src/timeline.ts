@@ -1,5 +1,7 @@
 // One playback clock shared by every player on the page (the compare view plays in sync):
-// time in frames, play/pause, speed, loop, and a transient preview frame (heatmap hover).
+// time in frames, play/pause, speed, loop, and a transient preview frame (heatmap hover). While a
+// timeline of prompts is still arriving, `hold` is the last frame playback may reach: it waits
+// there (still playing) until the next segment extends the motion.
 
 export class Timeline {
   frame = 0; // fractional frame
@@ -8,6 +10,7 @@ export class Timeline {
   speed = 1;
   loop = true;
   preview: number | null = null; // shown instead of `frame` while set
+  hold: number | null = null; // playback waits at this frame (more of the motion is coming); null: none
   private last = 0;
   private readonly listeners = new Set<() => void>();
 
@@ -33,8 +36,15 @@ export class Timeline {
     this.emit();
   }
 
+  /** The motion grew (or shrank) to `frames`; the playhead stays where it is. */
+  extend(frames: number): void {
+    this.frames = frames;
+    if (this.frame > Math.max(0, frames - 1)) this.frame = Math.max(0, frames - 1);
+    this.emit();
+  }
+
   toggle(): void {
-    if (!this.playing && this.frame >= this.frames - 1) this.frame = 0;
+    if (!this.playing && this.frame >= this.frames - 1 && this.hold === null) this.frame = 0;
     this.playing = !this.playing;
     this.emit();
   }
@@ -55,7 +65,8 @@ export class Timeline {
     this.last = now;
     if (!this.playing || this.frames <= 1) return;
     let f = this.frame + dt * this.fps * this.speed;
-    if (f >= this.frames) {
+    if (this.hold !== null && f >= this.hold) f = Math.max(this.frame, Math.min(this.hold, this.frames - 1)); // waits for the rest
+    else if (f >= this.frames) {
       if (this.loop) f %= this.frames;
       else {
         f = this.frames - 1;

@@ -103,7 +103,7 @@ describe.skipIf(!existsSync(new URL("manifest.json", residual)) || !existsSync(n
     ort.env.wasm.numThreads = 1;
     const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
     const gen = new MotionGenerator(ort, manifest, tok, { textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder") });
-    let features = new Float32Array(0);
+    let features: Float32Array = new Float32Array(0);
     const segs = (await runTimeline(gen, r.segments.map((s) => ({ text: s.text, seconds: s.seconds })), r.seed, { onSegment: (_, m) => (features = m.features) }))!;
     expect(segs.map((s) => s.tokens)).toEqual(r.segments.map((s) => s.codes));
     expect(segs.map((s) => [s.prefix, s.start, s.end])).toEqual(r.segments.map((s) => [s.prefix, s.start_frame, s.end_frame]));

@@ -140,3 +140,41 @@ describe("Timeline", () => {
     expect(t.shown).toBe(3);
   });
 });
+
+describe("a timeline of prompts: the link and the clock", () => {
+  it("the link holds every segment as typed, in order, and says what it could not read", () => {
+    const segments = [{ text: "a person walks forward", length: "" }, { text: "jumps: in place & 😀", length: "2.0" }, { text: "waves", length: "12" }];
+    const s = { prompts: ["a person walks forward"], seed: 3, length: "auto", view: "timeline" as const, segments };
+    const url = writeShare(s);
+    expect(new URLSearchParams(url).getAll("seg")).toEqual(["auto:a person walks forward", "2.0:jumps: in place & 😀", "12:waves"]);
+    expect(new URLSearchParams(url).getAll("p")).toEqual([]);
+    expect(readShare(url)).toEqual({ seed: 3, view: "timeline", segments });
+    // a segment without a length: the model decides, and the link says so; the rest is kept
+    const r = readShare("?view=timeline&seg=auto:walk&seg=jump&seg=abc:wave");
+    expect(r.segments).toEqual([{ text: "walk", length: "" }, { text: "jump", length: "" }, { text: "wave", length: "abc" }]);
+    expect(r.problems).toEqual(["the link's segment 2 “jump” has no length (seg=SECONDS:PROMPT or seg=auto:PROMPT): the model decides its length"]);
+    const many = readShare(`?view=timeline&${Array.from({ length: 20 }, (_, k) => `seg=auto:s${k}`).join("&")}`);
+    expect(many.segments).toHaveLength(16);
+    expect(many.problems![0]).toContain("20 segments: the first 16 are shown");
+  });
+
+  it("the clock waits at `hold` while the motion is still coming, then plays on and loops", () => {
+    const t = new Timeline(20);
+    t.reset(40);
+    t.hold = 16; // 40 frames so far, the last 24 may still change
+    t.toggle();
+    t.tick(1000);
+    for (let now = 1100; now <= 2000; now += 100) t.tick(now); // 0.9 s = 18 frames
+    expect(t.shown).toBe(16);
+    expect(t.playing).toBe(true);
+    t.extend(60);
+    t.hold = null;
+    expect(t.shown).toBe(16); // the playhead stays
+    t.tick(2100);
+    expect(t.shown).toBe(18);
+    for (let now = 2200; now <= 4200; now += 100) t.tick(now); // past the end: loops
+    expect(t.shown).toBeLessThan(60);
+    t.extend(10);
+    expect(t.frame).toBeLessThanOrEqual(9);
+  });
+});
