@@ -11,6 +11,9 @@
 //      BENCH_ONLY=player only the player's frame times (body / skeleton / both), merged into
 //                        bench/results.json and their block in docs/bench.md; BENCH_FRAME_MS ms of
 //                        playback per round and view (default 1500)
+//      BENCH_ONLY=timeline only the timeline of prompts: BENCH_TIMELINES timelines (default 10) of
+//                        three 4 s segments against single 4 s motions, merged into results.json's
+//                        "timeline" and its block in docs/bench.md (also part of a full run)
 import { chromium } from "@playwright/test";
 import { untilStill } from "./still.mjs";
 import { newProfile } from "./profile.mjs";
@@ -53,10 +56,14 @@ const BASE_PROMPTS = [
   "a person runs forward then stops suddenly",
 ];
 const playerOnly = env.BENCH_ONLY === "player";
-if (env.BENCH_ONLY && !playerOnly) {
-  console.error(`bench: BENCH_ONLY=${env.BENCH_ONLY}: the only part is "player"`);
+const timelineOnly = env.BENCH_ONLY === "timeline";
+if (env.BENCH_ONLY && !playerOnly && !timelineOnly) {
+  console.error(`bench: BENCH_ONLY=${env.BENCH_ONLY}: the parts are "player" and "timeline"`);
   process.exit(2);
 }
+const TL_ROUNDS = Number(env.BENCH_TIMELINES ?? 10);
+const TL_SEGMENTS = 3;
+const TL_SECONDS = "4"; // each segment 20 codes; after the first, a 12-code prefix (docs/contract.md "Timeline")
 const FRAME_MS = Number(env.BENCH_FRAME_MS ?? 1500); // playback timed per round and view
 const FRAME_ROUNDS = 6; // the views interleaved, round by round (a shared machine's load hits each alike)
 const SHOWS = ["body", "skeleton", "both"];
@@ -84,7 +91,7 @@ const r1 = (x) => Math.round(x * 10) / 10;
 
 // ---------- Python: onnxruntime on the same graphs, and the PyTorch sampler ----------
 let python;
-if (!playerOnly) {
+if (!playerOnly && !timelineOnly) {
   console.log(`bench: Python onnxruntime${existsSync(path.join(ckpt, "gpt", "ckpt.pt")) ? " + PyTorch" : ` (no PyTorch row: ${path.relative(root, ckpt) || ckpt}/gpt/ckpt.pt not found)`} (${nPrompts} prompts, ${CODES} codes, 1 thread)…`);
   const py = path.join(root, ".venv/bin/python");
   try {
@@ -295,6 +302,106 @@ const writeBlock = (name, text) => {
 
 const hostLine = () => `${os.cpus().length} × ${os.cpus()[0]?.model ?? "CPU"}, Chromium ${chromiumVersion}, ${new Date().toISOString().slice(0, 16)} UTC, 1-min load average ${loadAtStart.toFixed(2)} at the start, ${os.loadavg()[0].toFixed(2)} at the end`;
 
+/**
+ * The timeline of prompts (issue #25 item 4): TL_ROUNDS timelines of TL_SEGMENTS segments of
+ * TL_SECONDS s each through the Timeline view, against single motions of that length through the
+ * Generate view (the same prompts, from a still page). Per segment: the worker's time (encoding +
+ * code generation with the prefix's prefill + decoding with its context, the splice and the whole
+ * motion's joints); and whether each next segment was in before playback (started with the first
+ * segment) reached the frames it rewrites (its start - 24) and before the segment playing ended.
+ */
+async function timelineBench() {
+  console.log(`bench: timeline, ${TL_ROUNDS} timelines of ${TL_SEGMENTS} × ${TL_SECONDS} s against single ${TL_SECONDS} s motions…`);
+  const context = await browser.newContext({ viewport });
+  const { page, errors } = await open(context, 1);
+  const fps = manifest.skeleton.fps;
+  const promptOf = (r, k) => BASE_PROMPTS[(TL_SEGMENTS * r + k) % BASE_PROMPTS.length];
+  await page.selectOption('[data-testid="length"]', TL_SECONDS);
+  const single = [], phase = { single: { encode: [], generate: [], decode: [] }, first: { encode: [], generate: [], decode: [] }, continued: { encode: [], generate: [], decode: [] } };
+  const add = (to, t) => (to.encode.push(t.encode_ms), to.generate.push(t.generate_ms), to.decode.push(t.decode_ms));
+  for (let r = 0; r < WARMUP + TL_ROUNDS; r++) {
+    for (let k = 0; k < TL_SEGMENTS; k++) {
+      await prepare(page, promptOf(r, k), SEED + k, true);
+      await page.click('[data-testid="generate"]');
+      await page.waitForFunction(() => window.__attt2m.last !== null || document.querySelector('[data-testid="status"]')?.getAttribute("data-kind") === "error", null, { timeout: 120_000, polling: 10 });
+      const t = await page.evaluate(() => window.__attt2m.last?.timings);
+      if (!t) die(`a single ${TL_SECONDS} s motion failed: ${await page.textContent('[data-testid="status"]')}`);
+      if (r >= WARMUP) single.push(t.encode_ms + t.generate_ms + t.decode_ms);
+      if (r >= WARMUP) add(phase.single, t);
+    }
+  }
+  await page.click('[data-testid="tab-timeline"]');
+  const first = [], continued = [], prefill = [], beforeRewrite = [], beforeEnd = [];
+  let waited = 0;
+  for (let r = 0; r < WARMUP + TL_ROUNDS; r++) {
+    await page.evaluate(() => {
+      window.__attt2m.last = null;
+      const play = document.querySelector('[data-testid="play"]');
+      if (play?.getAttribute("aria-label") === "Pause") play.click();
+    });
+    await untilStill(page);
+    while ((await page.locator('[data-testid="segment"]').count()) < TL_SEGMENTS) await page.click('[data-testid="segment-add"]');
+    for (let k = 0; k < TL_SEGMENTS; k++) {
+      await page.locator('[data-testid="segment-text"]').nth(k).fill(promptOf(r, k));
+      await page.locator('[data-testid="segment-seconds"]').nth(k).fill(TL_SECONDS);
+    }
+    await page.fill('[data-testid="seed"]', String(SEED));
+    await page.click('[data-testid="generate"]');
+    await page.waitForFunction(() => window.__attt2m.last !== null || document.querySelector('[data-testid="status"]')?.getAttribute("data-kind") === "error", null, { timeout: 120_000, polling: 10 });
+    const got = await page.evaluate(() => ({ last: window.__attt2m.last, arrivals: window.__attt2m.arrivals }));
+    if (!got.last?.segments) die(`a timeline failed: ${await page.textContent('[data-testid="status"]')}`);
+    if (r < WARMUP) continue;
+    const segs = got.last.segments;
+    const a0 = got.arrivals[0].ms; // playback starts here
+    segs.forEach((sg, k) => {
+      const ms = sg.timings.encode_ms + sg.timings.generate_ms + sg.timings.decode_ms;
+      (k === 0 ? first : continued).push(ms);
+      add(k === 0 ? phase.first : phase.continued, sg.timings);
+      if (k === 0) return;
+      prefill.push(sg.prefix);
+      const at = got.arrivals[k].ms;
+      beforeRewrite.push(a0 + (Math.max(0, sg.start_frame - 24) / fps) * 1000 - at); // > 0: in before playback reached what it rewrites
+      beforeEnd.push(a0 + (sg.start_frame / fps) * 1000 - at); // > 0: in before the segment playing ended
+      if (beforeRewrite[beforeRewrite.length - 1] < 0) waited++; // playback got there first and waited (Timeline.hold)
+    });
+  }
+  if (errors.length) die(`page errors: ${errors.join(" | ")}`);
+  await context.close();
+  const min = (xs) => Math.min(...xs);
+  return {
+    rounds: TL_ROUNDS, segments: TL_SEGMENTS, seconds: Number(TL_SECONDS), prefix_codes: [...new Set(prefill)],
+    single_ms: pct(single), first_segment_ms: pct(first), continued_segment_ms: pct(continued),
+    phases_p50_ms: Object.fromEntries(Object.entries(phase).map(([k, v]) => [k, Object.fromEntries(Object.entries(v).map(([q, xs]) => [q, pct(xs).p50]))])),
+    continued_over_single: pct(continued).p50 / pct(single).p50,
+    margin_before_rewritten_ms: { min: min(beforeRewrite), ...pct(beforeRewrite) }, margin_before_end_ms: { min: min(beforeEnd), ...pct(beforeEnd) }, waits: waited,
+  };
+}
+
+const timelineText = (r, when) => [
+  `Timeline of prompts (the Timeline view, 1 thread): ${r.rounds} timelines of ${r.segments} segments of ${r.seconds} s (${r.seconds * manifest.skeleton.fps / 4} codes; after the first, a prefix of ${r.prefix_codes.join(", ")} codes), against single ${r.seconds} s motions of the same prompts; p50 / p95 in ms; ${when}.`,
+  "",
+  "| what | worker time per motion or segment | encoding / code generation / decoding, p50 |",
+  "|---|---|---|",
+  `| single ${r.seconds} s motion (Generate view) | ${r1(r.single_ms.p50)} / ${r1(r.single_ms.p95)} | ${["encode", "generate", "decode"].map((q) => r1(r.phases_p50_ms.single[q])).join(" / ")} |`,
+  `| timeline, segment 1 | ${r1(r.first_segment_ms.p50)} / ${r1(r.first_segment_ms.p95)} | ${["encode", "generate", "decode"].map((q) => r1(r.phases_p50_ms.first[q])).join(" / ")} |`,
+  `| timeline, segments 2-${r.segments} (prefill + codes, decode with context + the whole motion's joints) | ${r1(r.continued_segment_ms.p50)} / ${r1(r.continued_segment_ms.p95)} | ${["encode", "generate", "decode"].map((q) => r1(r.phases_p50_ms.continued[q])).join(" / ")} |`,
+  "",
+  `A continued segment costs **${r.continued_over_single.toFixed(2)}x** a single motion of its length (p50). Each next segment was in ${r1(r.margin_before_rewritten_ms.p50)} ms (p50; least ${r1(r.margin_before_rewritten_ms.min)} ms) before playback, started with the first segment, reached the 24 frames it rewrites, and ${r1(r.margin_before_end_ms.p50)} ms (least ${r1(r.margin_before_end_ms.min)} ms) before the segment playing ended; playback waited ${r.waits} times.`,
+].join("\n");
+
+if (timelineOnly) {
+  const tl = await timelineBench();
+  await browser.close();
+  stopServer();
+  const file = path.join(root, "bench/results.json");
+  const old = existsSync(file) ? JSON.parse(readFileSync(file, "utf8")) : {};
+  writeFileSync(file, JSON.stringify({ ...old, timeline: { ...tl, machine: { cpus: os.cpus().length, cpu_model: os.cpus()[0]?.model ?? "unknown", chromium: chromiumVersion, date: new Date().toISOString(), model_version: manifest.model_version, loadavg_1m_at_start: loadAtStart, loadavg_1m_at_end: os.loadavg()[0] } } }, null, 2) + "\n");
+  const text = timelineText(tl, hostLine());
+  console.log("\n" + text + "\n");
+  console.log(`bench: wrote bench/results.json's "timeline"${writeBlock("bench-timeline", text) ? " and its block in docs/bench.md" : ""}`);
+  process.exit(0);
+}
+
 if (playerOnly) {
   const player = await playerBench();
   await browser.close();
@@ -393,6 +500,7 @@ for (const threads of [1, 2]) {
   await profile.close();
 }
 const playerResult = await playerBench();
+const timelineResult = await timelineBench();
 await browser.close();
 stopServer();
 
@@ -406,6 +514,7 @@ const results = {
   ratios: { browser_over_onnxruntime: b1 / python.onnxruntime.total_ms.p50, browser_over_torch: python.torch.skipped ? null : b1 / python.torch.total_ms.p50 },
   memory: memoryResult,
   player: playerResult,
+  timeline: timelineResult,
   generations_started_while_redrawing: notStill,
 };
 if (notStill) console.warn(`bench: ${notStill} generations started while the page was still redrawing (bench/still.mjs)`);
@@ -437,6 +546,8 @@ const table = [
 console.log("\n" + table + "\n");
 const playerTable = playerText(playerResult, hostLine());
 console.log(playerTable + "\n");
-const docs = writeBlock("bench", table) && writeBlock("bench-player", playerTable);
+const timelineTable = timelineText(timelineResult, hostLine());
+console.log(timelineTable + "\n");
+const docs = writeBlock("bench", table) && writeBlock("bench-player", playerTable) && writeBlock("bench-timeline", timelineTable);
 console.log("bench: wrote bench/results.json" + (docs ? " and the tables in docs/bench.md" : ""));
 process.exit(0);
