@@ -188,3 +188,19 @@ test("bad input names its segment and keeps the others as typed; a link's bad va
   expect(fixed.segments.length).toBe(8);
   expect(w.errors).toEqual([]);
 });
+
+test("golden.json's timelines (once the export writes them): the same tokens through a link", async ({ page }) => {
+  const res = await page.request.get("/models/golden.json");
+  const golden = (await res.json()) as { timelines?: { seed: number; segments: { text: string; seconds: number | null; tokens: number[] }[] }[] };
+  test.skip(!golden.timelines?.length, "golden.json has no timelines yet (python/attt2m/export/golden.py TIMELINES)");
+  const w = watch(page);
+  for (const t of golden.timelines!) {
+    const q = new URLSearchParams({ view: "timeline", seed: String(t.seed) });
+    for (const s of t.segments) q.append("seg", `${s.seconds === null ? "auto" : s.seconds}:${s.text}`);
+    await openReady(page, `/?${q}`);
+    await page.waitForFunction(() => window.__attt2m.last !== null, null, { timeout: 120_000 });
+    const last = (await page.evaluate(() => window.__attt2m.last)) as unknown as TimelineLast;
+    expect(last.segments.map((s) => s.tokens), `golden timeline, seed ${t.seed}`).toEqual(t.segments.map((s) => s.tokens));
+  }
+  expect(w.errors).toEqual([]);
+});

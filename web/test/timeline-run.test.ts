@@ -71,6 +71,25 @@ describe.skipIf(!existsSync(new URL("manifest.json", models)) || !!process.env.A
     }
   }, 180_000);
 
+  // golden.json's timelines (export/golden.py TIMELINES, once the export writes them): the same checks
+  const golden = JSON.parse(readFileSync(new URL("golden.json", models), "utf8"));
+  it.skipIf(!golden.timelines)("reproduces golden.json's timelines: tokens bit for bit, joints within 1e-3", async () => {
+    const { manifest, gen } = await setup();
+    const J = manifest.skeleton.n_joints;
+    for (const t of golden.timelines as { seed: number; segments: { text: string; seconds: number | null; tokens: number[]; prefix: number; start_frame: number; end_frame: number }[]; tokens: number[]; frames: number; joints_sample: { frames: number[]; values: number[][][] } }[]) {
+      let joints: Float32Array = new Float32Array(0);
+      const segs = (await runTimeline(gen, t.segments.map((s) => ({ text: s.text, seconds: s.seconds })), t.seed, { onSegment: (_, m) => (joints = m.joints) }))!;
+      expect(segs.map((s) => s.tokens), `golden timeline, seed ${t.seed}`).toEqual(t.segments.map((s) => s.tokens));
+      expect(segs.map((s) => [s.prefix, s.start, s.end])).toEqual(t.segments.map((s) => [s.prefix, s.start_frame, s.end_frame]));
+      expect(joints.length).toBe(t.frames * J * 3);
+      t.joints_sample.frames.forEach((f, i) => {
+        const want = t.joints_sample.values[i].flat();
+        const got = Array.from(joints.subarray(f * J * 3, (f + 1) * J * 3));
+        expect(Math.max(...got.map((v, j) => Math.abs(v - want[j]))), `joints of frame ${f}`).toBeLessThan(1e-3);
+      });
+    }
+  }, 120_000);
+
   it("a one-segment timeline is the prompt alone; a superseded timeline stops", async () => {
     const { gen } = await setup();
     const c = (fx.model.cases as Case[])[0];
