@@ -262,6 +262,11 @@ def test_shipped_models_verify_and_reproduce_their_golden_file():
         g = b.generate(case["text"], case["seed"], guidance=case["guidance"])
         assert g.codes == case["tokens"], case["text"]
         assert len(g.features) == case["frames"]
+    from attt2m.runtime.generate import Segment, sample_timeline
+
+    for t in golden["timelines"]:                                  # `attt2m generate --then` replays them
+        r = sample_timeline(b, [Segment(s["text"], s["seconds"]) for s in t["segments"]], t["seed"])
+        assert [list(map(int, p["codes"])) for p in r["plan"]] == [s["tokens"] for s in t["segments"]]
 
 
 def test_bench_times_the_torch_row_only_when_the_runs_exist(exported, tmp_path, capsys):

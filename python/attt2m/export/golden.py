@@ -30,6 +30,11 @@ PROMPTS = [
     ("a person waves with the left hand", 1, 1.0),
 ]
 RECOVERY_FRAMES = 24
+# a timeline of prompts (docs/contract.md "Timeline"): its segments (text, seconds or None: the model
+# decides) and its seed; the web reproduces each segment's tokens bit for bit
+TIMELINES = [
+    ([("a person walks forward", None), ("jumps in place", 2.0), ("waves the right hand", None)], 3),
+]
 
 
 def sample_frames(T: int) -> list[int]:
@@ -49,7 +54,25 @@ def golden_case(backend, skel, text: str, seed: int, guidance: float | None = No
             "frames": len(g.features), "joints_sample": {"frames": frames, "values": joints[frames].astype(float).tolist()}}
 
 
-def build_golden(backend, skel, prompts=PROMPTS) -> dict:
+def golden_timeline(backend, skel, segments, seed: int) -> dict:
+    """One timeline through attt2m.runtime.generate.sample_timeline (what `attt2m generate --then`
+    runs): each segment's tokens, prefix and frames, the whole motion's tokens, sampled joints (at the
+    ends, the middle and each boundary)."""
+    from attt2m.motion.features import motion_joints
+    from attt2m.runtime.generate import Segment, sample_timeline
+
+    r = sample_timeline(backend, [Segment(t, s) for t, s in segments], seed)
+    joints = motion_joints(r["features"], skel)
+    frames = sorted({*sample_frames(len(joints)), *[int(b) for _, b in r["bounds"][:-1]]})
+    return {"seed": seed,
+            "segments": [{"text": t, "seconds": s, "tokens": [int(c) for c in p["codes"]], "prefix": int(p["prefix"]),
+                          "start_frame": int(a), "end_frame": int(b)}
+                         for (t, s), p, (a, b) in zip(segments, r["plan"], r["bounds"])],
+            "tokens": [int(c) for p in r["plan"] for c in p["codes"]], "frames": int(len(joints)),
+            "joints_sample": {"frames": frames, "values": joints[frames].astype(float).tolist()}}
+
+
+def build_golden(backend, skel, prompts=PROMPTS, timelines=TIMELINES) -> dict:
     from attt2m.motion.features import ground_feet, recover_joints
 
     cases = [golden_case(backend, skel, *p) for p in prompts]
@@ -64,6 +87,7 @@ def build_golden(backend, skel, prompts=PROMPTS) -> dict:
     joints = recover_joints(feats, skel)
     return {"model_version": backend.manifest["model_version"],
             "sampling": backend.manifest["sampling"], "cases": cases,
+            "timelines": [golden_timeline(backend, skel, *t) for t in timelines],
             "recovery": {"features": feats.astype(float).tolist(),
                          "joints": joints.astype(float).tolist(),
                          "grounded": ground_feet(joints, feats, skel).astype(float).tolist(),
@@ -74,3 +98,35 @@ def write_golden(golden: dict, out: Path) -> Path:
     p = out / "golden.json"
     p.write_text(json.dumps(golden) + "\n", encoding="utf-8")
     return p
+
+
+def rebuild(model_dir) -> dict:
+    """golden.json of an exported folder computed again from its own files (the manifest's golden
+    entry updated); refused if a case that was there gives other tokens. -> {cases, timelines}."""
+    from attt2m.manifest import file_entry
+    from attt2m.motion.skeleton import get_skeleton
+    from attt2m.runtime.onnx_backend import OnnxBackend
+
+    d = Path(model_dir)
+    old = json.loads((d / "golden.json").read_text())
+    backend = OnnxBackend(d, threads=1)
+    new = build_golden(backend, get_skeleton(backend.manifest["skeleton"]["name"]))
+    for a, b in zip(old["cases"], new["cases"]):
+        if (a["text"], a["seed"], a["tokens"]) != (b["text"], b["seed"], b["tokens"]):
+            raise ValueError(f"golden: {a['text']!r} (seed {a['seed']}) gives other tokens than {d}/golden.json holds")
+    write_golden(new, d)
+    mpath = d / "manifest.json"
+    m = json.loads(mpath.read_text())
+    m["files"]["golden"] = file_entry(d, "golden.json")
+    mpath.write_text(json.dumps(m, indent=1) + "\n")
+    return {"cases": len(new["cases"]), "timelines": len(new["timelines"])}
+
+
+if __name__ == "__main__":
+    import sys
+
+    if len(sys.argv) != 2:
+        print("usage: python -m attt2m.export.golden MODEL_DIR   (rewrites MODEL_DIR/golden.json from its files)",
+              file=sys.stderr)
+        raise SystemExit(2)
+    print(json.dumps(rebuild(sys.argv[1])))
