@@ -11,6 +11,7 @@ lifts (raise, reach, point: single-action clips) the rise time of the wrist's li
 distance from the first pose, frames) by speed label: how fast the decoder lets an arm go up.
 
     .venv/bin/python research/vq_consistency.py --vq runs/shipped/vq --data data/corpus --split test -n 100
+    .venv/bin/python research/vq_consistency.py --vq runs/next/vq --data data/corpus_v1 --split val -n 200 --layers 3
 """
 from __future__ import annotations
 
@@ -50,6 +51,8 @@ def main() -> None:
     ap.add_argument("--data", default="data/corpus")
     ap.add_argument("--split", default="test")
     ap.add_argument("-n", type=int, default=100)
+    ap.add_argument("--layers", type=int, default=0,
+                    help="residual layers decoded after the base code (a VQ with residual_layers; 0 = the base codes alone)")
     a = ap.parse_args()
     torch.set_num_threads(1)
     vq, meta = load_vq(a.vq)
@@ -69,7 +72,8 @@ def main() -> None:
         x_norm = torch.tensor((x[:T] - mean) / std, dtype=torch.float32)[None]
         s = torch.from_numpy(cache[labels["captions"][0]][1])[None] if cache else None
         with torch.no_grad():
-            y = vq.decode(vq.encode(x_norm), s)[0].numpy() * std + mean
+            codes = vq.encode_residual(x_norm, a.layers) if a.layers else vq.encode(x_norm)   # (1, M[, 1 + q])
+            y = vq.decode(codes, s)[0].numpy() * std + mean
             y_cont = vq(x_norm, quantise=False, sentence=s)[0][0].numpy() * std + mean   # the decoder on F_st itself
         y_raw = recover_joints(y)
         joints = {"original": motion_joints(x[:T]), "reconstruction": ground_feet(y_raw, y)}

@@ -84,3 +84,25 @@ def test_cli_and_bad_input(vq_run, tmp_path, capsys):
     assert attt2m(["weights", "restore", str(vq_run / checkpoint.CKPT), str(tmp_path / "r2")]) == 2
     assert "not packed weights" in capsys.readouterr().err
     assert attt2m(["weights", "pack", str(tmp_path / "nothing"), str(f)]) == 2
+
+
+def test_the_next_chains_vq_restores_from_the_repository_and_runs(tmp_path):
+    """weights/next/vq.pt (recipes/next.toml's first stage, committed): exact fp16 weights that come
+    back as a VQ run the next stage reads, with its 3 residual layers."""
+    from pathlib import Path
+
+    from attt2m.training.checkpoint import load_vq
+
+    f = Path(__file__).resolve().parents[2] / "weights" / "next" / "vq.pt"
+    if not f.is_file():
+        pytest.skip(f"{f}: no packed weights in this checkout")
+    packed = torch.load(f, weights_only=False)
+    assert packed["format"] == W.FORMAT and packed["fp16_exact"] and "optimizer" not in packed
+    W.restore(f, tmp_path / "vq")
+    vq, meta = load_vq(tmp_path / "vq")
+    assert meta["config"]["model"]["residual_layers"] == 3 and len(vq.residual_quantizers) == 3
+    x = torch.randn(1, 32, vq.feature_dim)
+    with torch.no_grad():
+        codes = vq.encode_residual(x)
+        assert codes.shape == (1, 8, 4)
+        assert vq.decode(codes).shape == (1, 32, vq.feature_dim)
