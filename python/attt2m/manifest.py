@@ -246,16 +246,20 @@ def validate(m, where: str = "manifest.json") -> dict:
     return m
 
 
+def _parse(path: Path, missing: str):
+    """`path` parsed as JSON, not validated; ManifestError when it is missing or not JSON."""
+    if not path.is_file():
+        raise ManifestError(f"{path}: {missing}")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise ManifestError(f"{path}: not JSON ({e})") from None
+
+
 def read_manifest(model_dir: str | Path) -> dict:
     """`model_dir`/manifest.json, parsed and validated (ManifestError otherwise)."""
     path = Path(model_dir) / "manifest.json"
-    if not path.is_file():
-        raise ManifestError(f"{path}: no manifest (export one: attt2m export ...)")
-    try:
-        m = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise ManifestError(f"{path}: not JSON ({e})") from None
-    return validate(m, str(path))
+    return validate(_parse(path, "no manifest (export one: attt2m export ...)"), str(path))
 
 
 def verify_files(manifest: dict, model_dir: str | Path) -> None:
@@ -303,12 +307,7 @@ def upgrade_dir(model_dir: str | Path) -> bool:
     sha256 are checked when they are there: a fixture folder may lack the shared text encoder).
     -> True when it was rewritten, False when it already was this version."""
     path = Path(model_dir) / "manifest.json"
-    if not path.is_file():
-        raise ManifestError(f"{path}: no manifest")
-    try:
-        m = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise ManifestError(f"{path}: not JSON ({e})") from None
+    m = _parse(path, "no manifest")
     new = upgrade(m, str(path))
     if new is m:
         return False

@@ -103,7 +103,7 @@ def write_golden(golden: dict, out: Path) -> Path:
 def rebuild(model_dir) -> dict:
     """golden.json of an exported folder computed again from its own files (the manifest's golden
     entry updated); refused if a case that was there gives other tokens. -> {cases, timelines}."""
-    from attt2m.manifest import file_entry
+    from attt2m.manifest import file_entry, write_manifest
     from attt2m.motion.skeleton import get_skeleton
     from attt2m.runtime.onnx_backend import OnnxBackend
 
@@ -115,10 +115,8 @@ def rebuild(model_dir) -> dict:
         if (a["text"], a["seed"], a["tokens"]) != (b["text"], b["seed"], b["tokens"]):
             raise ValueError(f"golden: {a['text']!r} (seed {a['seed']}) gives other tokens than {d}/golden.json holds")
     write_golden(new, d)
-    mpath = d / "manifest.json"
-    m = json.loads(mpath.read_text())
-    m["files"]["golden"] = file_entry(d, "golden.json")
-    mpath.write_text(json.dumps(m, indent=1) + "\n")
+    m = {**backend.manifest, "files": {**backend.manifest["files"], "golden": file_entry(d, "golden.json")}}
+    write_manifest(m, d)
     return {"cases": len(new["cases"]), "timelines": len(new["timelines"])}
 
 
