@@ -26,6 +26,7 @@ from attt2m import manifest as manifest_mod
 from attt2m.data.vocabulary import training_vocabulary
 from attt2m.models.residual_sample import RESIDUAL_STREAM, default_residual_sampling
 from attt2m.models.sample import DEFAULT_SAMPLING, check_guidance, default_guidance
+from attt2m.training.checkpoint import check_residual, vq_residual_sizes
 
 from . import golden as golden_mod
 from . import text_encoder as te
@@ -40,29 +41,6 @@ FILES = {"text_encoder": "text_encoder.onnx", "word_kv": "word_kv.onnx", "genera
          "vq_decoder": "vq_decoder.onnx", "tokenizer": "tokenizer.json",
          "tokenizer_config": "tokenizer_config.json"}
 RESIDUAL_FILE = "residual_step.onnx"     # files.residual_step, with --residual only
-
-
-def vq_residual_sizes(vq_cfg) -> dict:
-    """The code sizes of a VQ-VAE's layers, as a residual generator's config names them."""
-    return {"codebook_size": vq_cfg.codebook_size,
-            "residual_codebook_size": vq_cfg.residual_codebook_size or vq_cfg.codebook_size,
-            "residual_layers": vq_cfg.residual_layers}
-
-
-def check_residual(res_model, res_path: str, vq_model, vq_path: str, max_codes: int) -> None:
-    """--residual must write the VQ-VAE's residual layers: the same K, K_res and R, and positions
-    for every code the generator writes; else a ValueError naming both checkpoints."""
-    want = vq_residual_sizes(vq_model.cfg)
-    if want["residual_layers"] < 1:
-        raise ValueError(f"--residual {res_path}: the VQ-VAE {vq_path} has no residual layers (residual_layers 0): "
-                         "its decoder reads the base codes only; export without --residual, or with a residual VQ-VAE")
-    bad = [f"{k} {getattr(res_model.cfg, k)} != {v}" for k, v in want.items() if getattr(res_model.cfg, k) != v]
-    if bad:
-        raise ValueError(f"--residual {res_path}: {', '.join(bad)} of the VQ-VAE {vq_path} (a residual generator "
-                         "writes its VQ-VAE's codes: train it with `attt2m train residual --vq` on this VQ)")
-    if res_model.cfg.max_codes < max_codes:
-        raise ValueError(f"--residual {res_path}: max_codes {res_model.cfg.max_codes} < the generator's {max_codes} "
-                         "(a motion's every code needs a position)")
 
 
 def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARITY_ATOL, residual=None) -> dict:

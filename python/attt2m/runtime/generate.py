@@ -1,8 +1,9 @@
 """`attt2m generate PROMPT --seed S --out motion.npy motion.json motion.bvh`
 
 Backends (same three calls: `text(prompt)`, `sample(text, seed, ...)`, `decode(codes)`):
-- torch: `--checkpoint RUN` (RUN/vq/ckpt.pt + RUN/gpt/ckpt.pt), or `--gpt GPT_RUN` (its checkpoint
-  names the VQ run it was trained on) with an optional `--vq VQ_RUN`;
+- torch: `--checkpoint RUN` (RUN/vq/ckpt.pt + RUN/gpt/ckpt.pt, and RUN/residual/ckpt.pt when it
+  is there), or `--gpt GPT_RUN` (its checkpoint names the VQ run it was trained on) with an optional
+  `--vq VQ_RUN` and `--residual RESIDUAL_RUN` (the residual generator of that VQ-VAE's layers);
 - onnx (default when no checkpoint is given): `attt2m.runtime.onnx_backend.OnnxBackend` over the shipped
   files in public/models (or `--models DIR`), no torch imported.
 
@@ -11,8 +12,8 @@ Outputs, chosen by extension (several `--out` files at once):
 - .json: {text, seed, fps, tokens, joints (T x J x 3), frames, skeleton, backend, sampling}, sampling =
   {temperature, top_k, min_codes, guidance}: every setting it sampled with (temperature is the
   variety, `--variety`), enough to sample it again; with a residual generator (the onnx backend on
-  a manifest with `residual`) also `residual_codes` (M x (1 + R), column 0 = tokens), which the joints
-  are decoded from;
+  a manifest with `residual`, the torch backend with a residual run) also `residual_codes`
+  (M x (1 + R), column 0 = tokens), which the joints are decoded from;
 - .bvh: the rigid skeleton's rotations, the rig's offsets (attt2m.motion.bvh); re-read, it gives the
   joints back.
 A timeline (`PROMPT [--seconds S] --then TEXT [--seconds S] ...`, up to 8 segments of 0.4-9.8 s):
@@ -47,9 +48,11 @@ class Text:
 
 
 class TorchBackend:
-    """Trained checkpoints through PyTorch (TorchStepper: KV-cache steps of GLATransformer.step)."""
+    """Trained checkpoints through PyTorch (TorchStepper: KV-cache steps of GLATransformer.step; the
+    residual generator's passes with `ResidualTransformer.sample`, the seeded draws of OnnxBackend)."""
 
-    def __init__(self, gpt: str | Path, vq: str | Path | None = None, device: str = "cpu"):
+    def __init__(self, gpt: str | Path, vq: str | Path | None = None, device: str = "cpu",
+                 residual: str | Path | None = None):
         import torch
 
         from attt2m.motion.skeleton import get_skeleton
@@ -66,6 +69,15 @@ class TorchBackend:
             raise ValueError(f"codebook mismatch: GPT {gpt} has K={K}, VQ {vq} has "
                              f"{vmeta['config']['model']['codebook_size']}")
         self.mean, self.std = vmeta["mean"], vmeta["std"]
+        self.residual, self.residual_sampling = None, None
+        if residual is not None:
+            from attt2m.models.residual_sample import default_residual_sampling
+            from attt2m.training.checkpoint import check_residual, load_residual
+
+            self.residual, rmeta = load_residual(residual, device)
+            check_residual(self.residual, str(residual), self.vq, str(vq), self.gpt.cfg.max_codes)
+            self.residual_cond_drop = float(rmeta["config"].get("cond_drop", 0.0))
+            self.residual_sampling = default_residual_sampling(self.residual.cfg.residual_codebook_size)
         self.skel = get_skeleton(vmeta["config"]["model"]["skeleton"])
         self.encoder = TextEncoder(int8=True)      # the shipped text encoder's weights: same features, same tokens
         self.cond_drop = float(gmeta["config"].get("cond_drop", 0.0))
@@ -103,15 +115,33 @@ class TorchBackend:
                               max_codes=room if max_codes is None else min(int(max_codes), room), prefix=prefix, **s)
         return codes, np.stack(step.attention)
 
-    def decode(self, codes: list[int], sentence: np.ndarray | None = None) -> np.ndarray:
-        """codes (M,) [+ the prompt's sentence feature (S,), for a decoder that reads it] ->
-        de-normalised features (4M, D)."""
-        if not codes:
+    def residual_codes(self, text: Text, codes: list[int], seed: int, temperature: float | None = None,
+                       top_k: int | None = None, guidance: float | None = None) -> np.ndarray | None:
+        """As OnnxBackend.residual_codes: every layer's codes (M, 1 + R) int64, or None without a
+        residual generator or without codes."""
+        if self.residual is None or not codes:
+            return None
+        torch = self._torch
+        s = self.residual_sampling
+        s = {"temperature": float(s["temperature"] if temperature is None else temperature),
+             "top_k": int(s["top_k"] if top_k is None else top_k),
+             "guidance": float(s["guidance"] if guidance is None else guidance)}
+        check_guidance(s["guidance"], self.residual_cond_drop, "the residual generator")
+        words = torch.as_tensor(np.asarray(text.words, np.float32))[None]             # (1, N, 384)
+        got = self.residual.sample([list(codes)], torch.as_tensor(np.asarray(text.sentence, np.float32))[None],
+                                   words, torch.ones(words.shape[:2]), [seed], **s)
+        return got[0].numpy().astype(np.int64)
+
+    def decode(self, codes, sentence: np.ndarray | None = None) -> np.ndarray:
+        """codes (M,) base codes, or (M, L) every layer's (L in 1..1 + R) [+ the prompt's sentence
+        feature (S,), for a decoder that reads it] -> de-normalised features (4M, D)."""
+        c = np.asarray(codes, np.int64)
+        if c.size == 0:
             return np.zeros((0, len(self.mean)), np.float32)
         torch = self._torch
         s = None if sentence is None or not self.vq.reads_sentence else torch.as_tensor(np.asarray(sentence, np.float32))[None]
         with torch.no_grad():
-            x = self.vq.decode(torch.tensor([codes], dtype=torch.long), s)[0].numpy()
+            x = self.vq.decode(torch.from_numpy(c)[None], s)[0].numpy()
         return (x * self.std + self.mean).astype(np.float32)
 
 
@@ -119,7 +149,13 @@ def make_backend(args):
     if args.checkpoint or args.gpt:
         gpt = args.gpt or Path(args.checkpoint) / "gpt"
         vq = args.vq or (Path(args.checkpoint) / "vq" if args.checkpoint else None)
-        return TorchBackend(gpt, vq)
+        residual = args.residual
+        if residual is None and args.checkpoint and (Path(args.checkpoint) / "residual" / "ckpt.pt").is_file():
+            residual = Path(args.checkpoint) / "residual"
+        return TorchBackend(gpt, vq, residual=residual)
+    if args.residual:
+        raise ValueError("--residual is a torch run: give it with --checkpoint or --gpt (an exported model "
+                         "has its residual generator in its manifest)")
     from attt2m.runtime.onnx_backend import OnnxBackend
 
     b = OnnxBackend(args.models)
@@ -353,6 +389,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--checkpoint", help="run folder with vq/ckpt.pt and gpt/ckpt.pt (torch backend)")
     ap.add_argument("--gpt", help="GPT run folder or ckpt.pt (torch backend)")
     ap.add_argument("--vq", help="VQ run folder or ckpt.pt (default: the one the GPT was trained on)")
+    ap.add_argument("--residual", help="residual generator run folder or ckpt.pt (torch backend; default: "
+                    "RUN/residual of --checkpoint when it is there)")
     ap.add_argument("--models", help="ONNX model folder with manifest.json (default public/models)")
     ap.add_argument("--variety", dest="temperature", type=variety, metavar="T",
                     help="variety: the sampling temperature, > 0 (lower: closer to the most likely motion, higher: "

@@ -243,6 +243,41 @@ def test_attt2m_generate_writes_the_residual_codes(rexp, tmp_path):
     assert len(j["joints"]) == 4 * len(j["tokens"])
 
 
+def test_the_torch_backend_runs_the_residual_passes_as_the_onnx_one(rexp, backend, tmp_path):
+    """`attt2m generate --gpt G --residual R` (TorchBackend) draws the same codes of every layer as the
+    exported model, decodes them alike and writes them in its JSON; --checkpoint picks RUN/residual."""
+    from attt2m.runtime import generate as G
+
+    t = G.TorchBackend(rexp.gpt, rexp.vq, residual=rexp.res)
+    t.residual_sampling = dict(rexp.manifest["residual"]["sampling"])       # the export's guidance 1.5
+    for prompt, seed in [("a person walks forward", 0), ("jump", 7)]:
+        tt, ot = t.text(prompt), backend.text(prompt)
+        codes, _ = backend.sample(ot, seed)
+        assert t.sample(tt, seed)[0] == codes
+        got = t.residual_codes(tt, codes, seed)
+        assert got.tolist() == backend.residual_codes(ot, codes, seed).tolist() and got.shape == (len(codes), 3)
+        np.testing.assert_allclose(t.decode(got, tt.sentence), backend.decode(got, ot.sentence), atol=1e-4, rtol=0)
+    assert G.TorchBackend(rexp.gpt, rexp.vq).residual_codes(tt, codes, 0) is None        # no residual run: base codes
+    run = tmp_path / "run"
+    for k, src in {"gpt": rexp.gpt, "vq": rexp.vq, "residual": rexp.res}.items():
+        shutil.copytree(src, run / k)
+    out = tmp_path / "m.json"
+    assert G.main(["a person jumps", "--seed", "4", "--checkpoint", str(run), "--out", str(out)]) == 0
+    j = json.loads(out.read_text())
+    assert [row[0] for row in j["residual_codes"]] == j["tokens"] and len(j["residual_codes"][0]) == 3
+    with pytest.raises(ValueError, match=r"--residual is a torch run"):
+        G.main(["a person jumps", "--residual", str(rexp.res), "--models", str(rexp.out), "--out", str(out)])
+
+
+def test_the_torch_backend_refuses_a_residual_generator_of_other_codes(rexp, tmp_path):
+    from attt2m.export.random_init import write_random_checkpoints
+    from attt2m.runtime.generate import TorchBackend
+
+    _, _ = write_random_checkpoints(tmp_path / "other", "tiny", seed=2, residual_layers=3, residual_codebook_size=16)
+    with pytest.raises(ValueError, match=r"residual_layers 3 != 2 of the VQ-VAE"):
+        TorchBackend(rexp.gpt, rexp.vq, residual=tmp_path / "other" / "residual")
+
+
 def test_a_residual_generator_without_word_attention_exports_and_samples(tmp_path):
     from attt2m.export.run import export
     from attt2m.runtime.onnx_backend import OnnxBackend
