@@ -35,6 +35,7 @@ export interface JsonSegment {
   start_frame: number;
   end_frame: number;
   tokens: number[];
+  residual_codes?: number[][]; // with a residual generator: its every-layer rows
 }
 
 /** A timeline's JSON, as `attt2m generate ... --then ... --out m.json` writes it: motionJson's

@@ -842,8 +842,9 @@ ui.json.addEventListener("click", () => {
     // the whole motion's fields, as attt2m generate --then writes them, and its segments
     const first = t.segments[0];
     const sampling = { temperature: t.temperature, top_k: manifest.sampling.top_k, min_codes: manifest.sampling.min_codes, max_codes: manifest.generator.max_codes, guidance: t.guidance };
-    const segments = t.segments.map((x) => ({ text: x.text, seconds: x.seconds, start_frame: x.start, end_frame: x.end, tokens: x.tokens }));
-    download(`${fileStem(`${first.text} then ${t.segments.length - 1} more`, t.seed)}.json`, timelineJson({ text: first.text, seed: t.seed, tokens: segments.flatMap((x) => x.tokens), frames: t.frames, joints: t.joints }, { fps: manifest.skeleton.fps, J: manifest.skeleton.n_joints, skeleton: manifest.skeleton.name, sampling }, segments), "application/json");
+    const segments = t.segments.map((x) => ({ text: x.text, seconds: x.seconds, start_frame: x.start, end_frame: x.end, tokens: x.tokens, ...(x.residualCodes ? { residual_codes: x.residualCodes } : {}) }));
+    const residualCodes = t.segments.every((x) => x.residualCodes) ? t.segments.flatMap((x) => x.residualCodes!) : null;
+    download(`${fileStem(`${first.text} then ${t.segments.length - 1} more`, t.seed)}.json`, timelineJson({ text: first.text, seed: t.seed, tokens: segments.flatMap((x) => x.tokens), residualCodes, frames: t.frames, joints: t.joints }, { fps: manifest.skeleton.fps, J: manifest.skeleton.n_joints, skeleton: manifest.skeleton.name, sampling }, segments), "application/json");
     return;
   }
   const m = current();

@@ -246,7 +246,7 @@ export class MotionGenerator {
    * the draw from row m's logits. A motion runs alone (batch rows are not padded to one M, so each
    * is bit for bit its seed's motion). -> null without a residual generator, or when superseded.
    */
-  private async residualCodes(e: Encoded, seed: number, tokens: number[], stop: () => boolean): Promise<number[][] | null> {
+  async residualCodes(e: Encoded, seed: number, tokens: number[], stop: () => boolean): Promise<number[][] | null> {
     const { ort, manifest: mf } = this;
     const res = mf.residual;
     if (res === null) return null;
@@ -335,13 +335,17 @@ export class MotionGenerator {
     return r && r[0];
   }
 
-  /** vq_decoder.onnx on base codes (and the sentence feature, for a decoder that reads it) ->
-   * de-normalised features (4M, D), flattened. A decoder of every layer (code_layers > 1) reads
-   * them as [1, M, 1]: the base layer alone, as Python's decode_timeline does. */
-  async decodeFeatures(tokens: readonly number[], sentence: Float32Array): Promise<Float32Array> {
+  /** vq_decoder.onnx on M codes (and the sentence feature, for a decoder that reads it) ->
+   * de-normalised features (4M, D), flattened. `codes`: M base codes, or M rows of every layer's
+   * codes (1 + R each, a residual generator's), as Python's decode_timeline passes them; a decoder
+   * of every layer (code_layers > 1) reads base codes as [1, M, 1]. */
+  async decodeFeatures(codes: readonly number[] | readonly (readonly number[])[], sentence: Float32Array): Promise<Float32Array> {
     const { ort, manifest: mf } = this;
-    const M = tokens.length;
-    const feeds: Record<string, Tensor> = { codes: new ort.Tensor("int64", BigInt64Array.from(tokens, BigInt), mf.decoder.code_layers > 1 ? [1, M, 1] : [1, M]) };
+    const M = codes.length;
+    const L = M > 0 && Array.isArray(codes[0]) ? (codes[0] as readonly number[]).length : 0; // 0: base codes
+    const flat = L ? (codes as readonly (readonly number[])[]).flat() : (codes as readonly number[]);
+    const shape = L ? [1, M, L] : mf.decoder.code_layers > 1 ? [1, M, 1] : [1, M];
+    const feeds: Record<string, Tensor> = { codes: new ort.Tensor("int64", BigInt64Array.from(flat, BigInt), shape) };
     if (mf.decoder.reads_sentence) feeds.sentence = new ort.Tensor("float32", sentence, [1, sentence.length]);
     const dec = await this.s.vqDecoder.run(feeds);
     return f32(dec.features).slice();

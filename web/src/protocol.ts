@@ -47,6 +47,7 @@ export interface SegmentMotion {
   seed: number; // its own sampler's seed (continuation.ts segmentSeed)
   prefix: number; // L: codes of the motion before it that it continued (0 = none)
   tokens: number[]; // its new codes
+  residualCodes: number[][] | null; // with a residual generator: its every-layer rows (n x (1 + R)), else null
   start: number; // its frames [start, end) of the whole motion
   end: number;
   pieces: string[];

@@ -2,7 +2,9 @@
 // attt2m.runtime.generate sample_timeline + decode_timeline): segment k continues the last codes
 // of the motion so far under its own caption (pipeline.ts sampleSegment, with continuation.ts's
 // plan, prefix and seed), is decoded after them and spliced in (continuation.ts spliceSegment),
-// and the whole motion's joints are recomputed; each segment is handed on as soon as it is ready,
+// and the whole motion's joints are recomputed (with a residual generator: each segment's own
+// residual passes over its new codes, with its seed, and the decode reads every layer's rows);
+// each segment is handed on as soon as it is ready,
 // so playback can start with the first. No worker or DOM code (the unit tests run it in Node).
 import type { MotionGenerator } from "./pipeline";
 import type { SegmentMotion } from "./protocol";
@@ -42,6 +44,7 @@ export async function runTimeline(gen: MotionGenerator, specs: readonly SegmentS
   const stop = hooks.shouldStop ?? (() => false);
   const D = mf.skeleton.feature_dim;
   const stream: number[] = [];
+  const layered: number[][] = []; // with a residual generator: the stream's every-layer rows
   let features: Float32Array | null = null;
   const out: SegmentMotion[] = [];
   for (const [k, spec] of specs.entries()) {
@@ -54,18 +57,21 @@ export async function runTimeline(gen: MotionGenerator, specs: readonly SegmentS
     const t1 = performance.now();
     const res = await gen.sampleSegment(e, sd, { prefix: segmentPrefix(stream, plan.prefix, g.end_id), minCodes: plan.minCodes, maxCodes: plan.maxCodes }, gd, temp, stop, (i) => hooks.onStep?.(i, k));
     if (res === null || stop()) return null;
-    const generateMs = performance.now() - t1;
     if (res.tokens.length === 0) throw named(new Error(`the model ended at once (seed ${seed}): try another seed or set a length`));
+    const rows = await gen.residualCodes(e, sd, res.tokens, stop); // null: no residual generator
+    if ((mf.residual !== null && rows === null) || stop()) return null;
+    const generateMs = performance.now() - t1;
     const t2 = performance.now();
     const C = Math.min(DECODE_CONTEXT, stream.length);
-    const x = await gen.decodeFeatures([...stream.slice(stream.length - C), ...res.tokens], e.sentence);
+    const x = await gen.decodeFeatures(rows ? [...layered.slice(layered.length - C), ...rows] : [...stream.slice(stream.length - C), ...res.tokens], e.sentence);
     const s = spliceSegment(features, x, C, res.tokens.length, D);
     features = s.features;
     stream.push(...res.tokens);
+    if (rows) layered.push(...rows);
     const T = features.length / D;
     const joints = motionJoints(features, T, D, mf.skeleton); // the whole motion, once per segment
     const seg: SegmentMotion = {
-      index: k, text: spec.text, seconds: spec.seconds, seed: sd, prefix: plan.prefix, tokens: res.tokens, start: s.start, end: s.end,
+      index: k, text: spec.text, seconds: spec.seconds, seed: sd, prefix: plan.prefix, tokens: res.tokens, residualCodes: rows, start: s.start, end: s.end,
       pieces: e.pieces, truncated: e.truncated, attention: attentionLayout(res.rows, g.n_layer_local, g.n_head, e.pieces.length),
       timings: { encode_ms: e.encodeMs, generate_ms: generateMs, decode_ms: performance.now() - t2 },
     };

@@ -14,9 +14,10 @@ python/tests/test_timeline_fixture.py. Rerun after an export of public/models:
   the first seed also the spliced features at the frames around each boundary and the joints
   (motion_joints of the whole motion) at a few frames; with the model_version and the sha256 of
   the graphs it was made with;
-- residual: the same timeline (seed 3) on web/test/fixtures/residual (a decoder of every layer,
-  code_layers 3: a timeline decodes its base codes alone, [1, M, 1], as decode_timeline does), its
-  text encoder and tokenizer public/models' files: codes, frames and features around the boundaries.
+- residual: the same timeline (seed 3) on web/test/fixtures/residual (a residual generator and a
+  decoder of every layer, code_layers 3: each segment's residual passes over its own codes with its
+  seed, the decode reading the rows), its text encoder and tokenizer public/models' files: codes,
+  every layer's rows, frames and features around the boundaries.
 """
 import json
 import tempfile
@@ -116,7 +117,7 @@ with tempfile.TemporaryDirectory() as tmp:
     r = G.sample_timeline(rb, [G.Segment(t, s) for t, s in TIMELINE], 3)
     residual = dict(model_version=rm["model_version"], seed=3, code_layers=rm["decoder"]["code_layers"],
                     segments=[dict(text=t, seconds=s, codes=[int(c) for c in p["codes"]], prefix=p["prefix"],
-                                   start_frame=int(a), end_frame=int(b))
+                                   residual_codes=p["residual_codes"].tolist(), start_frame=int(a), end_frame=int(b))
                               for (t, s), p, (a, b) in zip(TIMELINE, r["plan"], r["bounds"])],
                     frames=int(len(r["features"])), features_sample=boundary_sample(r))
 

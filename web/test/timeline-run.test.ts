@@ -16,7 +16,7 @@ const fx = JSON.parse(readFileSync(new URL("./fixtures/timeline.json", import.me
 
 interface Case {
   seed: number;
-  segments: { text: string; seconds: number | null; codes: number[]; prefix: number; start_frame: number; end_frame: number }[];
+  segments: { text: string; seconds: number | null; codes: number[]; prefix: number; start_frame: number; end_frame: number; residual_codes?: number[][] }[];
   tokens: number[];
   frames: number;
   features_sample?: { frames: number[]; values: number[][] };
@@ -105,11 +105,12 @@ describe.skipIf(!existsSync(new URL("manifest.json", models)) || !!process.env.A
   }, 120_000);
 });
 
-// a decoder of every layer (fixtures/residual, code_layers 3): a timeline decodes its base codes
-// alone ([1, M, 1]), as Python's decode_timeline does; its text encoder is public/models'
+// a residual generator and a decoder of every layer (fixtures/residual, code_layers 3): each
+// segment's residual passes over its own codes with its seed, the decode reading every layer's
+// rows, as Python's sample_timeline does; its text encoder is public/models'
 const residual = new URL("./fixtures/residual/", import.meta.url);
 describe.skipIf(!existsSync(new URL("manifest.json", residual)) || !existsSync(new URL("manifest.json", models)))("a timeline on fixtures/residual (a decoder of every layer)", () => {
-  it("gives Python's codes, frames and features", async () => {
+  it("gives Python's codes of every layer, frames and features", async () => {
     const r = fx.residual as Case & { code_layers: number; model_version: string };
     const manifest = parseManifest(JSON.parse(readFileSync(new URL("manifest.json", residual), "utf8")));
     expect(manifest.model_version, "rerun .venv/bin/python web/test/make_timeline_fixture.py").toBe(r.model_version);
@@ -120,11 +121,13 @@ describe.skipIf(!existsSync(new URL("manifest.json", residual)) || !existsSync(n
     };
     const tok = new PromptTokenizer(JSON.parse(file("tokenizer").toString()), JSON.parse(file("tokenizer_config").toString()), manifest.text);
     ort.env.wasm.numThreads = 1;
-    const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
-    const gen = new MotionGenerator(ort, manifest, tok, { textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder") });
+    const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder" | "residual_step") => ort.InferenceSession.create(new Uint8Array(k === "residual_step" ? readFileSync(new URL(manifest.files.residual_step!.path, residual)) : file(k)), { executionProviders: ["wasm"] });
+    const gen = new MotionGenerator(ort, manifest, tok, { textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder"), residualStep: await open("residual_step") });
     let features: Float32Array = new Float32Array(0);
     const segs = (await runTimeline(gen, r.segments.map((s) => ({ text: s.text, seconds: s.seconds })), r.seed, { onSegment: (_, m) => (features = m.features) }))!;
     expect(segs.map((s) => s.tokens)).toEqual(r.segments.map((s) => s.codes));
+    expect(segs.map((s) => s.residualCodes)).toEqual(r.segments.map((s) => s.residual_codes));
+    expect(segs.every((s) => s.residualCodes!.every((row, m) => row.length === 3 && row[0] === s.tokens[m]))).toBe(true);
     expect(segs.map((s) => [s.prefix, s.start, s.end])).toEqual(r.segments.map((s) => [s.prefix, s.start_frame, s.end_frame]));
     const D = manifest.skeleton.feature_dim;
     let worst = 0;

@@ -19,7 +19,8 @@ Outputs, chosen by extension (several `--out` files at once):
 A timeline (`PROMPT [--seconds S] --then TEXT [--seconds S] ...`, up to 8 segments of 0.4-9.8 s):
 each segment continues the codes of the motion before it (attt2m.models.sample.sample_timeline) and
 is decoded after that motion's last codes (`decode_timeline`); the outputs hold the whole motion and
-the JSON adds `segments` [{text, seconds, start_frame, end_frame, tokens}] (docs/contract.md "Timeline").
+the JSON adds `segments` [{text, seconds, start_frame, end_frame, tokens [, residual_codes]}]
+(docs/contract.md "Timeline"; a residual generator draws each segment's layers over its own codes).
 Joints are attt2m.motion.features.motion_joints of the de-normalised decoded features (the rigid
 skeleton, grounded, feet locked where the contact channels say they are down).
 Torch imports stay inside the torch backend.
@@ -237,11 +238,13 @@ def decode_timeline(decode, codes: list[list[int]], sentences: list, context: in
     of context. With T frames so far, r = min(replace, F), w = min(blend, F - r): frames T-r..T-1
     become x[F-r..F-1] (the previous decode ended there without seeing what follows); frames
     T-r-w+j, j = 0..w-1, become (1 - a_j) old + a_j x[F-r-w+j], a_j = (j + 1) / (w + 1) (float64,
-    rounded to float32); then x[F:] is appended. `decode(codes, sentence) -> (4 M, D)`.
+    rounded to float32); then x[F:] is appended. `decode(codes, sentence) -> (4 M, D)`; a segment's
+    codes are (n,) base codes or (n, 1 + R) rows of every layer (a residual generator's), and the
+    context is then the rows before it.
     -> features (T, D) float32, and each segment's frames [start, end) (they tile T = 4 x all codes)."""
     out, stream, bounds = None, [], []
     for k, (c, sentence) in enumerate(zip(codes, sentences)):
-        c = [int(v) for v in c]
+        c = np.asarray(c, np.int64).tolist()                  # (n,) base codes or (n, L) every layer's
         C = min(int(context), len(stream))
         x = np.asarray(decode(stream[len(stream) - C:] + c, sentence), np.float32)
         F = len(x) // (C + len(c)) * C                    # the context's frames
@@ -267,7 +270,7 @@ def sample_timeline(backend, segments: list[Segment], seed: int, temperature=Non
                     guidance=None) -> dict:
     """A checked timeline (check_timeline) through a backend: each segment's text, codes (new codes
     only), prefix length, attention; the whole motion's features and each segment's frames."""
-    from attt2m.models.sample import sample_timeline as codes_of, seconds_to_codes
+    from attt2m.models.sample import sample_timeline as codes_of, seconds_to_codes, segment_seed
 
     check_timeline(segments)
     skel = backend_skeleton(backend)
@@ -293,7 +296,12 @@ def sample_timeline(backend, segments: list[Segment], seed: int, temperature=Non
 
     plan = codes_of(one, lengths, seed=seed, end_id=backend.end_id,
                     max_codes=backend.max_codes, min_codes=s["min_codes"])
-    features, bounds = decode_timeline(backend.decode, [p["codes"] for p in plan], [t.sentence for t in texts])
+    codes = [p["codes"] for p in plan]
+    if getattr(backend, "residual", None) is not None:      # every layer: each segment's own passes, its seed
+        codes = [backend.residual_codes(texts[k], p["codes"], segment_seed(seed, k)) for k, p in enumerate(plan)]
+        for p, layers in zip(plan, codes):
+            p["residual_codes"] = layers                      # (n_k, 1 + R), column 0 = its codes
+    features, bounds = decode_timeline(backend.decode, codes, [t.sentence for t in texts])
     return {"texts": texts, "plan": plan, "features": features, "bounds": bounds, "sampling": s,
             "attention": [attention[k] for k in range(len(segments))]}
 
@@ -307,10 +315,13 @@ def run_timeline(backend, segments: list[Segment], seed: int, outs: list[str], *
     skel = backend_skeleton(backend)
     r = sample_timeline(backend, segments, seed, **sampling)
     joints = motion_joints(r["features"], skel)
+    layered = lambda p: {} if "residual_codes" not in p else {"residual_codes": p["residual_codes"].tolist()}
     segs = [{"text": seg.text, "seconds": seg.seconds, "start_frame": int(a), "end_frame": int(b),
-             "tokens": [int(c) for c in p["codes"]]} for seg, p, (a, b) in zip(segments, r["plan"], r["bounds"])]
+             "tokens": [int(c) for c in p["codes"]], **layered(p)} for seg, p, (a, b) in zip(segments, r["plan"], r["bounds"])]
     result = {"text": segments[0].text, "seed": int(seed), "fps": float(skel.fps),
-              "tokens": [c for sg in segs for c in sg["tokens"]], "frames": int(len(joints)), "skeleton": skel.name,
+              "tokens": [c for sg in segs for c in sg["tokens"]],
+              **({} if "residual_codes" not in segs[0] else {"residual_codes": [row for sg in segs for row in sg["residual_codes"]]}),
+              "frames": int(len(joints)), "skeleton": skel.name,
               "backend": getattr(backend, "name", "?"), "sampling": r["sampling"], "segments": segs,
               "joints": np.round(joints.astype(np.float64), 5).tolist()}
     write_outputs(result, joints, skel, outs)

@@ -269,6 +269,34 @@ def test_the_torch_backend_runs_the_residual_passes_as_the_onnx_one(rexp, backen
         G.main(["a person jumps", "--residual", str(rexp.res), "--models", str(rexp.out), "--out", str(out)])
 
 
+def test_a_timeline_decodes_each_segments_every_layer(rexp, backend, tmp_path):
+    """A timeline on a residual model: segment k's layers are the residual passes over its own codes
+    with its own seed (a prompt's residual codes), the decode reads the rows; torch and onnx agree;
+    `attt2m generate --then` writes the rows whole and per segment."""
+    from attt2m.models.sample import segment_seed
+    from attt2m.runtime import generate as G
+
+    segs = [G.Segment("a person walks forward", 1.2), G.Segment("jump", 0.8), G.Segment("a person waves", None)]
+    r = G.sample_timeline(backend, segs, 5)
+    t = G.TorchBackend(rexp.gpt, rexp.vq, residual=rexp.res)
+    t.residual_sampling = dict(rexp.manifest["residual"]["sampling"])
+    rt = G.sample_timeline(t, segs, 5)
+    for k, (p, q) in enumerate(zip(r["plan"], rt["plan"])):
+        assert p["residual_codes"][:, 0].tolist() == p["codes"] and p["residual_codes"].shape[1] == 3
+        assert p["residual_codes"].tolist() == backend.residual_codes(backend.text(segs[k].text), p["codes"],
+                                                                      segment_seed(5, k)).tolist()
+        assert q["residual_codes"].tolist() == p["residual_codes"].tolist()
+    np.testing.assert_allclose(rt["features"], r["features"], atol=1e-4, rtol=0)
+    base, _ = G.decode_timeline(backend.decode, [p["codes"] for p in r["plan"]], [x.sentence for x in r["texts"]])
+    assert base.shape == r["features"].shape and np.abs(base - r["features"]).max() > 1e-2
+    out = tmp_path / "t.json"
+    assert G.main(["a person walks forward", "--seconds", "1.2", "--then", "jump", "--seconds", "0.8", "--seed", "5",
+                   "--models", str(rexp.out), "--out", str(out)]) == 0
+    j = json.loads(out.read_text())
+    assert [sg["residual_codes"] for sg in j["segments"]] == [p["residual_codes"].tolist() for p in r["plan"][:2]]
+    assert j["residual_codes"] == [row for sg in j["segments"] for row in sg["residual_codes"]]
+
+
 def test_the_torch_backend_refuses_a_residual_generator_of_other_codes(rexp, tmp_path):
     from attt2m.export.random_init import write_random_checkpoints
     from attt2m.runtime.generate import TorchBackend
