@@ -412,7 +412,7 @@ def main() -> None:
             # 1. generation from the first caption, checks against its own and the neighbours' labels
             t, h = texts[0], hs[0]
             codes, att = generate(be, t, seed, T)
-            j = motion_joints(be.decode(codes, t.sentence))
+            j = motion_joints(be.features(t, codes, seed))
             for key, v in check_motion(j, L).items():
                 put(k, f"check {key}", float(v))
                 put(k, f"check {key} {L['composition']}", float(v))
@@ -437,7 +437,7 @@ def main() -> None:
             put(k, "uniform held-out", nk / len(t.pieces) if nk else np.nan)
             put(k, "uniform word", len(word_pieces(tw.pieces, comb.word)) / len(tw.pieces))
             lab_w = clip_of(jw, comb.seen_word)
-            jw_gen = motion_joints(be.decode(codes_w, tw.sentence))
+            jw_gen = motion_joints(be.features(tw, codes_w, seed))
             cw = check_motion(jw_gen, lab_w)
             put(k, "word neighbour own checks", float(cw["all"]))
             put(k, "mask word key full", float(cw.get(comb.key, np.nan)))
@@ -445,7 +445,7 @@ def main() -> None:
             for who, tx, lab, cs in (("held-out", t, L, codes), ("word", tw, lab_w, codes_w)):
                 ks = word_pieces(tx.pieces, comb.word)
                 cm, _ = generate(be, tx, seed, T, ks)
-                c = check_motion(motion_joints(be.decode(cm, tx.sentence)), lab)
+                c = check_motion(motion_joints(be.features(tx, cm, seed)), lab)
                 put(k, f"mask {who} key", float(c.get(comb.key, np.nan)))
                 put(k, f"mask {who} all", float(c["all"]))
                 kl, _ = kl_top1(softmax(teacher_forced(be, tx, cs), T), softmax(teacher_forced(be, tx, cs, ks), T))
@@ -481,7 +481,7 @@ def main() -> None:
             continue
         t = be.text(captions(n)[0])
         codes, _ = generate(be, t, seed, T)
-        c = check_motion(motion_joints(be.decode(codes, t.sentence)), L)
+        c = check_motion(motion_joints(be.features(t, codes, seed)), L)
         for k, who in todo:
             seen[k].setdefault(f"{who} all", []).append(float(c["all"]))
             seen[k].setdefault(f"{who} key", []).append(float(c.get(COMBINATIONS[k].key, np.nan)))

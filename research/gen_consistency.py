@@ -67,7 +67,7 @@ def main() -> None:
                                   **settings(be.sampling, a.temperature, None, M, None))
         else:
             codes, _ = be.sample(text, seed, temperature=a.temperature)
-        joints = {"original": motion_joints(x), "generated": motion_joints(be.decode(codes, text.sentence))}
+        joints = {"original": motion_joints(x), "generated": motion_joints(be.features(text, codes, seed))}
         checks = {t: check_motion(j, labels) for t, j in joints.items()}
         for t, c in checks.items():
             for k, v in c.items():

@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     for seed, x, caption in whole_clips(root, a.split, a.n):
         text = be.text(caption)
         codes, _ = be.sample(text, seed)
-        f = be.decode(codes, text.sentence)
+        f = be.features(text, codes, seed)
         shown, raw = motion_joints(f), ground_feet(recover_joints(f), f)
         rows["corpus"].append(measures(recover_joints(x), T2M))
         rows["generated"].append(measures(shown, T2M))

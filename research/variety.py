@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
             motions = []
             for seed in range(a.samples):
                 codes, _ = be.sample(text, seed)
-                motions.append(motion_joints(be.decode(codes, text.sentence)))
+                motions.append(motion_joints(be.features(text, codes, seed)))
             d = mean_pairwise(motions)
             dists.append(d)
             ratios.append(d / corpus[c])

@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
             motions = []
             for k in range(a.samples):
                 codes, _ = be.sample(text, seed + k, temperature=t)
-                j = motion_joints(be.decode(codes, text.sentence))
+                j = motion_joints(be.features(text, codes, seed + k))
                 motions.append(j)
                 c = check_motion(j, labels)
                 r["all"].append(c["all"])

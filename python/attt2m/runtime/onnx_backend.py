@@ -210,6 +210,12 @@ class OnnxBackend:
         (features,) = self.sessions["vq_decoder"].run(None, feeds)
         return features[0]                                                      # (4M, D)
 
+    def features(self, text: Text, codes: list[int], seed: int) -> np.ndarray:
+        """The motion of base `codes` sampled with `seed`: with a residual generator its every layer
+        (`residual_codes`, the manifest's residual sampling), decoded -> features (4M, D)."""
+        layers = self.residual_codes(text, codes, seed)
+        return self.decode(codes if layers is None else layers, text.sentence)
+
     def generate(self, prompt: str, seed: int, **sampling) -> Generation:
         text = self.text(prompt)
         codes, attention = self.sample(text, seed, **sampling)

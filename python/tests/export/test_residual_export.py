@@ -208,6 +208,7 @@ def test_generate_decodes_every_layer(rexp, backend):
             ref = vq.decode(codes[..., :L], s)[0].numpy() * meta["std"] + meta["mean"]
         np.testing.assert_allclose(backend.decode(g.residual_codes[:, :L], g.text.sentence), ref, atol=1e-4, rtol=0)
     np.testing.assert_array_equal(g.features, backend.decode(g.residual_codes, g.text.sentence))
+    np.testing.assert_array_equal(g.features, backend.features(g.text, g.codes, 3))          # what the diagnostics decode
     np.testing.assert_array_equal(backend.decode(g.codes, g.text.sentence), backend.decode(g.residual_codes[:, :1], g.text.sentence))
     assert np.abs(g.features - backend.decode(g.codes, g.text.sentence)).max() > 1e-2     # the residual layers count
     with pytest.raises(ValueError, match=r"layer 1's codes must lie in \[0, 16\)"):
