@@ -23,6 +23,30 @@ from attt2m.models.quant import BLOCK, MIN_ELEMENTS, quantize_blocks, quantize_r
 
 
 MATMUL_MODES = ("folded", "nbits")
+INT8_MIN_ELEMENTS = MIN_ELEMENTS   # store_int8's threshold (a test lowers it to reach a tiny model's weights)
+
+
+def int8_choices(model: onnx.ModelProto, min_elements: int = MIN_ELEMENTS, block: int = BLOCK) -> dict[str, str]:
+    """The initializers `quantize_weights_int8` stores as int8: name -> "MatMul" (a weight read as
+    MatMul's B, its K a multiple of `block`) or "Gather" (a table read by Gather on axis 0); 2-D fp32
+    with >= min_elements entries."""
+    inits = {t.name: t for t in model.graph.initializer}
+    chosen: dict[str, str] = {}
+    for node in model.graph.node:
+        if node.op_type not in ("MatMul", "Gather"):
+            continue
+        name = node.input[1] if node.op_type == "MatMul" else node.input[0]
+        t = inits.get(name)
+        if t is None or t.data_type != onnx.TensorProto.FLOAT or len(t.dims) != 2:
+            continue
+        if int(np.prod(t.dims)) < min_elements or (node.op_type == "MatMul" and t.dims[0] % block):
+            continue
+        if chosen.get(name, node.op_type) != node.op_type:
+            raise ValueError(f"initializer {name!r} is used both as a MatMul weight and a Gather table")
+        if node.op_type == "Gather" and any(a.name == "axis" and a.i != 0 for a in node.attribute):
+            continue
+        chosen[name] = node.op_type
+    return chosen
 
 
 def quantize_weights_int8(model: onnx.ModelProto, block: int = BLOCK,
@@ -43,22 +67,7 @@ def quantize_weights_int8(model: onnx.ModelProto, block: int = BLOCK,
     model = onnx.ModelProto.FromString(model.SerializeToString())
     graph = model.graph
     inits = {t.name: t for t in graph.initializer}
-    chosen: dict[str, str] = {}  # initializer name -> "MatMul" | "Gather"
-    for node in graph.node:
-        if node.op_type not in ("MatMul", "Gather"):
-            continue
-        name = node.input[1] if node.op_type == "MatMul" else node.input[0]
-        t = inits.get(name)
-        if t is None or t.data_type != onnx.TensorProto.FLOAT or len(t.dims) != 2:
-            continue
-        if int(np.prod(t.dims)) < min_elements:
-            continue
-        if chosen.get(name, node.op_type) != node.op_type:
-            raise ValueError(f"initializer {name!r} is used both as a MatMul weight and a Gather table")
-        if node.op_type == "Gather" and any(a.name == "axis" and a.i != 0 for a in node.attribute):
-            continue
-        chosen[name] = node.op_type
-
+    chosen = int8_choices(model, min_elements, block)
     new_nodes = []      # dequantising nodes of folded MatMul weights (prepended)
     replaced = {}       # index of a node in graph.node -> the nodes that take its place
     for name, op in chosen.items():
@@ -106,15 +115,15 @@ def quantize_weights_int8(model: onnx.ModelProto, block: int = BLOCK,
     return model
 
 
-def store_fp16(model: onnx.ModelProto) -> onnx.ModelProto:
-    """Every fp32 initializer of rank >= 2 (the weights; biases, norms, Mean/Std stay fp32) stored
-    as fp16 and Cast back to fp32 in the graph (folded by onnxruntime at load: fp32 arithmetic on
-    fp16-rounded weights). `round_weights_fp16` gives the PyTorch model the same weights."""
+def store_fp16(model: onnx.ModelProto, keep: frozenset[str] = frozenset()) -> onnx.ModelProto:
+    """Every fp32 initializer of rank >= 2 (the weights; biases, norms, Mean/Std stay fp32) but those
+    named in `keep` stored as fp16 and Cast back to fp32 in the graph (folded by onnxruntime at load:
+    fp32 arithmetic on fp16-rounded weights). `round_weights_fp16` gives the PyTorch model the same weights."""
     model = onnx.ModelProto.FromString(model.SerializeToString())
     graph = model.graph
     casts = []
     for t in list(graph.initializer):
-        if t.data_type != onnx.TensorProto.FLOAT or len(t.dims) < 2:
+        if t.data_type != onnx.TensorProto.FLOAT or len(t.dims) < 2 or t.name in keep:
             continue
         w = numpy_helper.to_array(t)
         graph.initializer.remove(t)
@@ -136,3 +145,54 @@ def round_weights_fp16(module) -> None:
         for t in list(module.parameters()) + list(module.buffers()):
             if t.is_floating_point() and t.dim() >= 2:
                 t.copy_(t.half().float())
+
+
+def store_int8(model: onnx.ModelProto, min_elements: int | None = None) -> tuple[onnx.ModelProto, dict[str, tuple[str, np.ndarray]]]:
+    """A generator-side graph's storage for `--graph-weights int8`: its large MatMul / Gather weights
+    int8 (`quantize_weights_int8`, folded), every other weight fp16 (`store_fp16`), the int8 scales
+    fp32. -> the new model, and {name: (op, fp32 weight)} of the weights made int8, for
+    `round_weights_like` to give the PyTorch model the same values."""
+    n = INT8_MIN_ELEMENTS if min_elements is None else min_elements
+    chosen = int8_choices(model, n)
+    inits = {t.name: t for t in model.graph.initializer}
+    originals = {name: (op, numpy_helper.to_array(inits[name]).copy()) for name, op in chosen.items()}
+    q = quantize_weights_int8(model, min_elements=n)
+    keep = frozenset(f"{name}_scale" for name in chosen)
+    return store_fp16(q, keep), originals
+
+
+def round_weights_like(module, originals: dict[str, tuple[str, np.ndarray]]) -> None:
+    """In place, what `store_int8` did to the graphs exported from `module`: a parameter that a graph
+    holds as an int8 weight (a MatMul's B is a Linear's weight transposed, a Gather table the
+    parameter itself; matched by value) takes its dequantised value, every other float tensor of
+    rank >= 2 is rounded to fp16 (`round_weights_fp16`). A weight that matches no parameter raises."""
+    import torch
+
+    from attt2m.models.quant import dequantize_blocks, dequantize_rows
+
+    wanted = {}
+    for name, (op, w) in originals.items():
+        deq = dequantize_blocks(w) if op == "MatMul" else dequantize_rows(w)
+        wanted[(op, w.tobytes())] = (name, deq)
+    found: dict[str, torch.Tensor] = {}
+    with torch.no_grad():
+        tensors = list(module.parameters()) + list(module.buffers())
+        for t in tensors:
+            if not (t.is_floating_point() and t.dim() == 2):
+                continue
+            a = t.detach().cpu().numpy().astype(np.float32)
+            for op, key in (("MatMul", np.ascontiguousarray(a.T).tobytes()), ("Gather", a.tobytes())):
+                if (op, key) in wanted:
+                    name, deq = wanted[(op, key)]
+                    found[name] = t
+                    t.copy_(torch.from_numpy(np.ascontiguousarray(deq.T if op == "MatMul" else deq)))
+                    break
+            else:
+                if t.dim() >= 2:
+                    t.copy_(t.half().float())
+        for t in tensors:                                 # rank > 2 tensors: fp16 as store_fp16 does
+            if t.is_floating_point() and t.dim() > 2:
+                t.copy_(t.half().float())
+    missing = sorted(set(originals) - set(found))
+    if missing:
+        raise ValueError(f"int8 weights that match no parameter of {type(module).__name__}: {missing[:5]}")

@@ -31,7 +31,7 @@ from attt2m.training.checkpoint import check_residual, vq_residual_sizes
 from . import golden as golden_mod
 from . import text_encoder as te
 from .generator_step import export_generator_step, export_word_kv
-from .quantize import BLOCK, MATMUL_MODES, round_weights_fp16, store_fp16
+from .quantize import BLOCK, MATMUL_MODES, round_weights_fp16, round_weights_like, store_fp16, store_int8
 from .residual_step import export_residual_step, residual_inputs
 from .vq_decoder import DecoderGraph, decoder_inputs, export_vq_decoder
 
@@ -41,6 +41,16 @@ FILES = {"text_encoder": "text_encoder.onnx", "word_kv": "word_kv.onnx", "genera
          "vq_decoder": "vq_decoder.onnx", "tokenizer": "tokenizer.json",
          "tokenizer_config": "tokenizer_config.json"}
 RESIDUAL_FILE = "residual_step.onnx"     # files.residual_step, with --residual only
+GRAPH_WEIGHTS = ("fp32", "fp16", "int8")
+INT8_GRAPHS = ("word_kv", "generator_step", "residual_step")   # --graph-weights int8; the decoder's convs stay fp16
+
+
+def graph_precision(graph_weights: str, key: str) -> str:
+    """The manifest's precision line of a generator-side or decoder graph."""
+    if graph_weights == "int8":
+        return (f"int8 weights (blocks of {BLOCK}), the rest fp16, fp32 compute" if key in INT8_GRAPHS
+                else "fp16 weights, fp32 compute")
+    return f"{graph_weights} weights, fp32 compute"
 
 
 def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARITY_ATOL, residual=None) -> dict:
@@ -135,8 +145,8 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     vq = vq or gpt_meta.get("vq")
     if not vq:
         raise ValueError(f"{gpt}: the checkpoint names no VQ-VAE; pass --vq")
-    if graph_weights not in ("fp32", "fp16"):
-        raise ValueError(f"--graph-weights {graph_weights!r}: choose fp32 or fp16")
+    if graph_weights not in GRAPH_WEIGHTS:
+        raise ValueError(f"--graph-weights {graph_weights!r}: choose one of {', '.join(GRAPH_WEIGHTS)}")
     vq_model, vq_meta = load_vq(vq)
     mean, std = vq_meta["mean"], vq_meta["std"]
     skel = get_skeleton(vq_model.skel_name)
@@ -181,13 +191,21 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     if graph_weights == "fp32":
         parity = check_parity(gpt_model, decoder, out, residual=res_model)
         deviation = None
-    else:  # fp16 storage: exact against torch with the same rounded weights; say how far from fp32
-        for key in graphs:
-            onnx.save(store_fp16(onnx.load(str(out / files[key]))), str(out / files[key]))
+    else:  # fp16 / int8 storage: exact against torch with the same rounded weights; say how far from fp32
         ref_gpt, ref_decoder, ref_res = copy.deepcopy(gpt_model), copy.deepcopy(decoder), copy.deepcopy(res_model)
-        for m in (ref_gpt, ref_decoder, ref_res):
-            if m is not None:
-                round_weights_fp16(m)
+        int8 = {"gpt": {}, "residual": {}}                 # the generator-side graphs' int8 weights, per model
+        for key in graphs:
+            g = onnx.load(str(out / files[key]))
+            if graph_weights == "int8" and key in INT8_GRAPHS:
+                g, chosen = store_int8(g)
+                int8["residual" if key == "residual_step" else "gpt"].update({f"{key}:{k}": v for k, v in chosen.items()})
+            else:
+                g = store_fp16(g)
+            onnx.save(g, str(out / files[key]))
+        round_weights_like(ref_gpt, int8["gpt"])
+        round_weights_fp16(ref_decoder)
+        if ref_res is not None:
+            round_weights_like(ref_res, int8["residual"])
         parity = check_parity(ref_gpt, ref_decoder, out, residual=ref_res)
         deviation = check_parity(gpt_model, decoder, out, atol=None, residual=res_model)
 
@@ -220,7 +238,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
         model_version=model_version, training_data=training_data, evaluation=evaluation_dict,
         precision={"text_encoder": f"int8 weights (blocks of {BLOCK}), fp32 compute" if text_matmul == "folded"
                    else f"int8 weights (blocks of {BLOCK}, MatMulNBits 8-bit), fp32 compute",
-                   **{k: f"{graph_weights} weights, fp32 compute" for k in graphs}})
+                   **{k: graph_precision(graph_weights, k) for k in graphs}})
 
     # golden.json comes from the exported files themselves, read through a manifest of them
     manifest_mod.write_manifest(manifest_mod.build_manifest(files=files, **common), out)
@@ -270,9 +288,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="sampling default: classifier-free guidance scale (1 = none; != 1 needs a generator "
                          "trained with cond_drop; default: %s for such a generator, else 1)" % DEFAULT_SAMPLING["guidance"])
     ap.add_argument("--max-bytes", type=int, default=MAX_BYTES, help="fail when the files total more (default 40 MB)")
-    ap.add_argument("--graph-weights", choices=("fp32", "fp16"), default="fp32",
+    ap.add_argument("--graph-weights", choices=GRAPH_WEIGHTS, default="fp32",
                     help="storage of the generator/decoder weights (fp16: half the bytes, fp32 compute on "
-                         "fp16-rounded weights, so no longer token-exact with the fp32 checkpoint)")
+                         "fp16-rounded weights, so no longer token-exact with the fp32 checkpoint; int8: the "
+                         "generator-side graphs' large MatMul / Gather weights int8 in blocks of 64, the rest fp16)")
     ap.add_argument("--text-matmul", choices=MATMUL_MODES, default="folded",
                     help="text encoder MatMul weights: folded (int8 in the file, fp32 after session creation; "
                          "default) or nbits (com.microsoft MatMulNBits, 8-bit in memory: faster session "

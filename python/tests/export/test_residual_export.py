@@ -307,6 +307,48 @@ def test_the_torch_backend_refuses_a_residual_generator_of_other_codes(rexp, tmp
         TorchBackend(rexp.gpt, rexp.vq, residual=tmp_path / "other" / "residual")
 
 
+def test_int8_graph_weights_store_the_generator_side_graphs_in_int8(rexp, tmp_path, monkeypatch):
+    """--graph-weights int8: word_kv, generator_step and residual_step hold their large MatMul /
+    Gather weights as int8 (the tiny model's reach the threshold once it is lowered), the decoder
+    stays fp16; the export's parity check passes against PyTorch with the same values
+    (round_weights_like), the files are smaller than fp16's, and the model samples."""
+    import onnx
+
+    from attt2m.export import quantize
+    from attt2m.export.run import export
+    from attt2m.runtime.onnx_backend import OnnxBackend
+
+    monkeypatch.setattr(quantize, "INT8_MIN_ELEMENTS", 256)
+    r16 = export(rexp.vq, rexp.gpt, tmp_path / "fp16", residual=rexp.res, graph_weights="fp16", residual_guidance=1.5)
+    r8 = export(rexp.vq, rexp.gpt, tmp_path / "int8", residual=rexp.res, graph_weights="int8", residual_guidance=1.5)
+    assert max(r8["parity_max_abs"].values()) < 1e-4
+    m = json.loads((tmp_path / "int8" / "manifest.json").read_text())
+    for key in ("word_kv", "generator_step", "residual_step"):
+        g = onnx.load(str(tmp_path / "int8" / m["files"][key]["path"]))
+        assert any(t.name.endswith("_int8") and t.data_type == onnx.TensorProto.INT8 for t in g.graph.initializer), key
+        assert r8["files"][key] < r16["files"][key], key
+        assert m["precision"][key] == "int8 weights (blocks of 64), the rest fp16, fp32 compute"
+    g = onnx.load(str(tmp_path / "int8" / m["files"]["vq_decoder"]["path"]))
+    assert not any(t.data_type == onnx.TensorProto.INT8 for t in g.graph.initializer)
+    assert m["precision"]["vq_decoder"] == "fp16 weights, fp32 compute" and r8["files"]["vq_decoder"] == r16["files"]["vq_decoder"]
+    g = OnnxBackend(tmp_path / "int8").generate("a person waves with the left hand", 3)
+    assert g.residual_codes.shape == (len(g.codes), 3)
+
+
+def test_round_weights_like_names_a_weight_it_cannot_place():
+    from attt2m.export.quantize import round_weights_like
+
+    from attt2m.models.quant import dequantize_blocks
+
+    lin = torch.nn.Linear(64, 3)
+    w = lin.weight.detach().numpy().T.copy()                          # (K 64, N 3): the graph's MatMul B
+    round_weights_like(lin, {"g:w": ("MatMul", w)})                   # found: a Linear's weight transposed
+    np.testing.assert_array_equal(lin.weight.detach().numpy(), dequantize_blocks(w).T)
+    assert np.abs(lin.weight.detach().numpy() - w.T).max() > 0
+    with pytest.raises(ValueError, match=r"match no parameter of Linear: \['g:other'\]"):
+        round_weights_like(torch.nn.Linear(64, 3), {"g:other": ("MatMul", np.ones((64, 3), np.float32))})
+
+
 def test_a_residual_generator_without_word_attention_exports_and_samples(tmp_path):
     from attt2m.export.run import export
     from attt2m.runtime.onnx_backend import OnnxBackend
