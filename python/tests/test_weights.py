@@ -106,3 +106,55 @@ def test_the_next_chains_vq_restores_from_the_repository_and_runs(tmp_path):
         codes = vq.encode_residual(x)
         assert codes.shape == (1, 8, 4)
         assert vq.decode(codes).shape == (1, 32, vq.feature_dim)
+
+
+def test_like_leaves_out_what_another_packed_file_holds(vq_run, tmp_path):
+    """pack --like OTHER: the tensors OTHER holds with the same values are left out (a decoder trained
+    on a frozen encoder keeps only its decoder) and come back from OTHER on restore, bit for bit; a
+    changed or missing OTHER, or one outside FILE's folder, is named."""
+    base, film = tmp_path / "base", tmp_path / "film"
+    for r in (base, film):
+        r.mkdir()
+        (r / checkpoint.CKPT).write_bytes((vq_run / checkpoint.CKPT).read_bytes())
+        round_checkpoint(r)
+    ck = torch.load(film / checkpoint.CKPT, weights_only=False)
+    changed = [k for k in ck["model"] if k.startswith("decoder.") and ck["model"][k].is_floating_point()]
+    for k in changed:                                     # "train" the decoder alone
+        ck["model"][k] = (ck["model"][k] + 1).half().float()
+    torch.save(ck, film / checkpoint.CKPT)
+    w = tmp_path / "w"
+    W.pack(base, w / "vq.pt")
+    s = W.pack(film, w / "vq_film.pt", like=w / "vq.pt")
+    alone = W.pack(film, tmp_path / "alone.pt")
+    assert s["shared"] == len(ck["model"]) - len(changed) and s["bytes"] < alone["bytes"] / 2
+    assert s["tensors"] == alone["tensors"] and s["exact"]
+    W.restore(w / "vq_film.pt", tmp_path / "back")
+    b = torch.load(tmp_path / "back" / checkpoint.CKPT, weights_only=False)["model"]
+    assert b.keys() == ck["model"].keys() and all(torch.equal(b[k], v) for k, v in ck["model"].items())
+    with pytest.raises(ValueError, match="must be in the folder of"):
+        W.pack(film, tmp_path / "elsewhere.pt", like=w / "vq.pt")
+    W.pack(film, w / "vq.pt")                             # OTHER changes after the pack
+    with pytest.raises(ValueError, match=r"vq.pt has changed since it was packed against it"):
+        W.restore(w / "vq_film.pt", tmp_path / "back2")
+    (w / "vq.pt").unlink()
+    with pytest.raises(FileNotFoundError, match=r"its shared tensors are in .*vq.pt, which is missing"):
+        W.restore(w / "vq_film.pt", tmp_path / "back3")
+
+
+def test_the_next_chains_vq_film_restores_with_the_vqs_encoder(tmp_path):
+    """weights/next/vq_film.pt holds the caption-reading decoder; its encoder and codebooks are vq.pt's."""
+    from pathlib import Path
+
+    from attt2m.training.checkpoint import load_vq
+
+    d = Path(__file__).resolve().parents[2] / "weights" / "next"
+    if not (d / "vq_film.pt").is_file():
+        pytest.skip(f"{d}: no vq_film.pt in this checkout")
+    W.restore(d / "vq_film.pt", tmp_path / "vq_film")
+    W.restore(d / "vq.pt", tmp_path / "vq")
+    film, _ = load_vq(tmp_path / "vq_film")
+    vq, _ = load_vq(tmp_path / "vq")
+    assert film.reads_sentence and not vq.reads_sentence
+    x = torch.randn(1, 32, vq.feature_dim)
+    with torch.no_grad():
+        assert torch.equal(film.encode_residual(x), vq.encode_residual(x))
