@@ -55,9 +55,10 @@ def load_recipe(path) -> dict:
 def training_data(data: Path) -> str:
     """The manifest's `training_data` for the built-in corpus at DATA."""
     c = json.loads((data / "corpus.json").read_text())
-    return ("built-in corpus (attt2m corpus build --seed %d): %d motions (%d train), procedural body-part actions"
+    flags = (f" --variety {c['variety']:g}" if c.get("variety") else "") + (" --crossed" if c.get("crossed") else "")
+    return ("built-in corpus (attt2m corpus build --seed %d%s): %d motions (%d train), procedural body-part actions"
             " and locomotion plus DeepMimic motion capture from the pybullet wheel retargeted to the t2m skeleton;"
-            " 3-4 grammar captions per motion" % (c["seed"], c["motions"], c["splits"]["train"]))
+            " 3-4 grammar captions per motion" % (c["seed"], flags, c["motions"], c["splits"]["train"]))
 
 
 class Values(dict):
