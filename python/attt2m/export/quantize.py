@@ -19,25 +19,27 @@ import numpy as np
 import onnx
 from onnx import helper, numpy_helper
 
-from attt2m.models.quant import BLOCK, MIN_ELEMENTS, quantize_blocks, quantize_rows   # the one definition of the numbers
+from attt2m.models.quant import BLOCK, MIN_ELEMENTS, quantize_blocks, quantize_rows, symmetric   # the one definition of the numbers
 
 
 MATMUL_MODES = ("folded", "nbits")
 INT8_MIN_ELEMENTS = MIN_ELEMENTS   # store_int8's threshold (a test lowers it to reach a tiny model's weights)
 
 
-def int8_choices(model: onnx.ModelProto, min_elements: int = MIN_ELEMENTS, block: int = BLOCK) -> dict[str, str]:
-    """The initializers `quantize_weights_int8` stores as int8: name -> "MatMul" (a weight read as
-    MatMul's B, its K a multiple of `block`) or "Gather" (a table read by Gather on axis 0); 2-D fp32
-    with >= min_elements entries."""
+def int8_choices(model: onnx.ModelProto, min_elements: int = MIN_ELEMENTS, block: int = BLOCK,
+                 ops: tuple[str, ...] = ("MatMul", "Gather")) -> dict[str, str]:
+    """The initializers `quantize_weights_int8` stores as int8: name -> "MatMul" (a 2-D weight read
+    as MatMul's B, its K a multiple of `block`), "Gather" (a 2-D table read by Gather on axis 0) or,
+    when `ops` names it, "Conv" (a Conv's weight, one scale per output channel); fp32 with >=
+    min_elements entries."""
     inits = {t.name: t for t in model.graph.initializer}
     chosen: dict[str, str] = {}
     for node in model.graph.node:
-        if node.op_type not in ("MatMul", "Gather"):
+        if node.op_type not in ops:
             continue
-        name = node.input[1] if node.op_type == "MatMul" else node.input[0]
+        name = node.input[0] if node.op_type == "Gather" else node.input[1]
         t = inits.get(name)
-        if t is None or t.data_type != onnx.TensorProto.FLOAT or len(t.dims) != 2:
+        if t is None or t.data_type != onnx.TensorProto.FLOAT or (len(t.dims) != 2 and node.op_type != "Conv"):
             continue
         if int(np.prod(t.dims)) < min_elements or (node.op_type == "MatMul" and t.dims[0] % block):
             continue
@@ -49,8 +51,14 @@ def int8_choices(model: onnx.ModelProto, min_elements: int = MIN_ELEMENTS, block
     return chosen
 
 
+def quantize_channels(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A Conv weight (C_out, ...) -> q int8 of its shape, scale f32 (C_out, 1, ...): one per output channel."""
+    return symmetric(w, axis=tuple(range(1, w.ndim)))
+
+
 def quantize_weights_int8(model: onnx.ModelProto, block: int = BLOCK,
-                          min_elements: int = MIN_ELEMENTS, matmul: str = "folded") -> onnx.ModelProto:
+                          min_elements: int = MIN_ELEMENTS, matmul: str = "folded",
+                          ops: tuple[str, ...] = ("MatMul", "Gather")) -> onnx.ModelProto:
     """Replace every 2-D fp32 initializer with >= min_elements entries that feeds a MatMul (as B)
     or a Gather (as data) by its int8 form. Returns a new model.
 
@@ -67,14 +75,20 @@ def quantize_weights_int8(model: onnx.ModelProto, block: int = BLOCK,
     model = onnx.ModelProto.FromString(model.SerializeToString())
     graph = model.graph
     inits = {t.name: t for t in graph.initializer}
-    chosen = int8_choices(model, min_elements, block)
+    chosen = int8_choices(model, min_elements, block, ops)
     new_nodes = []      # dequantising nodes of folded MatMul weights (prepended)
     replaced = {}       # index of a node in graph.node -> the nodes that take its place
     for name, op in chosen.items():
         w = numpy_helper.to_array(inits[name])
-        q, scale = quantize_blocks(w, block) if op == "MatMul" else quantize_rows(w)
+        q, scale = {"MatMul": lambda: quantize_blocks(w, block), "Gather": lambda: quantize_rows(w),
+                    "Conv": lambda: quantize_channels(w)}[op]()
         graph.initializer.remove(inits[name])
-        if op == "Gather":
+        if op == "Conv":                      # folded like a MatMul weight; q has the weight's shape
+            graph.initializer.extend([numpy_helper.from_array(q, f"{name}_int8"),
+                                      numpy_helper.from_array(scale, f"{name}_scale")])
+            new_nodes.append(helper.make_node("Cast", [f"{name}_int8"], [f"{name}_q"], to=onnx.TensorProto.FLOAT))
+            new_nodes.append(helper.make_node("Mul", [f"{name}_q", f"{name}_scale"], [name]))
+        elif op == "Gather":
             graph.initializer.extend([numpy_helper.from_array(q, f"{name}_int8"),
                                       numpy_helper.from_array(scale, f"{name}_scale")])
             users = [i for i, n in enumerate(graph.node) if n.op_type == "Gather" and n.input[0] == name]
@@ -147,51 +161,50 @@ def round_weights_fp16(module) -> None:
                 t.copy_(t.half().float())
 
 
-def store_int8(model: onnx.ModelProto, min_elements: int | None = None) -> tuple[onnx.ModelProto, dict[str, tuple[str, np.ndarray]]]:
-    """A generator-side graph's storage for `--graph-weights int8`: its large MatMul / Gather weights
-    int8 (`quantize_weights_int8`, folded), every other weight fp16 (`store_fp16`), the int8 scales
-    fp32. -> the new model, and {name: (op, fp32 weight)} of the weights made int8, for
-    `round_weights_like` to give the PyTorch model the same values."""
+def store_int8(model: onnx.ModelProto, min_elements: int | None = None,
+               ops: tuple[str, ...] = ("MatMul", "Gather")) -> tuple[onnx.ModelProto, dict[str, tuple[str, np.ndarray]]]:
+    """A graph's storage for `--graph-weights int8`: its large weights of `ops` int8
+    (`quantize_weights_int8`, folded), then every fp32 tensor of rank >= 2, the int8 scales
+    included, fp16 (`store_fp16`): a weight is q * fp16(scale). -> the new model, and {name: (op,
+    fp32 weight)} of the weights made int8, for `round_weights_like` to give PyTorch the same values."""
     n = INT8_MIN_ELEMENTS if min_elements is None else min_elements
-    chosen = int8_choices(model, n)
+    chosen = int8_choices(model, n, ops=ops)
     inits = {t.name: t for t in model.graph.initializer}
     originals = {name: (op, numpy_helper.to_array(inits[name]).copy()) for name, op in chosen.items()}
-    q = quantize_weights_int8(model, min_elements=n)
-    keep = frozenset(f"{name}_scale" for name in chosen)
-    return store_fp16(q, keep), originals
+    return store_fp16(quantize_weights_int8(model, min_elements=n, ops=ops)), originals
+
+
+def int8_values(op: str, w: np.ndarray) -> np.ndarray:
+    """What a `store_int8` graph computes for the weight w of `op`: q * fp16(scale), in fp32."""
+    q, scale = {"MatMul": quantize_blocks, "Gather": quantize_rows, "Conv": quantize_channels}[op](w)
+    return (q.astype(np.float32) * scale.astype(np.float16).astype(np.float32)).reshape(w.shape)
 
 
 def round_weights_like(module, originals: dict[str, tuple[str, np.ndarray]]) -> None:
-    """In place, what `store_int8` did to the graphs exported from `module`: a parameter that a graph
-    holds as an int8 weight (a MatMul's B is a Linear's weight transposed, a Gather table the
-    parameter itself; matched by value) takes its dequantised value, every other float tensor of
-    rank >= 2 is rounded to fp16 (`round_weights_fp16`). A weight that matches no parameter raises."""
+    """In place, what `store_int8` (or, with no int8 weights, `store_fp16`) did to the graphs exported
+    from `module`: a parameter that a graph holds as an int8 weight (a MatMul's B is a Linear's weight
+    transposed, a Gather table or a Conv weight the parameter itself; matched by value) takes its
+    `int8_values`, every other float tensor of rank >= 2 is rounded to fp16 (`round_weights_fp16`).
+    A weight that matches no parameter raises."""
     import torch
 
-    from attt2m.models.quant import dequantize_blocks, dequantize_rows
-
-    wanted = {}
-    for name, (op, w) in originals.items():
-        deq = dequantize_blocks(w) if op == "MatMul" else dequantize_rows(w)
-        wanted[(op, w.tobytes())] = (name, deq)
+    wanted = {(op, w.tobytes()): (name, int8_values(op, w)) for name, (op, w) in originals.items()}
     found: dict[str, torch.Tensor] = {}
     with torch.no_grad():
-        tensors = list(module.parameters()) + list(module.buffers())
-        for t in tensors:
-            if not (t.is_floating_point() and t.dim() == 2):
+        for t in list(module.parameters()) + list(module.buffers()):
+            if not (t.is_floating_point() and t.dim() >= 2):
                 continue
             a = t.detach().cpu().numpy().astype(np.float32)
-            for op, key in (("MatMul", np.ascontiguousarray(a.T).tobytes()), ("Gather", a.tobytes())):
+            keys = [("Gather", a.tobytes()), ("Conv", a.tobytes())]
+            if a.ndim == 2:
+                keys.insert(0, ("MatMul", np.ascontiguousarray(a.T).tobytes()))
+            for op, key in keys:
                 if (op, key) in wanted:
                     name, deq = wanted[(op, key)]
                     found[name] = t
                     t.copy_(torch.from_numpy(np.ascontiguousarray(deq.T if op == "MatMul" else deq)))
                     break
             else:
-                if t.dim() >= 2:
-                    t.copy_(t.half().float())
-        for t in tensors:                                 # rank > 2 tensors: fp16 as store_fp16 does
-            if t.is_floating_point() and t.dim() > 2:
                 t.copy_(t.half().float())
     missing = sorted(set(originals) - set(found))
     if missing:

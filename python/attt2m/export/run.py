@@ -31,7 +31,7 @@ from attt2m.training.checkpoint import check_residual, vq_residual_sizes
 from . import golden as golden_mod
 from . import text_encoder as te
 from .generator_step import export_generator_step, export_word_kv
-from .quantize import BLOCK, MATMUL_MODES, round_weights_fp16, round_weights_like, store_fp16, store_int8
+from .quantize import BLOCK, MATMUL_MODES, round_weights_like, store_fp16, store_int8
 from .residual_step import export_residual_step, residual_inputs
 from .vq_decoder import DecoderGraph, decoder_inputs, export_vq_decoder
 
@@ -42,14 +42,16 @@ FILES = {"text_encoder": "text_encoder.onnx", "word_kv": "word_kv.onnx", "genera
          "tokenizer_config": "tokenizer_config.json"}
 RESIDUAL_FILE = "residual_step.onnx"     # files.residual_step, with --residual only
 GRAPH_WEIGHTS = ("fp32", "fp16", "int8")
-INT8_GRAPHS = ("word_kv", "generator_step", "residual_step")   # --graph-weights int8; the decoder's convs stay fp16
+# --graph-weights int8: the ops whose large weights each graph stores as int8 (the rest fp16)
+INT8_OPS = {"word_kv": ("MatMul", "Gather"), "generator_step": ("MatMul", "Gather"),
+            "residual_step": ("MatMul", "Gather"), "vq_decoder": ("Conv",)}
 
 
 def graph_precision(graph_weights: str, key: str) -> str:
     """The manifest's precision line of a generator-side or decoder graph."""
     if graph_weights == "int8":
-        return (f"int8 weights (blocks of {BLOCK}), the rest fp16, fp32 compute" if key in INT8_GRAPHS
-                else "fp16 weights, fp32 compute")
+        what = "conv weights per output channel" if INT8_OPS[key] == ("Conv",) else f"weights in blocks of {BLOCK}"
+        return f"int8 {what} (fp16 scales), the rest fp16, fp32 compute"
     return f"{graph_weights} weights, fp32 compute"
 
 
@@ -193,19 +195,19 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
         deviation = None
     else:  # fp16 / int8 storage: exact against torch with the same rounded weights; say how far from fp32
         ref_gpt, ref_decoder, ref_res = copy.deepcopy(gpt_model), copy.deepcopy(decoder), copy.deepcopy(res_model)
-        int8 = {"gpt": {}, "residual": {}}                 # the generator-side graphs' int8 weights, per model
+        int8 = {"gpt": {}, "decoder": {}, "residual": {}}   # each model's int8 weights, from its graphs
+        owner = {"word_kv": "gpt", "generator_step": "gpt", "vq_decoder": "decoder", "residual_step": "residual"}
         for key in graphs:
             g = onnx.load(str(out / files[key]))
-            if graph_weights == "int8" and key in INT8_GRAPHS:
-                g, chosen = store_int8(g)
-                int8["residual" if key == "residual_step" else "gpt"].update({f"{key}:{k}": v for k, v in chosen.items()})
+            if graph_weights == "int8":
+                g, chosen = store_int8(g, ops=INT8_OPS[key])
+                int8[owner[key]].update({f"{key}:{k}": v for k, v in chosen.items()})
             else:
                 g = store_fp16(g)
             onnx.save(g, str(out / files[key]))
-        round_weights_like(ref_gpt, int8["gpt"])
-        round_weights_fp16(ref_decoder)
-        if ref_res is not None:
-            round_weights_like(ref_res, int8["residual"])
+        for m, k in ((ref_gpt, "gpt"), (ref_decoder, "decoder"), (ref_res, "residual")):
+            if m is not None:
+                round_weights_like(m, int8[k])              # fp16 storage: no int8 weights, all fp16
         parity = check_parity(ref_gpt, ref_decoder, out, residual=ref_res)
         deviation = check_parity(gpt_model, decoder, out, atol=None, residual=res_model)
 

@@ -309,9 +309,10 @@ def test_the_torch_backend_refuses_a_residual_generator_of_other_codes(rexp, tmp
 
 def test_int8_graph_weights_store_the_generator_side_graphs_in_int8(rexp, tmp_path, monkeypatch):
     """--graph-weights int8: word_kv, generator_step and residual_step hold their large MatMul /
-    Gather weights as int8 (the tiny model's reach the threshold once it is lowered), the decoder
-    stays fp16; the export's parity check passes against PyTorch with the same values
-    (round_weights_like), the files are smaller than fp16's, and the model samples."""
+    Gather weights as int8, the decoder its Conv weights (the tiny model's reach the threshold once
+    it is lowered), every other weight and the scales fp16; the export's parity check passes against
+    PyTorch with the same values (round_weights_like), the files are smaller than fp16's, and the
+    model samples."""
     import onnx
 
     from attt2m.export import quantize
@@ -323,14 +324,14 @@ def test_int8_graph_weights_store_the_generator_side_graphs_in_int8(rexp, tmp_pa
     r8 = export(rexp.vq, rexp.gpt, tmp_path / "int8", residual=rexp.res, graph_weights="int8", residual_guidance=1.5)
     assert max(r8["parity_max_abs"].values()) < 1e-4
     m = json.loads((tmp_path / "int8" / "manifest.json").read_text())
-    for key in ("word_kv", "generator_step", "residual_step"):
+    for key in ("word_kv", "generator_step", "residual_step", "vq_decoder"):
         g = onnx.load(str(tmp_path / "int8" / m["files"][key]["path"]))
         assert any(t.name.endswith("_int8") and t.data_type == onnx.TensorProto.INT8 for t in g.graph.initializer), key
+        assert not any(t.data_type == onnx.TensorProto.FLOAT and len(t.dims) >= 2 for t in g.graph.initializer), key
         assert r8["files"][key] < r16["files"][key], key
-        assert m["precision"][key] == "int8 weights (blocks of 64), the rest fp16, fp32 compute"
-    g = onnx.load(str(tmp_path / "int8" / m["files"]["vq_decoder"]["path"]))
-    assert not any(t.data_type == onnx.TensorProto.INT8 for t in g.graph.initializer)
-    assert m["precision"]["vq_decoder"] == "fp16 weights, fp32 compute" and r8["files"]["vq_decoder"] == r16["files"]["vq_decoder"]
+        assert m["precision"][key] == ("int8 conv weights per output channel (fp16 scales), the rest fp16, fp32 compute"
+                                       if key == "vq_decoder" else
+                                       "int8 weights in blocks of 64 (fp16 scales), the rest fp16, fp32 compute")
     g = OnnxBackend(tmp_path / "int8").generate("a person waves with the left hand", 3)
     assert g.residual_codes.shape == (len(g.codes), 3)
 
@@ -338,13 +339,20 @@ def test_int8_graph_weights_store_the_generator_side_graphs_in_int8(rexp, tmp_pa
 def test_round_weights_like_names_a_weight_it_cannot_place():
     from attt2m.export.quantize import round_weights_like
 
-    from attt2m.models.quant import dequantize_blocks
+    from attt2m.models.quant import quantize_blocks
 
     lin = torch.nn.Linear(64, 3)
     w = lin.weight.detach().numpy().T.copy()                          # (K 64, N 3): the graph's MatMul B
     round_weights_like(lin, {"g:w": ("MatMul", w)})                   # found: a Linear's weight transposed
-    np.testing.assert_array_equal(lin.weight.detach().numpy(), dequantize_blocks(w).T)
+    q, scale = quantize_blocks(w)
+    np.testing.assert_array_equal(lin.weight.detach().numpy(),
+                                  (q * scale.astype(np.float16).astype(np.float32)).reshape(w.shape).T)
     assert np.abs(lin.weight.detach().numpy() - w.T).max() > 0
+    conv = torch.nn.Conv1d(8, 4, 3)
+    c = conv.weight.detach().numpy().copy()
+    round_weights_like(conv, {"d:c": ("Conv", c)})                    # a Conv weight as it is
+    s = np.abs(c).max(axis=(1, 2), keepdims=True) / 127
+    np.testing.assert_allclose(conv.weight.detach().numpy(), np.clip(np.rint(c / s), -127, 127) * s, rtol=2e-3)
     with pytest.raises(ValueError, match=r"match no parameter of Linear: \['g:other'\]"):
         round_weights_like(torch.nn.Linear(64, 3), {"g:other": ("MatMul", np.ones((64, 3), np.float32))})
 
