@@ -265,6 +265,19 @@ def test_evaluate_cli_with_trained_checkpoints(dataset, trained_evaluator, tmp_p
     assert E.main(args[:-1] + [str(tmp_path / "eval2")]) == 0
     again = json.loads((tmp_path / "eval2" / "results.json").read_text())["splits"]["test"]["rows"]["tiny"]
     assert again == row
+    # the same model exported: a --models row generates through onnxruntime, seeded as well
+    from attt2m.export.run import export
+
+    export(vq, gpt, tmp_path / "models", training_data="tiny (test)")
+    margs = ["run", "--data", str(dataset), "--evaluator", str(trained_evaluator), "--models", f"exported={tmp_path / 'models'}",
+             "--splits", "test", "--reps", "1", "--mm-texts", "0", "--quiet", "--out"]
+    assert E.main(margs + [str(tmp_path / "eval3")]) == 0 and E.main(margs + [str(tmp_path / "eval4")]) == 0
+    rows = [json.loads((tmp_path / d / "results.json").read_text())["splits"]["test"]["rows"]["exported"]
+            for d in ("eval3", "eval4")]
+    assert rows[0] == rows[1] and all(np.isfinite(v[0]) for k, v in rows[0].items() if k != "consistency")
+    with pytest.raises(SystemExit) as e:                   # no row at all: argparse names it
+        E.main(["run", "--data", str(dataset), "--evaluator", str(trained_evaluator), "--out", str(tmp_path / "e5")])
+    assert e.value.code == 2 and "give at least one --gpt or --models row" in capsys.readouterr().err
 
 
 def test_caption_consistency_rates(dataset, trained_evaluator, tmp_path, monkeypatch):

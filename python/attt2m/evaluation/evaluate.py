@@ -2,7 +2,10 @@
 
     attt2m evaluate train-evaluator --data DIR --out runs/evaluator
     attt2m evaluate run --data DIR --evaluator runs/evaluator/evaluator.pt \
-        --gpt full=runs/gpt/ckpt.pt [--gpt NAME=CKPT ...] --out runs/eval
+        --gpt full=runs/gpt/ckpt.pt [--gpt NAME=CKPT ...] [--models NAME=DIR ...] --out runs/eval
+
+A --gpt row generates with the PyTorch checkpoints (batched); a --models row with an exported model
+folder through onnxruntime, as `attt2m generate` and the app do (its residual layers included).
 
 Per split (test, test_unseen) and repetition (20): every test motion is drawn once with one
 random caption (T2M's loader: shuffled, random crop), real and generated motions and the
@@ -120,6 +123,27 @@ class TorchGenerator:
                     x = self.vq.decode(torch.tensor([c], dtype=torch.long), s)[0].numpy()  # (4M, D)
                 motions.append(x * self.std + self.mean)
         return motions
+
+
+class OnnxGenerator:
+    """Generation from an exported model folder (`attt2m.runtime.onnx_backend.OnnxBackend`: what
+    `attt2m generate` and the app run, its own int8 text encoder, its residual layers when the
+    manifest has them), one motion at a time, with the Settings' temperature, top_k, min_codes and
+    guidance."""
+
+    def __init__(self, models: str | Path, settings: Settings):
+        from attt2m.runtime.onnx_backend import OnnxBackend
+
+        self.be, self.s = OnnxBackend(models, threads=1), settings
+
+    def __call__(self, captions: list[str], seeds: list[int]) -> list[np.ndarray]:
+        out = []
+        for cap, seed in zip(captions, seeds):
+            t = self.be.text(cap)
+            codes, _ = self.be.sample(t, seed, temperature=self.s.temperature, top_k=self.s.top_k,
+                                      min_codes=self.s.min_codes, guidance=self.s.guidance)
+            out.append(self.be.features(t, codes, seed))
+        return out
 
 
 def load_generator(gpt_ckpt: str | Path, cache, settings: Settings, vq_ckpt: str | Path | None = None):
@@ -307,9 +331,10 @@ def markdown(results: dict) -> str:
 
 def run(data: str | Path, evaluator_ckpt: str | Path, gpts: dict[str, tuple[str, str | None]],
         splits: list[str], s: Settings, out: str | Path, progress: bool = True,
-        generators: dict | None = None) -> dict:
+        generators: dict | None = None, models: dict[str, str] | None = None) -> dict:
     """Evaluate the Real row and every generator on each split; writes OUT/results.{json,md}.
     gpts: name -> (gpt checkpoint, vq checkpoint or None = the one the gpt run names).
+    models: name -> an exported model folder (OnnxGenerator).
     generators: name -> ready callable (captions, seeds) -> raw motions (used by tests and the
     ablation runner in place of checkpoints)."""
     from attt2m.evaluation import evaluator as ev
@@ -329,11 +354,14 @@ def run(data: str | Path, evaluator_ckpt: str | Path, gpts: dict[str, tuple[str,
     rows: dict = {"Real": None}
     for name, (g, v) in gpts.items():
         rows[name] = load_generator(g, cache, s, v)
+    for name, d in (models or {}).items():
+        rows[name] = OnnxGenerator(d, s)
     rows.update(generators or {})
     results = {"meta": {"data": str(data), "evaluator": str(evaluator_ckpt),
                         "evaluator_trained_on": ck.get("data"), "evaluator_step": ck.get("step"),
                         "settings": dataclasses.asdict(s),
                         "generators": {k: list(map(str, v)) for k, v in gpts.items()},
+                        "models": {k: str(v) for k, v in (models or {}).items()},
                         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())},
                "splits": {}}
     for split in splits:
@@ -390,6 +418,8 @@ def _main(argv: list[str] | None) -> int:
     r.add_argument("--evaluator", default="runs/evaluator/evaluator.pt")
     r.add_argument("--gpt", action="append", default=[], metavar="[NAME=]CKPT",
                    help="a generator checkpoint (attt2m train gpt); repeat for several rows")
+    r.add_argument("--models", action="append", default=[], metavar="[NAME=]DIR",
+                   help="an exported model folder (what the app runs, residual layers included); repeat for several rows")
     r.add_argument("--vq", default=None, help="VQ-VAE checkpoint, when the gpt run does not name its own")
     r.add_argument("--splits", nargs="+", default=None,
                    help="default: test, and test_unseen when DATA has it (the corpus)")
@@ -431,8 +461,11 @@ def _main(argv: list[str] | None) -> int:
     if s.mm_texts > 0 and s.mm_samples < s.mm_pairs:
         ap.error(f"--mm-samples {s.mm_samples} < {s.mm_pairs} pairs per text")
     gpts = {name: (path, a.vq) for name, path in map(_parse_gpt, a.gpt)}
+    models = {(name if "=" in spec else Path(path).name): path for spec in a.models for name, path in [_parse_gpt(spec)]}
+    if not gpts and not models:
+        ap.error("give at least one --gpt or --models row")
     splits = a.splits or ["test"] + (["test_unseen"] if (Path(a.data) / "test_unseen.txt").exists() else [])
-    results = run(a.data, a.evaluator, gpts, splits, s, a.out, progress=not a.quiet)
+    results = run(a.data, a.evaluator, gpts, splits, s, a.out, progress=not a.quiet, models=models)
     for split, res in results["splits"].items():
         if res["deviations"]:
             print(f"{split}: reduced settings: " + "; ".join(res["deviations"]))
