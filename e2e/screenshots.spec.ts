@@ -13,6 +13,13 @@ test("generate view with heatmap (1280x800)", async ({ page }) => {
   await page.getByTestId("heatmap").screenshot({ path: out("heatmap") });
 });
 
+test("heatmap of a combination held out of training (test_unseen)", async ({ page }) => {
+  await openReady(page);
+  await generate(page, "a person jogs backwards", 3);
+  await page.waitForTimeout(1500);
+  await page.getByTestId("heatmap").screenshot({ path: out("heatmap_unseen") });
+});
+
 test("word-swap compare view", async ({ page }) => {
   await openReady(page);
   await page.getByTestId("prompt").fill("a person walks forward and waves with the left hand");
