@@ -16,11 +16,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.distributed as dist
 import torch.nn.functional as F
 
 from attt2m.data.text import attribute_free, caption_batch
-from attt2m.training.checkpoint import load_vq, refuse_decoder_only
 from attt2m.training.loop import Trainer, data_fingerprint, load_split
 from attt2m.training.vq import tokenise
 
@@ -148,28 +146,13 @@ class GPTTrainer(Trainer):
     stage = "gpt"
 
     def setup(self):
-        from attt2m.motion.skeleton import get_skeleton
+        from attt2m.models.gla import GLATransformer
 
         cfg, args = self.cfg, self.args
-        from attt2m.models.gla import GLATransformer
-        from attt2m.data.text import ensure_cache
-
-        self.vq, vq_meta = load_vq(args.vq, self.device)
-        refuse_decoder_only(vq_meta["decoder_only"], "--vq", vq_meta["path"])   # its encoder would tokenise the clips
-        K = vq_meta["config"]["model"]["codebook_size"]
-        if K != cfg.model.codebook_size:                      # the generator must speak the VQ's codes
-            if self.rank == 0:
-                print(f"[train] codebook_size {cfg.model.codebook_size} -> {K} (from the VQ checkpoint)", file=sys.stderr)
-            cfg.model.codebook_size = K
-        self.skel = get_skeleton(vq_meta["config"]["model"]["skeleton"])
-        self.mean, self.std = vq_meta["mean"], vq_meta["std"]
+        vq_meta = self.code_source(lambda c, _: {"codebook_size": c["model"]["codebook_size"]})
         if not 0.0 <= cfg.attribute_mask_share <= 1.0:
             raise ValueError(f"attribute_mask_share {cfg.attribute_mask_share}: expected a share in [0, 1]")
-        masked = cfg.attribute_mask_share > 0                 # the captions' attribute-free forms cached too
-        text = ensure_cache(self.data_dir, attribute_free_too=masked) if self.rank == 0 else None
-        if self.world > 1:
-            dist.barrier()
-            text = text or ensure_cache(self.data_dir, attribute_free_too=masked)
+        text = self.text_cache(attribute_free_too=cfg.attribute_mask_share > 0)   # attribute-free forms too
         torch.manual_seed(cfg.seed)
         self.model = GLATransformer(cfg.model).to(self.device)
         if getattr(args, "init", None):

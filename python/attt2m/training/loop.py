@@ -178,6 +178,35 @@ class Trainer:
             print(f"[train] initialised from {p} (step {ck['step']})" + (f"; new: {len(missing)} tensors "
                   f"({', '.join(n.rstrip('.') for n in new)})" if missing else ""), file=sys.stderr)
 
+    def code_source(self, sizes) -> dict:
+        """The VQ-VAE (`--vq`) whose codes a generator stage learns: frozen, refused when decoder-only
+        (its encoder would tokenise the clips); `sizes(vq config, path)` -> {this stage's model field:
+        the VQ's value} overwrite the model config, each change said once. Sets self.vq, self.skel,
+        self.mean, self.std; -> the VQ's meta."""
+        from attt2m.motion.skeleton import get_skeleton
+        from attt2m.training.checkpoint import load_vq
+
+        self.vq, meta = load_vq(self.args.vq, self.device)
+        refuse_decoder_only(meta["decoder_only"], "--vq", meta["path"])
+        for k, v in sizes(meta["config"], meta["path"]).items():      # the generator must speak the VQ's codes
+            if getattr(self.cfg.model, k) != v:
+                if self.rank == 0:
+                    print(f"[train] {k} {getattr(self.cfg.model, k)} -> {v} (from the VQ checkpoint)", file=sys.stderr)
+                setattr(self.cfg.model, k, v)
+        self.skel = get_skeleton(meta["config"]["model"]["skeleton"])
+        self.mean, self.std = meta["mean"], meta["std"]
+        return meta
+
+    def text_cache(self, **kw):
+        """The data's text features (`data.text.ensure_cache`): built by rank 0, read by the others."""
+        from attt2m.data.text import ensure_cache
+
+        text = ensure_cache(self.data_dir, **kw) if self.rank == 0 else None
+        if self.world > 1:
+            dist.barrier()
+            text = text or ensure_cache(self.data_dir, **kw)
+        return text
+
     def frozen_generator(self, path, role: str):
         """A GLA run that this run reads but does not train (a distillation teacher, a VQ decoder's
         code writer): frozen, and it must speak this run's codebook."""

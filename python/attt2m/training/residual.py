@@ -17,11 +17,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.distributed as dist
 import torch.nn.functional as F
 
 from attt2m.data.text import caption_batch
-from attt2m.training.checkpoint import load_vq, refuse_decoder_only
 from attt2m.training.loop import Trainer, data_fingerprint, load_split
 from attt2m.training.vq import tokenise
 
@@ -70,24 +68,11 @@ class ResidualTrainer(Trainer):
     stage = "residual"
 
     def setup(self):
-        from attt2m.data.text import ensure_cache
         from attt2m.models.residual import ResidualTransformer
-        from attt2m.motion.skeleton import get_skeleton
 
         cfg, args = self.cfg, self.args
-        self.vq, vq_meta = load_vq(args.vq, self.device)
-        refuse_decoder_only(vq_meta["decoder_only"], "--vq", vq_meta["path"])   # its encoder would tokenise the clips
-        for k, v in residual_sizes(vq_meta["config"], vq_meta["path"]).items():   # the VQ's codes decide these
-            if getattr(cfg.model, k) != v:
-                if self.rank == 0:
-                    print(f"[train] {k} {getattr(cfg.model, k)} -> {v} (from the VQ checkpoint)", file=sys.stderr)
-                setattr(cfg.model, k, v)
-        self.skel = get_skeleton(vq_meta["config"]["model"]["skeleton"])
-        self.mean, self.std = vq_meta["mean"], vq_meta["std"]
-        text = ensure_cache(self.data_dir) if self.rank == 0 else None
-        if self.world > 1:
-            dist.barrier()
-            text = text or ensure_cache(self.data_dir)
+        vq_meta = self.code_source(residual_sizes)                     # the VQ's codes decide K, K_res, R
+        text = self.text_cache()
         torch.manual_seed(cfg.seed)
         self.model = ResidualTransformer(cfg.model).to(self.device)
         if getattr(args, "init", None):
