@@ -275,9 +275,6 @@ def test_evaluate_cli_with_trained_checkpoints(dataset, trained_evaluator, tmp_p
     rows = [json.loads((tmp_path / d / "results.json").read_text())["splits"]["test"]["rows"]["exported"]
             for d in ("eval3", "eval4")]
     assert rows[0] == rows[1] and all(np.isfinite(v[0]) for k, v in rows[0].items() if k != "consistency")
-    with pytest.raises(SystemExit) as e:                   # no row at all: argparse names it
-        E.main(["run", "--data", str(dataset), "--evaluator", str(trained_evaluator), "--out", str(tmp_path / "e5")])
-    assert e.value.code == 2 and "give at least one --gpt or --models row" in capsys.readouterr().err
 
 
 def test_caption_consistency_rates(dataset, trained_evaluator, tmp_path, monkeypatch):

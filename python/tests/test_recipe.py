@@ -122,7 +122,8 @@ def test_a_failed_step_stops_the_recipe_with_its_exit_code(tmp_path, capsys):
 
 def test_next_recipe_packs_every_stage_it_trains_and_restores_it_first():
     """recipes/next.toml: each train step's --set names a config field; its run is restored from
-    {weights} before it trains and packed there after it (rounded to fp16 first, so exactly)."""
+    {weights} before it trains and packed there after it (rounded to fp16 first, so exactly; alone or
+    sharing another packed file's tensors, --like)."""
     rec = R.load_recipe(REPO / "recipes" / "next.toml")
     values = R.Values(data="D", run="RUN", threads="1", models="M", temperature="0.7", weights="W", dry_run=True)
     steps = rec["step"]
@@ -134,6 +135,7 @@ def test_next_recipe_packs_every_stage_it_trains_and_restores_it_first():
         after = [R.step_argv(t, values) for t in steps[i + 1:]]
         run = f"RUN/{s['out']}"
         assert ["-m", "attt2m.cli", "weights", "restore", f"W/{s['out']}.pt", run, "--missing-ok"] in before, s["name"]
-        packed = [k for k, a in enumerate(after) if a == ["-m", "attt2m.cli", "weights", "pack", run, f"W/{s['out']}.pt"]]
+        pack = ["-m", "attt2m.cli", "weights", "pack", run, f"W/{s['out']}.pt"]
+        packed = [k for k, a in enumerate(after) if a[:6] == pack and (a[6:] == [] or a[6:7] == ["--like"])]
         rounded = [k for k, a in enumerate(after) if a[:2] == ["-m", "attt2m.export.round_fp16"] and run in a]
         assert packed and rounded and rounded[0] < packed[0], s["name"]

@@ -462,8 +462,6 @@ def _main(argv: list[str] | None) -> int:
         ap.error(f"--mm-samples {s.mm_samples} < {s.mm_pairs} pairs per text")
     gpts = {name: (path, a.vq) for name, path in map(_parse_gpt, a.gpt)}
     models = {(name if "=" in spec else Path(path).name): path for spec in a.models for name, path in [_parse_gpt(spec)]}
-    if not gpts and not models:
-        ap.error("give at least one --gpt or --models row")
     splits = a.splits or ["test"] + (["test_unseen"] if (Path(a.data) / "test_unseen.txt").exists() else [])
     results = run(a.data, a.evaluator, gpts, splits, s, a.out, progress=not a.quiet, models=models)
     for split, res in results["splits"].items():
