@@ -389,31 +389,23 @@ const timelineText = (r, when) => [
   `A continued segment costs **${r.continued_over_single.toFixed(2)}x** a single motion of its length (p50). Each next segment was in ${r1(r.margin_before_rewritten_ms.p50)} ms (p50; least ${r1(r.margin_before_rewritten_ms.min)} ms) before playback, started with the first segment, reached the 24 frames it rewrites, and ${r1(r.margin_before_end_ms.p50)} ms (least ${r1(r.margin_before_end_ms.min)} ms) before the segment playing ended; playback waited ${r.waits} times.`,
 ].join("\n");
 
-if (timelineOnly) {
-  const tl = await timelineBench();
+/** BENCH_ONLY=KEY: one block alone; writes bench/results.json's KEY (with the host) and its block in docs/bench.md, then exits. */
+const benchOnly = async (key, run, textOf, block, machine = {}) => {
+  const result = await run();
   await browser.close();
   stopServer();
   const file = path.join(root, "bench/results.json");
   const old = existsSync(file) ? JSON.parse(readFileSync(file, "utf8")) : {};
-  writeFileSync(file, JSON.stringify({ ...old, timeline: { ...tl, machine: { cpus: os.cpus().length, cpu_model: os.cpus()[0]?.model ?? "unknown", chromium: chromiumVersion, date: new Date().toISOString(), model_version: manifest.model_version, loadavg_1m_at_start: loadAtStart, loadavg_1m_at_end: os.loadavg()[0] } } }, null, 2) + "\n");
-  const text = timelineText(tl, hostLine());
+  const host = { cpus: os.cpus().length, cpu_model: os.cpus()[0]?.model ?? "unknown", chromium: chromiumVersion, date: new Date().toISOString(), ...machine, loadavg_1m_at_start: loadAtStart, loadavg_1m_at_end: os.loadavg()[0] };
+  writeFileSync(file, JSON.stringify({ ...old, [key]: { ...result, machine: host } }, null, 2) + "\n");
+  const text = textOf(result, hostLine());
   console.log("\n" + text + "\n");
-  console.log(`bench: wrote bench/results.json's "timeline"${writeBlock("bench-timeline", text) ? " and its block in docs/bench.md" : ""}`);
+  console.log(`bench: wrote bench/results.json's "${key}"${writeBlock(block, text) ? " and its block in docs/bench.md" : ""}`);
   process.exit(0);
-}
+};
 
-if (playerOnly) {
-  const player = await playerBench();
-  await browser.close();
-  stopServer();
-  const file = path.join(root, "bench/results.json");
-  const old = existsSync(file) ? JSON.parse(readFileSync(file, "utf8")) : {};
-  writeFileSync(file, JSON.stringify({ ...old, player: { ...player, machine: { cpus: os.cpus().length, cpu_model: os.cpus()[0]?.model ?? "unknown", chromium: chromiumVersion, date: new Date().toISOString(), loadavg_1m_at_start: loadAtStart, loadavg_1m_at_end: os.loadavg()[0] } } }, null, 2) + "\n");
-  const text = playerText(player, hostLine());
-  console.log("\n" + text + "\n");
-  console.log(`bench: wrote bench/results.json's "player"${writeBlock("bench-player", text) ? " and its block in docs/bench.md" : ""}`);
-  process.exit(0);
-}
+if (timelineOnly) await benchOnly("timeline", timelineBench, timelineText, "bench-timeline", { model_version: manifest.model_version });
+if (playerOnly) await benchOnly("player", playerBench, playerText, "bench-player");
 
 const browserResults = {};
 let memoryResult = null;
