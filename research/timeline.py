@@ -48,6 +48,13 @@ def root_steps(j: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.diff(j[:, 0], axis=0), axis=-1)
 
 
+def clock(f) -> float:
+    """Seconds one call of f takes."""
+    t0 = time.perf_counter()
+    f()
+    return time.perf_counter() - t0
+
+
 def then_motions(root: Path, split: str, n: int):
     """(seed, name, labels, features) of the split's "then" motions with segments, 40-199 frames."""
     names = [line.strip() for line in open(root / f"{split}.txt") if line.strip()]
@@ -100,10 +107,6 @@ def main(argv: list[str] | None = None) -> int:
         jerk_ratio.append(float(fj[max(b - w - 3, 0):b + w].mean() / np.median(seg_jerk)))
         boundary_step.append(float(root_steps(jt)[max(b - w, 0):b + w].max()))
         if i < a.timing:
-            def clock(f) -> float:
-                t0 = time.perf_counter()
-                f()
-                return time.perf_counter() - t0
             runs = {"both": lambda: sample_timeline(be, specs, seed), "first": lambda: sample_timeline(be, specs[:1], seed),
                     "second": lambda: sample_timeline(be, specs[1:], seed)}
             best = {k: min(clock(f) for _ in range(3)) for k, f in runs.items()}

@@ -24,7 +24,7 @@ import numpy as np
 
 from attt2m import manifest as manifest_mod
 from attt2m.data.vocabulary import training_vocabulary
-from attt2m.models.residual_sample import RESIDUAL_STREAM, default_residual_sampling
+from attt2m.models.residual_sample import RESIDUAL_STREAM, default_residual_sampling, residual_settings
 from attt2m.models.sample import DEFAULT_SAMPLING, check_guidance, default_guidance
 from attt2m.training.checkpoint import check_residual, vq_residual_sizes
 
@@ -165,10 +165,8 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
         res_model, res_meta = load_residual(residual)
         check_residual(res_model, res_meta["path"], vq_model, vq_meta["path"], cfg.max_codes)
         res_cond_drop = float(res_meta["config"].get("cond_drop", 0.0))
-        res_sampling = default_residual_sampling(res_model.cfg.residual_codebook_size)
-        for k, v in (("temperature", residual_temperature), ("top_k", residual_top_k), ("guidance", residual_guidance)):
-            if v is not None:
-                res_sampling[k] = type(res_sampling[k])(v)
+        res_sampling = residual_settings(default_residual_sampling(res_model.cfg.residual_codebook_size),
+                                         residual_temperature, residual_top_k, residual_guidance)
         if not (res_sampling["temperature"] >= 0 and res_sampling["top_k"] >= 0):
             raise ValueError(f"--residual-temperature {res_sampling['temperature']} and --residual-top-k "
                              f"{res_sampling['top_k']} must be >= 0")

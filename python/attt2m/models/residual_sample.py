@@ -42,6 +42,15 @@ def default_residual_sampling(residual_codebook_size: int) -> dict:
     return {"temperature": 1.0, "top_k": math.ceil(0.1 * residual_codebook_size), "guidance": 1.0}
 
 
+def residual_settings(defaults: dict, temperature: float | None = None, top_k: int | None = None,
+                      guidance: float | None = None) -> dict:
+    """Each residual sampler setting from `defaults` (a manifest's `residual.sampling`, or
+    `default_residual_sampling`) unless given; what both generate backends draw with."""
+    pick = lambda k, v, t: t(defaults[k] if v is None else v)
+    return {"temperature": pick("temperature", temperature, float), "top_k": pick("top_k", top_k, int),
+            "guidance": pick("guidance", guidance, float)}
+
+
 def draw(logits, u: float, *, temperature: float = 1.0, top_k: int = 0, guidance: float = 1.0) -> int:
     """One residual code from its logits (K_res,) (guidance != 1: the rows (2, K_res) of the caption
     and the empty caption) and a uniform u: steps 2-3 above."""

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from attt2m.models.sample import DEFAULT_SAMPLING, check_guidance, default_guidance, sample_tokens, settings
+from attt2m.models.residual_sample import residual_settings
 from attt2m.data.vocabulary import note
 
 
@@ -123,10 +124,7 @@ class TorchBackend:
         if self.residual is None or not codes:
             return None
         torch = self._torch
-        s = self.residual_sampling
-        s = {"temperature": float(s["temperature"] if temperature is None else temperature),
-             "top_k": int(s["top_k"] if top_k is None else top_k),
-             "guidance": float(s["guidance"] if guidance is None else guidance)}
+        s = residual_settings(self.residual_sampling, temperature, top_k, guidance)
         check_guidance(s["guidance"], self.residual_cond_drop, "the residual generator")
         words = torch.as_tensor(np.asarray(text.words, np.float32))[None]             # (1, N, 384)
         got = self.residual.sample([list(codes)], torch.as_tensor(np.asarray(text.sentence, np.float32))[None],
@@ -180,7 +178,7 @@ def run(backend, prompt: str, seed: int, outs: list[str], **sampling) -> dict:
     codes, attention = backend.sample(text, seed, **sampling)
     if not codes:
         raise ValueError(f"generate: the model ended at once for {prompt!r} (seed {seed}); use --min-codes > 0")
-    layers = backend.residual_codes(text, codes, seed) if hasattr(backend, "residual_codes") else None
+    layers = backend.residual_codes(text, codes, seed)                     # None without a residual generator
     features = backend.decode(codes if layers is None else layers, text.sentence)   # a residual model: every layer
     joints = motion_joints(features, skel)                                       # (T, J, 3)
     result = {"text": prompt, "seed": int(seed), "fps": float(skel.fps), "tokens": [int(c) for c in codes],
@@ -296,12 +294,12 @@ def sample_timeline(backend, segments: list[Segment], seed: int, temperature=Non
 
     plan = codes_of(one, lengths, seed=seed, end_id=backend.end_id,
                     max_codes=backend.max_codes, min_codes=s["min_codes"])
-    codes = [p["codes"] for p in plan]
-    if getattr(backend, "residual", None) is not None:      # every layer: each segment's own passes, its seed
-        codes = [backend.residual_codes(texts[k], p["codes"], segment_seed(seed, k)) for k, p in enumerate(plan)]
-        for p, layers in zip(plan, codes):
+    for k, p in enumerate(plan):                              # every layer: each segment's own passes, its seed
+        layers = backend.residual_codes(texts[k], p["codes"], segment_seed(seed, k))
+        if layers is not None:
             p["residual_codes"] = layers                      # (n_k, 1 + R), column 0 = its codes
-    features, bounds = decode_timeline(backend.decode, codes, [t.sentence for t in texts])
+    features, bounds = decode_timeline(backend.decode, [p.get("residual_codes", p["codes"]) for p in plan],
+                                       [t.sentence for t in texts])
     return {"texts": texts, "plan": plan, "features": features, "bounds": bounds, "sampling": s,
             "attention": [attention[k] for k in range(len(segments))]}
 

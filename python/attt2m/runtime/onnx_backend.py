@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from attt2m.manifest import ManifestError, read_manifest, sha256, verify_files  # noqa: F401 (re-exported)
-from attt2m.models.residual_sample import sample_residual
+from attt2m.models.residual_sample import residual_settings, sample_residual
 from attt2m.models.sample import check_guidance, sample_tokens, settings
 
 DEFAULT_MODELS = Path(__file__).resolve().parents[3] / "public" / "models"
@@ -179,10 +179,7 @@ class OnnxBackend:
         docs/contract.md "Residual codes"). None without a residual generator or without codes."""
         if self.residual is None or not codes:
             return None
-        s = self.residual["sampling"]
-        s = {"temperature": float(s["temperature"] if temperature is None else temperature),
-             "top_k": int(s["top_k"] if top_k is None else top_k),
-             "guidance": float(s["guidance"] if guidance is None else guidance)}
+        s = residual_settings(self.residual["sampling"], temperature, top_k, guidance)
         check_guidance(s["guidance"], self.residual["cond_drop"], f"the residual generator of {self.dir}")
         step = OnnxResidualPass(self.sessions["residual_step"], self.residual["inputs"], text, guided=s["guidance"] != 1)
         return sample_residual(step, [list(codes)], [seed], residual_layers=int(self.residual["layers"]), **s)[0]
