@@ -148,6 +148,26 @@ def test_init_starts_a_caption_reading_decoder_from_a_trained_vq(data, vq_run, t
                     "--set", "width=16"])
 
 
+def test_decoder_only_init_keeps_the_init_normalisation_on_another_dataset(data, vq_run, tmp_path):
+    """--init on a dataset with other Mean/Std: a decoder-only run (steps 0) normalises the motions as
+    the init did (its codes stay the init's) and keeps that Mean/Std in its checkpoint; a run with joint
+    steps is refused, and so is resuming the decoder-only run on the other dataset without its --init."""
+    other = write_dataset(tmp_path / "other", seed=5)
+    out = tmp_path / "dec"
+    common = ["vq", "--data", str(other), "--out", str(out), "--threads", "1", "--set", "steps=0",
+              "--set", "decoder_steps=2", "--set", "decoder_text_dim=384", "--set", "film_rank=8"]
+    init_ck = torch.load(vq_run / "ckpt.pt", weights_only=False)
+    assert not np.allclose(read_mean_std(other)[0], init_ck["mean"])
+    assert cli.main([*common, "--init", str(vq_run)]) == 0
+    ck = torch.load(out / "ckpt.pt", weights_only=False)
+    assert ck["step"] == 2 and np.array_equal(ck["mean"], init_ck["mean"]) and np.array_equal(ck["std"], init_ck["std"])
+    with pytest.raises(ValueError, match="only a decoder-only run"):
+        cli.main(["vq", "--data", str(other), "--out", str(tmp_path / "joint"), "--init", str(vq_run),
+                  "--threads", "1", "--set", "steps=2"])
+    with pytest.raises(ValueError, match="another Mean/Std"):
+        cli.main([*common[:-4], "--set", "decoder_steps=4", "--set", "decoder_text_dim=384", "--set", "film_rank=8"])
+
+
 def test_init_continues_a_generator_as_a_new_run(data, vq_run, tmp_path):
     """--init for the generator: a new run (step 0, fresh optimiser) from a trained one's weights and
     model config; the first step's weights differ from the source only by that step's update."""

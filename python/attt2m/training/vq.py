@@ -134,8 +134,20 @@ class VQTrainer(Trainer):
 
     def init_state(self, ck: dict, path) -> dict:
         if not (np.allclose(ck["mean"], self.mean) and np.allclose(ck["std"], self.std)):
-            raise ValueError(f"--init {path}: its Mean/Std differ from {self.data_dir}'s (another dataset?)")
+            if self.cfg.steps:
+                raise ValueError(f"--init {path}: its Mean/Std differ from {self.data_dir}'s (another dataset?); "
+                                 f"only a decoder-only run (steps 0) keeps the init's normalisation")
+            # decoder-only (steps 0): the codes stay the init's, so the motions are normalised as its were
+            self.mean, self.std = (np.asarray(a, dtype=np.float32) for a in (ck["mean"], ck["std"]))
+            if self.rank == 0:
+                print(f"[train] decoder-only steps on {self.data_dir} with the Mean/Std of {path}", file=sys.stderr)
         return ck["model"]
+
+    def resume(self, ck: dict):
+        if not (np.allclose(ck["mean"], self.mean) and np.allclose(ck["std"], self.std)):
+            raise ValueError(f"{self.out}: the run was normalised with another Mean/Std than {self.data_dir}'s "
+                             f"(resume it with the --data and --init it started with)")
+        super().resume(ck)
 
     def before_step(self, step: int):
         if step >= self.cfg.steps and not self.model.codes_frozen:        # decoder fine-tune
