@@ -151,7 +151,8 @@ def test_init_starts_a_caption_reading_decoder_from_a_trained_vq(data, vq_run, t
 def test_decoder_only_init_keeps_the_init_normalisation_on_another_dataset(data, vq_run, tmp_path):
     """--init on a dataset with other Mean/Std: a decoder-only run (steps 0) normalises the motions as
     the init did (its codes stay the init's) and keeps that Mean/Std in its checkpoint; a run with joint
-    steps is refused, and so is resuming the decoder-only run on the other dataset without its --init."""
+    steps is refused; the decoder-only run resumes (or is extended) on the other dataset with the
+    normalisation of its own checkpoint, --init or not."""
     other = write_dataset(tmp_path / "other", seed=5)
     out = tmp_path / "dec"
     common = ["vq", "--data", str(other), "--out", str(out), "--threads", "1", "--set", "steps=0",
@@ -164,8 +165,15 @@ def test_decoder_only_init_keeps_the_init_normalisation_on_another_dataset(data,
     with pytest.raises(ValueError, match="only a decoder-only run"):
         cli.main(["vq", "--data", str(other), "--out", str(tmp_path / "joint"), "--init", str(vq_run),
                   "--threads", "1", "--set", "steps=2"])
-    with pytest.raises(ValueError, match="another Mean/Std"):
-        cli.main([*common[:-4], "--set", "decoder_steps=4", "--set", "decoder_text_dim=384", "--set", "film_rank=8"])
+    assert cli.main([*common[:-6], "--set", "decoder_steps=4", "--set", "decoder_text_dim=384", "--set", "film_rank=8"]) == 0
+    ck = torch.load(out / "ckpt.pt", weights_only=False)
+    assert ck["step"] == 4 and np.array_equal(ck["mean"], init_ck["mean"])
+    done = tmp_path / "done"                                   # a finished joint run trains nothing on it
+    shutil.copytree(vq_run, done)
+    assert cli.main(["vq", "--data", str(other), "--out", str(done), "--threads", "1"]) == 0
+    assert torch.load(done / "ckpt.pt", weights_only=False)["step"] == 6
+    with pytest.raises(ValueError, match="only a decoder-only run"):                  # but is not extended
+        cli.main(["vq", "--data", str(other), "--out", str(done), "--threads", "1", "--set", "steps=8"])
 
 
 def test_init_continues_a_generator_as_a_new_run(data, vq_run, tmp_path):

@@ -17,7 +17,8 @@ import torch
 import torch.distributed as dist
 
 from attt2m.data.text import caption_batch
-from attt2m.training.loop import Trainer, data_fingerprint, load_split
+from attt2m.training.checkpoint import CKPT, read_checkpoint
+from attt2m.training.loop import Trainer, data_fingerprint, load_split, total_steps
 
 
 class VQData:
@@ -106,6 +107,10 @@ class VQTrainer(Trainer):
         cfg, args = self.cfg, self.args
         self.skel = get_skeleton(cfg.model.skeleton)
         self.mean, self.std = (a.astype(np.float32) for a in read_mean_std(self.data_dir))
+        own = self.out / CKPT
+        if own.exists():                                  # resume: the run normalises as it always did
+            ck = read_checkpoint(own)                    # (a finished run trains nothing: any data will do)
+            self.adopt_normalisation(ck, f"{self.out}: the run", done=int(ck["step"]) >= total_steps(cfg))
         if self.mean.shape != (self.skel.feature_dim,):
             raise ValueError(f"{self.data_dir}/Mean.npy has shape {self.mean.shape}, skeleton "
                              f"{self.skel.name} needs ({self.skel.feature_dim},): pass --set skeleton=kit?")
@@ -132,22 +137,22 @@ class VQTrainer(Trainer):
         self.val_data = self._maybe(lambda: VQData(self.data_dir, "val", self.skel, cfg.window, self.mean,
                                                    self.std, text))
 
-    def init_state(self, ck: dict, path) -> dict:
-        if not (np.allclose(ck["mean"], self.mean) and np.allclose(ck["std"], self.std)):
-            if self.cfg.steps:
-                raise ValueError(f"--init {path}: its Mean/Std differ from {self.data_dir}'s (another dataset?); "
-                                 f"only a decoder-only run (steps 0) keeps the init's normalisation")
-            # decoder-only (steps 0): the codes stay the init's, so the motions are normalised as its were
-            self.mean, self.std = (np.asarray(a, dtype=np.float32) for a in (ck["mean"], ck["std"]))
-            if self.rank == 0:
-                print(f"[train] decoder-only steps on {self.data_dir} with the Mean/Std of {path}", file=sys.stderr)
-        return ck["model"]
+    def adopt_normalisation(self, ck: dict, whose: str, done: bool = False):
+        """A checkpoint whose Mean/Std differ from the data's: a decoder-only run (steps 0) keeps its
+        codes, so it normalises the motions as that checkpoint did, and so does a finished run; any
+        other run is refused."""
+        if np.allclose(ck["mean"], self.mean) and np.allclose(ck["std"], self.std):
+            return
+        if self.cfg.steps and not done:
+            raise ValueError(f"{whose}: its Mean/Std differ from {self.data_dir}'s (another dataset?); "
+                             f"only a decoder-only run (steps 0) keeps another normalisation")
+        self.mean, self.std = (np.asarray(a, dtype=np.float32) for a in (ck["mean"], ck["std"]))
+        if self.rank == 0:
+            print(f"[train] decoder-only steps on {self.data_dir} with the Mean/Std of {whose}", file=sys.stderr)
 
-    def resume(self, ck: dict):
-        if not (np.allclose(ck["mean"], self.mean) and np.allclose(ck["std"], self.std)):
-            raise ValueError(f"{self.out}: the run was normalised with another Mean/Std than {self.data_dir}'s "
-                             f"(resume it with the --data and --init it started with)")
-        super().resume(ck)
+    def init_state(self, ck: dict, path) -> dict:
+        self.adopt_normalisation(ck, f"--init {path}")
+        return ck["model"]
 
     def before_step(self, step: int):
         if step >= self.cfg.steps and not self.model.codes_frozen:        # decoder fine-tune
