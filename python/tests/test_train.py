@@ -155,17 +155,18 @@ def test_decoder_only_init_keeps_the_init_normalisation_on_another_dataset(data,
     normalisation of its own checkpoint, --init or not."""
     other = write_dataset(tmp_path / "other", seed=5)
     out = tmp_path / "dec"
-    common = ["vq", "--data", str(other), "--out", str(out), "--threads", "1", "--set", "steps=0",
-              "--set", "decoder_steps=2", "--set", "decoder_text_dim=384", "--set", "film_rank=8"]
+    def decoder_only(decoder_steps):
+        return ["vq", "--data", str(other), "--out", str(out), "--threads", "1", "--set", "steps=0",
+                "--set", f"decoder_steps={decoder_steps}", "--set", "decoder_text_dim=384", "--set", "film_rank=8"]
     init_ck = torch.load(vq_run / "ckpt.pt", weights_only=False)
     assert not np.allclose(read_mean_std(other)[0], init_ck["mean"])
-    assert cli.main([*common, "--init", str(vq_run)]) == 0
+    assert cli.main([*decoder_only(2), "--init", str(vq_run)]) == 0
     ck = torch.load(out / "ckpt.pt", weights_only=False)
     assert ck["step"] == 2 and np.array_equal(ck["mean"], init_ck["mean"]) and np.array_equal(ck["std"], init_ck["std"])
     with pytest.raises(ValueError, match="only a decoder-only run"):
         cli.main(["vq", "--data", str(other), "--out", str(tmp_path / "joint"), "--init", str(vq_run),
                   "--threads", "1", "--set", "steps=2"])
-    assert cli.main([*common[:-6], "--set", "decoder_steps=4", "--set", "decoder_text_dim=384", "--set", "film_rank=8"]) == 0
+    assert cli.main(decoder_only(4)) == 0                     # resumed and extended, no --init
     ck = torch.load(out / "ckpt.pt", weights_only=False)
     assert ck["step"] == 4 and np.array_equal(ck["mean"], init_ck["mean"])
     done = tmp_path / "done"                                   # a finished joint run trains nothing on it

@@ -126,6 +126,10 @@ class Trainer:
         self.device = torch.device(args.device if args.device != "auto" else
                                    (f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu"))
         self.data_dir = Path(args.data)
+        # the run's own checkpoint, read once: a stage's setup may read it (the VQ stage: its Mean/Std),
+        # run() resumes from it
+        ck_path = self.out / CKPT
+        self.own_checkpoint = read_checkpoint(ck_path, self.device) if ck_path.exists() else None
         torch.manual_seed(cfg.seed)                                   # the initial weights
         self.setup()                                                  # the stage's model and data
         self.wrap()
@@ -318,8 +322,9 @@ class Trainer:
             out.mkdir(parents=True, exist_ok=True)
             (out / "config.json").write_text(json.dumps({"stage": self.stage, **to_dict(cfg)}, indent=1))
         ck_path = out / CKPT
-        if ck_path.exists():
-            self.resume(read_checkpoint(ck_path, self.device))
+        if self.own_checkpoint is not None:
+            self.resume(self.own_checkpoint)
+            self.own_checkpoint = None
             if self.rank == 0:
                 kept = [m for m in read_jsonl(metrics_path) if m["step"] <= self.step]
                 tmp = metrics_path.with_suffix(".tmp")

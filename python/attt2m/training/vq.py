@@ -17,7 +17,6 @@ import torch
 import torch.distributed as dist
 
 from attt2m.data.text import caption_batch
-from attt2m.training.checkpoint import CKPT, read_checkpoint
 from attt2m.training.loop import Trainer, data_fingerprint, load_split, total_steps
 
 
@@ -107,10 +106,9 @@ class VQTrainer(Trainer):
         cfg, args = self.cfg, self.args
         self.skel = get_skeleton(cfg.model.skeleton)
         self.mean, self.std = (a.astype(np.float32) for a in read_mean_std(self.data_dir))
-        own = self.out / CKPT
-        if own.exists():                                  # resume: the run normalises as it always did
-            ck = read_checkpoint(own)                    # (a finished run trains nothing: any data will do)
-            self.adopt_normalisation(ck, f"{self.out}: the run", done=int(ck["step"]) >= total_steps(cfg))
+        ck = self.own_checkpoint                          # resume: the run normalises as it always did
+        if ck is not None:                                # (a finished run trains nothing: any data will do)
+            self.adopt_normalisation(ck, f"the run {self.out}", done=int(ck["step"]) >= total_steps(cfg))
         if self.mean.shape != (self.skel.feature_dim,):
             raise ValueError(f"{self.data_dir}/Mean.npy has shape {self.mean.shape}, skeleton "
                              f"{self.skel.name} needs ({self.skel.feature_dim},): pass --set skeleton=kit?")
@@ -148,7 +146,7 @@ class VQTrainer(Trainer):
                              f"only a decoder-only run (steps 0) keeps another normalisation")
         self.mean, self.std = (np.asarray(a, dtype=np.float32) for a in (ck["mean"], ck["std"]))
         if self.rank == 0:
-            print(f"[train] decoder-only steps on {self.data_dir} with the Mean/Std of {whose}", file=sys.stderr)
+            print(f"[train] the motions of {self.data_dir} normalised with the Mean/Std of {whose}", file=sys.stderr)
 
     def init_state(self, ck: dict, path) -> dict:
         self.adopt_normalisation(ck, f"--init {path}")
