@@ -99,7 +99,9 @@ def gpt_from_graphs(models: Path, gen: dict, **cfg_fields) -> GLATransformer:
         export_generator_step(model, Path(d) / "generator_step.onnx")
         for name in GPT_GRAPHS:
             fresh, shipped = weight_uses(Path(d) / f"{name}.onnx"), weight_uses(models / f"{name}.onnx")
-            if [(i, j, a.shape) for i, j, a in fresh] != [(i, j, b.shape) for i, j, b in shipped]:
+            # the weights in graph order, by input slot and shape: the node indices between them differ
+            # between torch versions' exporters (one exports more shape nodes than another)
+            if [(j, a.shape) for _, j, a in fresh] != [(j, b.shape) for _, j, b in shipped]:
                 raise ValueError(f"{models / name}.onnx is not a {name} graph of a generator with this config "
                                  f"({len(shipped)} weight uses, expected {len(fresh)} of these shapes)")
             for (i, j, a), (_, _, b) in zip(fresh, shipped):

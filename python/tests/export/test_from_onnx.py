@@ -77,3 +77,27 @@ def test_a_caption_reading_decoder_comes_back_with_its_config(tmp_path):
     ref = load_vq(vq_run)[0].state_dict()
     assert ref.keys() == vq.state_dict().keys()
     assert all(torch.equal(ref[k], v) for k, v in vq.state_dict().items())
+
+
+def test_graphs_with_other_nodes_between_the_weights_rebuild(exported, tmp_path):
+    """Another torch's exporter writes other (weightless) nodes between the weights: the weights are
+    matched in graph order by input slot and shape, not by node index."""
+    import shutil
+
+    import onnx
+    from onnx import helper
+
+    gen = json.loads((exported.out / "manifest.json").read_text())["generator"]
+    shutil.copytree(exported.out, tmp_path / "m")
+    for name in ("word_kv", "generator_step"):
+        path = tmp_path / "m" / f"{name}.onnx"
+        g = onnx.load(str(path))
+        extra = [helper.make_node("Constant", [], [f"unused_{k}"], value=helper.make_tensor(f"c{k}", onnx.TensorProto.FLOAT, [1], [0.0]))
+                 for k in range(3)]
+        nodes = list(g.graph.node)
+        del g.graph.node[:]
+        g.graph.node.extend(extra[:2] + nodes[:1] + extra[2:] + nodes[1:])
+        onnx.save(g, str(path))
+    gpt0 = gpt_from_graphs(exported.out, gen)
+    gpt = gpt_from_graphs(tmp_path / "m", gen)
+    assert all(torch.equal(gpt0.state_dict()[k], v) for k, v in gpt.state_dict().items())
