@@ -194,6 +194,10 @@ def test_init_continues_a_generator_as_a_new_run(data, vq_run, tmp_path):
     with pytest.raises(ValueError, match="not a GPT checkpoint"):
         cli.main(["gpt", "--data", str(data), "--vq", str(vq_run), "--out", str(tmp_path / "bad"),
                     "--init", str(vq_run), "--preset", "tiny"])
+    # a finished run (a recipe's restored stage) is not set up again: not even its VQ run is read
+    before = (out / "ckpt.pt").read_bytes()
+    assert cli.main(["gpt", "--data", str(data), "--vq", str(tmp_path / "no_such_vq"), "--out", str(out)]) == 0
+    assert (out / "ckpt.pt").read_bytes() == before
 
 
 def test_cond_drop_trains_the_empty_caption(data, vq_run, tmp_path):

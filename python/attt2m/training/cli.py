@@ -21,6 +21,7 @@ import torch.distributed as dist
 from attt2m.models.config import (GLAConfig, ResidualConfig, TrainGPTConfig, TrainResidualConfig, TrainVQConfig,
                                   VQConfig, from_dict, preset)
 from attt2m.training.checkpoint import CKPT, open_checkpoint, read_checkpoint
+from attt2m.training.loop import total_steps
 
 
 def parse_value(old, text: str):
@@ -100,8 +101,9 @@ def main(argv: list[str] | None = None) -> int:
         ck_path = Path(a.out) / CKPT
         cls, model_cls = {"vq": (TrainVQConfig, VQConfig), "gpt": (TrainGPTConfig, GLAConfig),
                           "residual": (TrainResidualConfig, ResidualConfig)}[a.stage]
-        if ck_path.exists():                               # resume: the run's own config (+ --set steps=...)
-            cfg = from_dict(cls, read_checkpoint(ck_path)["config"])
+        own = read_checkpoint(ck_path) if ck_path.exists() else None
+        if own is not None:                                # resume: the run's own config (+ --set steps=...)
+            cfg = from_dict(cls, own["config"])
             a.init = None                                  # the run's own checkpoint wins
         else:
             cfg = preset(a.stage, a.preset)
@@ -110,6 +112,11 @@ def main(argv: list[str] | None = None) -> int:
         apply_overrides(cfg, a.set)
         if getattr(cfg, "init_global_layers", "") and not a.init and not ck_path.exists():
             raise ValueError(f"init_global_layers {cfg.init_global_layers!r}: only with --init (the run whose blocks to take)")
+        if own is not None and int(own["step"]) >= total_steps(cfg):
+            # finished (a restored stage of a recipe): nothing to train, so no data or codes to prepare
+            print(f"[train] {ck_path}: finished at step {int(own['step'])} of {total_steps(cfg)}, nothing to train",
+                  file=sys.stderr)
+            return 0
         if a.no_bpst:
             cfg.model.bpst = False
         if a.no_local:
