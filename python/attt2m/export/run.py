@@ -126,9 +126,12 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
            max_bytes: int = MAX_BYTES,
            graph_weights: str = "fp32", text_matmul: str = "folded", prompts=golden_mod.PROMPTS,
            residual: str | Path | None = None, residual_temperature: float | None = None,
-           residual_top_k: int | None = None, residual_guidance: float | None = None) -> dict:
+           residual_top_k: int | None = None, residual_guidance: float | None = None,
+           residual_layers: int | None = None) -> dict:
     """`residual`: a residual generator run (`attt2m train residual`) of the VQ-VAE's residual layers;
-    its sampling defaults are `default_residual_sampling` unless given."""
+    its sampling defaults are `default_residual_sampling` unless given. `residual_layers` n: the
+    model decodes the base codes and the first n residual layers alone (its generator runs n passes;
+    `VQVAE.first_layers`, `ResidualTransformer.first_layers`), default all of them."""
     import copy
 
     import onnx
@@ -147,6 +150,8 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     vq = vq or gpt_meta.get("vq")
     if not vq:
         raise ValueError(f"{gpt}: the checkpoint names no VQ-VAE; pass --vq")
+    if residual_layers is not None and residual is None:
+        raise ValueError(f"--residual-layers {residual_layers}: only with --residual (the layers' generator)")
     if graph_weights not in GRAPH_WEIGHTS:
         raise ValueError(f"--graph-weights {graph_weights!r}: choose one of {', '.join(GRAPH_WEIGHTS)}")
     vq_model, vq_meta = load_vq(vq)
@@ -164,6 +169,12 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     if residual is not None:             # refused before any file is written
         res_model, res_meta = load_residual(residual)
         check_residual(res_model, res_meta["path"], vq_model, vq_meta["path"], cfg.max_codes)
+        if residual_layers is not None:
+            R = vq_model.cfg.residual_layers
+            if not 1 <= residual_layers <= R:
+                raise ValueError(f"--residual-layers {residual_layers}: the VQ-VAE {vq_meta['path']} has residual "
+                                 f"layers 1..{R} (export without --residual for the base codes alone)")
+            vq_model, res_model = vq_model.first_layers(residual_layers), res_model.first_layers(residual_layers)
         res_cond_drop = float(res_meta["config"].get("cond_drop", 0.0))
         res_sampling = residual_settings(default_residual_sampling(res_model.cfg.residual_codebook_size),
                                          residual_temperature, residual_top_k, residual_guidance)
@@ -273,6 +284,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--residual-top-k", type=int, default=None, help="default: ceil(0.1 K_res)")
     ap.add_argument("--residual-guidance", type=float, default=None,
                     help="the residual passes' classifier-free guidance (default 1 = none; != 1 needs cond_drop)")
+    ap.add_argument("--residual-layers", type=int, default=None, metavar="N",
+                    help="with --residual: decode the base codes and the first N residual layers alone (N passes of "
+                         "the residual generator; the depth quantizer dropout trained the decoder for); default all")
     ap.add_argument("--out", default="public/models", help="output folder (default public/models)")
     ap.add_argument("--eval", default=None, help="results.json of `attt2m evaluate run` (else evaluation: null)")
     ap.add_argument("--training-data", default=None, help="description of the training data for the manifest")
@@ -310,7 +324,8 @@ def main(argv: list[str] | None = None) -> int:
                     model_version=a.model_version, temperature=a.temperature, top_k=a.top_k,
                     min_codes=a.min_codes, guidance=a.guidance, max_bytes=a.max_bytes, graph_weights=a.graph_weights,
                     text_matmul=a.text_matmul, residual=a.residual, residual_temperature=a.residual_temperature,
-                    residual_top_k=a.residual_top_k, residual_guidance=a.residual_guidance)
+                    residual_top_k=a.residual_top_k, residual_guidance=a.residual_guidance,
+                    residual_layers=a.residual_layers)
     print(json.dumps(report, indent=1))
     return 0
 

@@ -82,6 +82,23 @@ class ResidualTransformer(nn.Module):
                 if isinstance(m, nn.Linear) and m.bias is not None:
                     nn.init.zeros_(m.bias)
 
+    def first_layers(self, n: int) -> "ResidualTransformer":
+        """A copy that writes layers 1..n alone (1 <= n <= R): passes 1..n read and write what they
+        do in this model, so their codes are this model's (`attt2m export --residual-layers`)."""
+        import copy
+        import dataclasses
+
+        R = self.cfg.residual_layers
+        if not 1 <= n <= R:
+            raise ValueError(f"first_layers({n}): this residual generator writes layers 1..{R}")
+        m = copy.deepcopy(self)
+        m.cfg = dataclasses.replace(self.cfg, residual_layers=n)
+        m.res_emb = nn.Parameter(m.res_emb.data[:n].clone())                 # (n, K_res, d)
+        m.res_bias = nn.Parameter(m.res_bias.data[:n].clone())               # (n, K_res)
+        m.layer_emb = nn.Embedding.from_pretrained(m.layer_emb.weight.data[:n].clone(), freeze=False)
+        m.offsets = m.offsets[:1 + n].clone()
+        return m
+
     def history(self, layer, codes):
         """The sum of the embeddings of layers 0..r-1 at every position.
         layer (B,) or (1,) int64 r in 1..R; codes (B, M, 1 + R) int64 (layers >= r are not read, any

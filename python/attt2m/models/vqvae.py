@@ -269,6 +269,21 @@ class VQVAE(nn.Module):
     def quantizers(self) -> list[QuantizeEMAReset]:                  # C_0 (the base), C_1 .. C_R
         return [self.quantizer, *self.residual_quantizers]
 
+    def first_layers(self, n: int) -> "VQVAE":
+        """A copy that codes and decodes with the base layer and the first n residual layers alone
+        (0 <= n <= R): the depth quantizer dropout trains the decoder to read (`attt2m export
+        --residual-layers`)."""
+        import copy
+        import dataclasses
+
+        R = self.cfg.residual_layers
+        if not 0 <= n <= R:
+            raise ValueError(f"first_layers({n}): this VQ-VAE has {R} residual layers")
+        m = copy.deepcopy(self)
+        m.cfg = dataclasses.replace(self.cfg, residual_layers=n)
+        m.residual_quantizers = nn.ModuleList(list(m.residual_quantizers)[:n])
+        return m
+
     def train(self, mode: bool = True):
         super().train(mode)
         if self.codes_frozen:

@@ -217,6 +217,61 @@ def test_generate_decodes_every_layer(rexp, backend):
         backend.decode(np.zeros((2, 4), np.int64), g.text.sentence)
 
 
+
+def test_residual_layers_exports_the_first_layers_alone(rexp, backend, tmp_path):
+    """--residual-layers 1 of a model with 2: the generator runs pass 1 alone and its codes are the
+    full model's layer 1 (the same stream); the decoder reads those two layers as the full one does."""
+    from attt2m.export.run import export, main
+
+    out = tmp_path / "one"
+    assert main(["--gpt", str(rexp.gpt), "--residual", str(rexp.res), "--residual-layers", "1", "--out", str(out),
+                 "--residual-guidance", "1.5"]) == 0
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["residual"]["layers"] == 1 and m["decoder"]["code_layers"] == 2
+    from attt2m.runtime.onnx_backend import OnnxBackend
+
+    one = OnnxBackend(out)
+    for prompt, seed in [("a person waves with the left hand", 3), ("jump", 7)]:
+        g, g1 = backend.generate(prompt, seed), one.generate(prompt, seed)
+        assert g1.codes == g.codes and g1.residual_codes.tolist() == g.residual_codes[:, :2].tolist()
+        np.testing.assert_allclose(g1.features, backend.decode(g.residual_codes[:, :2], g.text.sentence), atol=1e-5, rtol=0)
+    for n, message in [(0, r"--residual-layers 0: the VQ-VAE .* has residual layers 1\.\.2"),
+                       (3, r"--residual-layers 3: the VQ-VAE .* has residual layers 1\.\.2")]:
+        with pytest.raises(ValueError, match=message):
+            export(rexp.vq, rexp.gpt, tmp_path / f"bad{n}", residual=rexp.res, residual_layers=n)
+    with pytest.raises(ValueError, match=r"--residual-layers 1: only with --residual"):
+        export(rexp.vq, rexp.gpt, tmp_path / "bad", residual_layers=1)
+
+
+def test_first_layers_keep_the_passes_and_the_decoding_they_keep():
+    """ResidualTransformer.first_layers(n): passes 1..n give the full model's logits; VQVAE.first_layers(n)
+    decodes n + 1 layers as the full model does."""
+    from attt2m.models.config import ResidualConfig, VQConfig
+    from attt2m.models.residual import ResidualTransformer
+    from attt2m.models.vqvae import VQVAE
+
+    torch.manual_seed(0)
+    res = ResidualTransformer(ResidualConfig(codebook_size=8, residual_codebook_size=6, residual_layers=3, d_model=32,
+                                             n_head=2, n_layer=1, max_codes=10)).eval()
+    one = res.first_layers(2)
+    codes = torch.cat([torch.randint(0, 8, (2, 5, 1)), torch.randint(0, 6, (2, 5, 3))], -1)
+    args = (torch.randn(2, 384), torch.randn(2, 4, 384), torch.ones(2, 4), torch.ones(2, 5))
+    with torch.no_grad():
+        for r in (1, 2):
+            torch.testing.assert_close(one.forward_layer(torch.tensor([r]), codes[..., :3], *args),
+                                       res.forward_layer(torch.tensor([r]), codes, *args), rtol=0, atol=1e-6)
+    assert one.cfg.residual_layers == 2 and res.cfg.residual_layers == 3
+    with pytest.raises(ValueError, match=r"first_layers\(4\): this residual generator writes layers 1\.\.3"):
+        res.first_layers(4)
+    vq = VQVAE(VQConfig(residual_layers=3, codebook_size=8, residual_codebook_size=6)).eval()
+    vq1 = vq.first_layers(1)
+    assert len(vq1.quantizers) == 2 and len(vq.quantizers) == 4 and vq1.cfg.residual_layers == 1
+    c = torch.cat([torch.randint(0, 8, (1, 4, 1)), torch.randint(0, 6, (1, 4, 1))], -1)
+    with torch.no_grad():
+        torch.testing.assert_close(vq1.decode(c), vq.decode(c), rtol=0, atol=0)
+    with pytest.raises(ValueError, match=r"L in 1\.\.2|1 \+ 1 layers"):
+        vq1.decode(torch.zeros(1, 4, 3, dtype=torch.long))
+
 def test_golden_holds_every_layers_codes_and_their_joints(rexp, backend):
     from attt2m.motion.features import motion_joints
     from attt2m.motion.skeleton import T2M
