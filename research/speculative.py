@@ -39,23 +39,19 @@ import numpy as np
 from attt2m.models.sample import Mulberry32, choose
 from attt2m.runtime.onnx_backend import OnnxBackend, OnnxStepper
 from clips import arguments, whole_clips
+from draft_acceptance import draft as lookup
 
 
 def draft(codes: list[int], guesses: dict[int, int], n: int, end: int) -> list[int]:
-    """At most n codes to feed after `codes`: the last run's guess, else prompt lookup (2, then 1
-    codes), else the last code; stops before a guess of end."""
+    """At most n codes to feed after `codes`: the last run's guess, else prompt lookup
+    (`draft_acceptance.draft` over the last 2, then 1 codes), else the last code; stops before a
+    guess of end."""
     seq, out = list(codes), []
     while len(out) < n:
         j = len(seq)
         nxt = guesses.get(j)
         if nxt is None:
-            for w in range(min(2, j - 1), 0, -1):
-                k = next((k for k in range(j - 1, w - 1, -1) if seq[k - w:k] == seq[j - w:j]), None)
-                if k is not None:
-                    nxt = seq[k]
-                    break
-            if nxt is None:
-                nxt = seq[j - 1] if j else 0
+            nxt = (lookup(seq, 1, orders=(2, 1)) or [seq[j - 1] if j else 0])[0]
         if nxt == end:
             break
         out.append(nxt)
