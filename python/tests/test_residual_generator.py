@@ -311,3 +311,67 @@ def test_decoder_graph_with_the_residual_codebooks_equals_decode(tmp_path):
     cfg = preset("vq", "tiny").model
     with pytest.raises(ValueError, match="no residual layers"):
         DecoderGraph(VQVAE(cfg, skel), mean, std, residual=True)
+
+
+def test_decoder_steps_on_generated_base_and_residual_codes(data, rvq, tmp_path):
+    """generator=RUN with residual_generator=RES: the generated windows get the generator's base codes
+    and the residual generator's first n layers over them. At near-zero temperatures those are the
+    generator's argmax at the window's positions and then, layer by layer, the residual pass's argmax
+    over the clip's true codes before the window followed by the window's own; the decoder trains on
+    them; a residual generator without a generator, or more layers than it writes, is refused."""
+    from argparse import Namespace
+
+    from attt2m.models.config import TrainVQConfig, from_dict
+    from attt2m.training.checkpoint import load_gpt
+
+    gpt = tmp_path / "gpt"
+    assert cli.main(["gpt", "--data", str(data), "--vq", str(rvq), "--out", str(gpt), "--preset", "tiny",
+                     "--threads", "1", "--set", "d_model=16"]) == 0
+    res = tmp_path / "res"
+    assert cli.main(residual_args(data, rvq, res, "--set", "steps=4")) == 0
+    fields = dict(steps=0, decoder_steps=2, decoder_text_dim=384, film_rank=8, generator=str(gpt),
+                  generator_share=1.0, generator_temperature=1e-4, residual_generator=str(res),
+                  residual_generator_layers=1, residual_generator_temperature=1e-4, log_every=1)
+
+    def trainer(out, **over):
+        cfg = from_dict(TrainVQConfig, torch.load(rvq / "ckpt.pt", weights_only=False)["config"])
+        for k, v in {**fields, **over}.items():
+            setattr(cfg.model if hasattr(cfg.model, k) else cfg, k, v)
+        return cli.make_trainer("vq", cfg, Namespace(out=str(out), device="cpu", data=str(data), init=str(rvq)))
+
+    t = trainer(tmp_path / "t")
+    t.model.freeze_codes()
+    x, sent, where = t.local_batch(t.train_data, loop.step_generator(0, 0))
+    M, fpc = x.shape[1] // t.model.frames_per_code, t.model.frames_per_code
+    codes = t.generated_codes(where, M)
+    assert codes.shape == (len(x), M, 2)
+    g, _ = load_gpt(gpt)
+    r, _ = load_residual(res)
+    K = g.cfg.codebook_size
+    checked = 0
+    for b, (i, s, c) in enumerate(where.tolist()):
+        k0 = s // fpc
+        if k0 + M > g.cfg.max_codes:
+            assert (codes[b] == -1).all()
+            continue
+        clip = torch.from_numpy(t.train_data.motions[i][s % fpc:])
+        with torch.no_grad():
+            true = t.model.encode(clip[: len(clip) // fpc * fpc][None])[0]
+            w, sv = (torch.from_numpy(a)[None] for a in t.text[t.train_data.entries[i].captions[c].text])
+            base = g(true[None, :k0 + M - 1], sv, w, torch.ones(1, w.shape[1]))[0, k0:k0 + M, :K].argmax(-1)
+            seq = torch.zeros(1, k0 + M, 1 + r.cfg.residual_layers, dtype=torch.long)
+            seq[0, :k0, 0], seq[0, k0:, 0] = true[:k0], base
+            layer1 = r.forward_layer(torch.tensor([1]), seq, sv, w, torch.ones(1, w.shape[1]),
+                                     torch.ones(1, k0 + M))[0, k0:].argmax(-1)
+        assert torch.equal(codes[b, :, 0], base), (b, i, s)
+        assert torch.equal(codes[b, :, 1], layer1), (b, i, s)
+        checked += 1
+    assert checked >= 2
+    out = tmp_path / "run"
+    sets = [a for k, v in {**fields, "generator_share": 0.5}.items() for a in ("--set", f"{k}={v}")]
+    assert cli.main(["vq", "--data", str(data), "--out", str(out), "--init", str(rvq), "--threads", "1", *sets]) == 0
+    assert torch.load(out / "ckpt.pt", weights_only=False)["step"] == 2
+    with pytest.raises(ValueError, match="set generator too"):
+        trainer(tmp_path / "a", generator="")
+    with pytest.raises(ValueError, match="residual_generator_layers 3"):
+        trainer(tmp_path / "b", residual_generator_layers=3)

@@ -107,6 +107,12 @@ class TrainVQConfig:
                                   # to draw the true motion from the codes a generator writes
     generator_share: float = 0.5  # the share of a batch's windows whose codes the generator writes
     generator_temperature: float = 0.7
+    residual_generator: str = ""  # with `generator`: a residual generator run that writes the first
+                                  # `residual_generator_layers` residual layers over those windows' base codes
+                                  # (one pass a layer, top 10 % of K_res), so the decoder reads what an export
+                                  # with --residual-layers N gives it; "": those windows decode their base codes alone
+    residual_generator_layers: int = 1
+    residual_generator_temperature: float = 1.0
     lr: float = 2e-4
     warmup: int = 100
     lr_decay_at: float = 0.8      # lr x lr_decay after this fraction of the steps

@@ -132,6 +132,7 @@ class VQTrainer(Trainer):
         self.train_data = VQData(self.data_dir, "train", self.skel, cfg.window, self.mean, self.std, text,
                                  where=bool(cfg.generator))
         self.text, self.generator, self.clip_codes = text, self.load_generator() if cfg.generator else None, None
+        self.residual_generator = self.load_residual_generator() if cfg.residual_generator else None
         self.val_data = self._maybe(lambda: VQData(self.data_dir, "val", self.skel, cfg.window, self.mean,
                                                    self.std, text))
 
@@ -165,6 +166,46 @@ class VQTrainer(Trainer):
                   f"{self.cfg.generator_share:.0%} of the windows", file=sys.stderr)
         return g
 
+    def load_residual_generator(self):
+        """TrainVQConfig.residual_generator: the frozen residual generator that writes the first
+        `residual_generator_layers` residual layers of the generated windows."""
+        from attt2m.training.checkpoint import check_residual, load_residual
+
+        cfg = self.cfg
+        if not cfg.generator:
+            raise ValueError(f"residual_generator {cfg.residual_generator}: it writes over a generator's base codes; "
+                             "set generator too")
+        r, meta = load_residual(cfg.residual_generator, self.device)
+        check_residual(r, cfg.residual_generator, self.model, "this run", self.generator.cfg.max_codes)
+        if not 1 <= cfg.residual_generator_layers <= r.cfg.residual_layers:
+            raise ValueError(f"residual_generator_layers {cfg.residual_generator_layers}: {meta['path']} writes "
+                             f"layers 1..{r.cfg.residual_layers}")
+        for q in r.parameters():
+            q.requires_grad_(False)
+        if self.rank == 0:
+            print(f"[train] ... and residual layers 1..{cfg.residual_generator_layers} of those windows by "
+                  f"{meta['path']} (step {meta['step']})", file=sys.stderr)
+        return r
+
+    @torch.no_grad()
+    def residual_codes(self, base, code_mask, sentences, words, mask):
+        """base (R, L) int64 (the windows' base codes and the true codes before them), code_mask (R, L)
+        1 = a position of the motion, the windows' captions -> (R, L, 1 + n): layers 1..n sampled one pass
+        a layer, as the export's sampler does (temperature, top 10 % of K_res), each pass reading the
+        layers below it."""
+        r, cfg = self.residual_generator, self.cfg
+        n, R, Kr = cfg.residual_generator_layers, r.cfg.residual_layers, r.cfg.residual_codebook_size
+        codes = torch.zeros((*base.shape, 1 + R), dtype=torch.long, device=base.device)   # (R_, L, 1 + R)
+        codes[..., 0] = base
+        top_k = -(-Kr // 10)
+        for layer in range(1, n + 1):
+            logits = r.forward_layer(torch.tensor([layer], device=base.device), codes, sentences, words, mask,
+                                     code_mask).float() / max(cfg.residual_generator_temperature, 1e-6)
+            kth = logits.topk(top_k, -1).values[..., -1:]
+            p = torch.softmax(logits.masked_fill(logits < kth, float("-inf")), -1)     # (R_, L, K_res)
+            codes[..., layer] = torch.multinomial(p.reshape(-1, Kr).cpu(), 1).view(base.shape).to(base.device)
+        return codes[..., :1 + n]
+
     def frozen_codes(self) -> list:
         """The frozen encoder's codes of every training clip at every phase, cached in OUT/clip_codes.pt
         keyed by the encoder's weights and the data (a resumed run does not tokenise again)."""
@@ -189,11 +230,12 @@ class VQTrainer(Trainer):
         """where (B, 3) (motion, first frame, caption) -> codes (B, M), -1 = the encoder's: for a share of
         the windows, each code sampled from the generator given the clip's true codes before it (from the
         clip's first frame of the window's phase) and the window's caption; windows past the generator's
-        max_codes keep theirs."""
+        max_codes keep theirs. With a residual generator (B, M, 1 + n): its layers over those base codes."""
         g, cfg, fpc = self.generator, self.cfg, self.model.frames_per_code
         if self.clip_codes is None:
             self.clip_codes = self.frozen_codes()
-        out = torch.full((len(where), M), -1, dtype=torch.long)
+        n = cfg.residual_generator_layers if self.residual_generator is not None else 0
+        out = torch.full((len(where), M, 1 + n) if n else (len(where), M), -1, dtype=torch.long)
         rows = []
         for b in (torch.rand(len(where)) < cfg.generator_share).nonzero()[:, 0].tolist():
             i, s, c = where[b].tolist()
@@ -213,6 +255,18 @@ class VQTrainer(Trainer):
         pick = torch.stack([logits[r, k0:k0 + M, :K] for r, (_, k0, _, _) in enumerate(rows)])   # (R, M, K)
         p = torch.softmax(pick.float() / cfg.generator_temperature, -1)
         codes = torch.multinomial(p.reshape(-1, K).cpu(), 1).view(len(rows), M)
+        if n:                                    # the whole base sequence so far: true codes, then the window's
+            full = torch.cat([inp, torch.zeros((len(rows), 1), dtype=torch.long)], 1)      # (R, L + 1)
+            for r, (_, k0, _, _) in enumerate(rows):
+                full[r, k0:k0 + M] = codes[r]
+            S = max(k0 + M for _, k0, _, _ in rows)
+            full, code_mask = full[:, :S], torch.zeros((len(rows), S))
+            for r, (_, k0, _, _) in enumerate(rows):
+                code_mask[r, :k0 + M] = 1
+            full = full.clamp(max=K - 1)        # pad past a row's end: any valid code, masked out
+            layered = self.residual_codes(full.to(self.device), code_mask.to(self.device), sent.to(self.device),
+                                          words.to(self.device), mask.to(self.device))
+            codes = torch.stack([layered[r, k0:k0 + M] for r, (_, k0, _, _) in enumerate(rows)]).cpu()  # (R, M, 1 + n)
         out[[b for b, *_ in rows]] = codes
         return out
 
