@@ -17,14 +17,14 @@ ensure_node() {
 
 ensure_venv() {
   local py="$ROOT/.venv/bin/python" stamp="$ROOT/.venv/.attt2m-pyproject"
-  local want; want=$(sha256sum "$ROOT/python/pyproject.toml" | cut -d' ' -f1)
+  local want; want=$(cat "$ROOT/python/pyproject.toml" "$ROOT/python/constraints.txt" | sha256sum | cut -d' ' -f1)
   if [ ! -x "$py" ]; then
     echo "setup: creating the Python venv in .venv (torch is ~3 GB the first time)" >&2
     python3 -m venv "$ROOT/.venv" || return 1
   fi
   if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
     echo "setup: installing the attt2m package into .venv" >&2
-    "$py" -m pip install -q --upgrade pip && "$py" -m pip install -q -e "$ROOT/python[test]" || return 1
+    "$py" -m pip install -q --upgrade pip && "$py" -m pip install -q -c "$ROOT/python/constraints.txt" -e "$ROOT/python[test]" || return 1
     echo "$want" > "$stamp"
   fi
 }
