@@ -18,7 +18,7 @@ from attt2m.models.residual_sample import default_residual_sampling, residual_se
 from attt2m.models.sample import Mulberry32
 from attt2m.training import cli, loop
 from attt2m.training.checkpoint import load_residual, load_vq
-from train_helpers import write_dataset
+from train_helpers import generated_windows, write_dataset
 
 torch.set_num_threads(1)
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
@@ -342,29 +342,22 @@ def test_decoder_steps_on_generated_base_and_residual_codes(data, rvq, tmp_path)
     t = trainer(tmp_path / "t")
     t.model.freeze_codes()
     x, sent, where = t.local_batch(t.train_data, loop.step_generator(0, 0))
-    M, fpc = x.shape[1] // t.model.frames_per_code, t.model.frames_per_code
+    M = x.shape[1] // t.model.frames_per_code
     codes = t.generated_codes(where, M)
     assert codes.shape == (len(x), M, 2)
     g, _ = load_gpt(gpt)
     r, _ = load_residual(res)
     K = g.cfg.codebook_size
     checked = 0
-    for b, (i, s, c) in enumerate(where.tolist()):
-        k0 = s // fpc
-        if k0 + M > g.cfg.max_codes:
-            assert (codes[b] == -1).all()
-            continue
-        clip = torch.from_numpy(t.train_data.motions[i][s % fpc:])
+    for b, k0, true, w, sv in generated_windows(t, where, codes, M):
         with torch.no_grad():
-            true = t.model.encode(clip[: len(clip) // fpc * fpc][None])[0]
-            w, sv = (torch.from_numpy(a)[None] for a in t.text[t.train_data.entries[i].captions[c].text])
             base = g(true[None, :k0 + M - 1], sv, w, torch.ones(1, w.shape[1]))[0, k0:k0 + M, :K].argmax(-1)
             seq = torch.zeros(1, k0 + M, 1 + r.cfg.residual_layers, dtype=torch.long)
             seq[0, :k0, 0], seq[0, k0:, 0] = true[:k0], base
             layer1 = r.forward_layer(torch.tensor([1]), seq, sv, w, torch.ones(1, w.shape[1]),
                                      torch.ones(1, k0 + M))[0, k0:].argmax(-1)
-        assert torch.equal(codes[b, :, 0], base), (b, i, s)
-        assert torch.equal(codes[b, :, 1], layer1), (b, i, s)
+        assert torch.equal(codes[b, :, 0], base), (b, k0)
+        assert torch.equal(codes[b, :, 1], layer1), (b, k0)
         checked += 1
     assert checked >= 2
     out = tmp_path / "run"

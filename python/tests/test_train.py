@@ -15,7 +15,7 @@ import torch
 from attt2m.training import checkpoint, cli, loop
 from attt2m.data.readers import read_mean_std
 from png_helpers import C, per_panel, read_png
-from train_helpers import write_dataset
+from train_helpers import generated_windows, write_dataset
 
 torch.set_num_threads(1)
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
@@ -355,20 +355,12 @@ def test_decoder_steps_on_a_generators_codes(data, vq_run, guided_teacher, tmp_p
     M = x.shape[1] // t.model.frames_per_code
     codes = t.generated_codes(where, M)
     assert codes.shape == (len(x), M) and t.model.training
-    g, K, fpc = t.generator, t.generator.cfg.codebook_size, t.model.frames_per_code
+    g, K = t.generator, t.generator.cfg.codebook_size
     checked = 0
-    for b, (i, s, c) in enumerate(where.tolist()):
-        k0 = s // fpc
-        if k0 + M > g.cfg.max_codes:
-            assert (codes[b] == -1).all()
-            continue
-        clip = torch.from_numpy(t.train_data.motions[i][s % fpc:])
+    for b, k0, true, w, sv in generated_windows(t, where, codes, M):
         with torch.no_grad():
-            true = t.model.encode(clip[: len(clip) // fpc * fpc][None])[0]                     # the clip's codes
-            w, sv = t.text[t.train_data.entries[i].captions[c].text]
-            z = g(true[None, :k0 + M - 1], torch.from_numpy(sv)[None], torch.from_numpy(w)[None],
-                  torch.ones(1, len(w)))
-        assert torch.equal(codes[b], z[0, k0:k0 + M, :K].argmax(-1)), (b, i, s)
+            z = g(true[None, :k0 + M - 1], sv, w, torch.ones(1, w.shape[1]))
+        assert torch.equal(codes[b], z[0, k0:k0 + M, :K].argmax(-1)), (b, k0)
         checked += 1
     assert checked >= 2
     with torch.no_grad():                                     # -1 everywhere = the encoder's own codes

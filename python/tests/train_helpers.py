@@ -31,3 +31,22 @@ def write_dataset(root: Path, D: int = 263, n: int = 8, seed: int = 0) -> Path:
     (root / "val.txt").write_text("\n".join(names[6:]) + "\n")
     (root / "test.txt").write_text("\n".join(names[6:]) + "\n")
     return root
+
+
+def generated_windows(t, where, codes, M: int):
+    """The windows of a vq Trainer's batch that its generator wrote (`generated_codes`), each as
+    (b, k0, the clip's true codes at the window's phase (L,), word features (1, N, 384), sentence
+    (1, 384)); asserts that the windows past the generator's max_codes kept the encoder's codes (-1)."""
+    import torch
+
+    fpc = t.model.frames_per_code
+    for b, (i, s, c) in enumerate(where.tolist()):
+        k0 = s // fpc
+        if k0 + M > t.generator.cfg.max_codes:
+            assert (codes[b] == -1).all()
+            continue
+        clip = torch.from_numpy(t.train_data.motions[i][s % fpc:])
+        with torch.no_grad():
+            true = t.model.encode(clip[: len(clip) // fpc * fpc][None])[0]
+        w, sv = (torch.from_numpy(a)[None] for a in t.text[t.train_data.entries[i].captions[c].text])
+        yield b, k0, true, w, sv
