@@ -193,11 +193,13 @@ class VQTrainer(Trainer):
         1 = a position of the motion, the windows' captions -> (R, L, 1 + n): layers 1..n sampled one pass
         a layer, as the export's sampler does (temperature, top 10 % of K_res), each pass reading the
         layers below it."""
+        from attt2m.models.residual_sample import default_residual_sampling
+
         r, cfg = self.residual_generator, self.cfg
         n, R, Kr = cfg.residual_generator_layers, r.cfg.residual_layers, r.cfg.residual_codebook_size
         codes = torch.zeros((*base.shape, 1 + R), dtype=torch.long, device=base.device)   # (R_, L, 1 + R)
         codes[..., 0] = base
-        top_k = -(-Kr // 10)
+        top_k = default_residual_sampling(Kr)["top_k"]                                  # the export's
         for layer in range(1, n + 1):
             logits = r.forward_layer(torch.tensor([layer], device=base.device), codes, sentences, words, mask,
                                      code_mask).float() / max(cfg.residual_generator_temperature, 1e-6)
@@ -256,14 +258,10 @@ class VQTrainer(Trainer):
         p = torch.softmax(pick.float() / cfg.generator_temperature, -1)
         codes = torch.multinomial(p.reshape(-1, K).cpu(), 1).view(len(rows), M)
         if n:                                    # the whole base sequence so far: true codes, then the window's
-            full = torch.cat([inp, torch.zeros((len(rows), 1), dtype=torch.long)], 1)      # (R, L + 1)
+            full = torch.cat([inp, inp.new_zeros(len(rows), 1)], 1).clamp(max=K - 1)     # (R, L + 1); pad: any code
+            code_mask = torch.zeros(full.shape)                                            # 1 = a position of the row
             for r, (_, k0, _, _) in enumerate(rows):
-                full[r, k0:k0 + M] = codes[r]
-            S = max(k0 + M for _, k0, _, _ in rows)
-            full, code_mask = full[:, :S], torch.zeros((len(rows), S))
-            for r, (_, k0, _, _) in enumerate(rows):
-                code_mask[r, :k0 + M] = 1
-            full = full.clamp(max=K - 1)        # pad past a row's end: any valid code, masked out
+                full[r, k0:k0 + M], code_mask[r, :k0 + M] = codes[r], 1
             layered = self.residual_codes(full.to(self.device), code_mask.to(self.device), sent.to(self.device),
                                           words.to(self.device), mask.to(self.device))
             codes = torch.stack([layered[r, k0:k0 + M] for r, (_, k0, _, _) in enumerate(rows)]).cpu()  # (R, M, 1 + n)
