@@ -523,7 +523,7 @@ const table = [
   row("browser, ORT wasm, 1 thread", browserResults.threads1),
   row("browser, ORT wasm, 2 threads", browserResults.threads2),
   row("Python onnxruntime, 1 thread", python.onnxruntime),
-  python.torch.skipped ? `| PyTorch (KV cache), 1 thread | not timed: the training runs are not in this clone (BENCH_CKPT) | | | | |` : row("PyTorch (KV cache), 1 thread", python.torch),
+  python.torch.skipped ? `| PyTorch (KV cache), 1 thread | not timed: ${python.torch.skipped.startsWith("the model decodes residual") ? "the model decodes residual codes, which the PyTorch row does not" : "the training runs are not in this clone (BENCH_CKPT)"} | | | | |` : row("PyTorch (KV cache), 1 thread", python.torch),
   ...(browserResults.threads1_unguided ? [row("browser, 1 thread, guidance off", browserResults.threads1_unguided)] : []),
   ...(python.onnxruntime_unguided ? [row("Python onnxruntime, 1 thread, guidance off", python.onnxruntime_unguided)] : []),
   "",

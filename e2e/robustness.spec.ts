@@ -158,9 +158,9 @@ test("the demo server sends the model graphs and ORT's .wasm as they are, not gz
   const wasm: string[] = [];
   page.on("request", (r) => r.url().endsWith(".wasm") && wasm.push(r.url()));
   await openReady(page);
-  const manifest = await page.evaluate(() => window.__attt2m.manifest as { files: Record<string, { path: string; bytes: number }> });
+  const manifest = await page.evaluate(() => window.__attt2m.manifest as { files: Record<string, { path: string; bytes: number }>; residual: unknown });
   const graphs = Object.values(manifest.files).filter((f) => f.path.endsWith(".onnx"));
-  expect(graphs.length).toBe(4);
+  expect(graphs.length).toBe(manifest.residual ? 5 : 4); // text encoder, word_kv, step, decoder (+ residual_step)
   expect(wasm.length).toBe(1);
   for (const [url, bytes] of [...graphs.map((f) => [`models/${f.path}`, f.bytes] as const), [wasm[0], null] as const]) {
     const res = await request.get(url, { headers: { "Accept-Encoding": "gzip, deflate, br, zstd" } });

@@ -8,7 +8,8 @@ import { readFileSync } from "node:fs";
 import { openReady, watch } from "./helpers";
 
 const fx = JSON.parse(readFileSync(new URL("../web/test/fixtures/timeline.json", import.meta.url), "utf8"));
-const c = fx.model.cases[0] as { seed: number; segments: { text: string; seconds: number | null; codes: number[]; start_frame: number; end_frame: number }[]; tokens: number[]; frames: number };
+const c = fx.model.cases[0] as { seed: number; segments: { text: string; seconds: number | null; codes: number[]; start_frame: number; end_frame: number; residual_codes?: number[][] }[]; tokens: number[]; frames: number };
+const layered = c.segments[0].residual_codes !== undefined; // a model with a residual generator: every layer's codes too
 
 interface Segment {
   text: string;
@@ -107,12 +108,13 @@ test("a three-segment timeline: Python's tokens, streamed, the scrub bar, the he
   // the JSON and the BVH: the whole motion, and its segments
   const [dj] = await Promise.all([page.waitForEvent("download"), page.getByTestId("download-json").click()]);
   const json = JSON.parse(readFileSync((await dj.path())!, "utf8"));
-  expect(Object.keys(json)).toEqual(["text", "seed", "fps", "tokens", "frames", "skeleton", "backend", "sampling", "segments", "joints"]);
+  expect(Object.keys(json)).toEqual(["text", "seed", "fps", "tokens", ...(layered ? ["residual_codes"] : []), "frames", "skeleton", "backend", "sampling", "segments", "joints"]);
   expect(json.text).toBe(c.segments[0].text);
   expect(json.tokens).toEqual(c.tokens);
+  if (layered) expect(json.residual_codes).toEqual(c.segments.flatMap((s) => s.residual_codes!));
   expect(json.frames).toBe(c.frames);
   expect(json.joints.length).toBe(c.frames);
-  expect(json.segments).toEqual(c.segments.map((s) => ({ text: s.text, seconds: s.seconds, start_frame: s.start_frame, end_frame: s.end_frame, tokens: s.codes })));
+  expect(json.segments).toEqual(c.segments.map((s) => ({ text: s.text, seconds: s.seconds, start_frame: s.start_frame, end_frame: s.end_frame, tokens: s.codes, ...(layered ? { residual_codes: s.residual_codes } : {}) })));
   const [db] = await Promise.all([page.waitForEvent("download"), page.getByTestId("download-bvh").click()]);
   expect(readFileSync((await db.path())!, "utf8")).toContain(`Frames: ${c.frames}`);
 
@@ -189,7 +191,7 @@ test("bad input names its segment and keeps the others as typed; a link's bad va
   expect(w.errors).toEqual([]);
 });
 
-test("golden.json's timelines (once the export writes them): the same tokens through a link", async ({ page }) => {
+test("golden.json's timelines: the same tokens through a link", async ({ page }) => {
   const res = await page.request.get("/models/golden.json");
   const golden = (await res.json()) as { timelines?: { seed: number; segments: { text: string; seconds: number | null; tokens: number[] }[] }[] };
   test.skip(!golden.timelines?.length, "golden.json has no timelines yet (python/attt2m/export/golden.py TIMELINES)");

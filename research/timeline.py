@@ -75,7 +75,12 @@ def then_motions(root: Path, split: str, n: int):
 def main(argv: list[str] | None = None) -> int:
     ap = arguments(__doc__, 0)
     ap.add_argument("--timing", type=int, default=30, help="motions whose cost is timed (0: none)")
+    ap.add_argument("--prefix-codes", type=int, default=None,
+                    help="a segment continues at most this many codes (default: the contract's PREFIX_CODES)")
     a = ap.parse_args(argv)
+    if a.prefix_codes is not None:                      # segment_plan reads the module's constant
+        import attt2m.models.sample as sample_mod
+        sample_mod.PREFIX_CODES = a.prefix_codes
     be = OnnxBackend(a.models, threads=1)
     fps = float(be.manifest["skeleton"]["fps"])
     root = Path(a.data)

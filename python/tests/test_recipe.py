@@ -1,4 +1,5 @@
-"""attt2m.training.recipe: the shipped chain as data (recipes/shipped.toml), run step by step."""
+"""attt2m.training.recipe: the shipped chain as data (recipes/shipped.toml; the first shipped model's,
+recipes/first.toml), run step by step."""
 from __future__ import annotations
 
 import json
@@ -14,13 +15,16 @@ from train_helpers import write_dataset
 
 REPO = Path(__file__).resolve().parents[2]
 SHIPPED = REPO / "recipes" / "shipped.toml"
+FIRST = REPO / "recipes" / "first.toml"
 
 
-def test_shipped_recipe_is_a_valid_chain():
+@pytest.mark.parametrize("path", [SHIPPED, FIRST], ids=["shipped", "first"])
+def test_recipe_is_a_valid_chain(path):
     """Every --set names a field of its stage's config; every run a step reads (vq, init, teacher,
-    generator, round_fp16, evaluate / export paths) is written by an earlier step."""
-    rec = R.load_recipe(SHIPPED)
-    values = R.Values(data="D", run="RUN", threads="1", models="M", temperature="0.7", dry_run=True)
+    generator, round_fp16, evaluate / export / weights pack paths) is written (trained or restored
+    from the repository) by an earlier step."""
+    rec = R.load_recipe(path)
+    values = R.Values(data="D", run="RUN", threads="1", models="M", temperature="0.7", weights="W", dry_run=True)
     written: set[str] = set()
     for s in rec["step"]:
         if "train" in s:
@@ -35,6 +39,8 @@ def test_shipped_recipe_is_a_valid_chain():
             written.add(s["out"])
         elif "round_fp16" in s:
             assert set(s["round_fp16"]) <= written, s["name"]
+        elif s["command"][:2] == ["weights", "restore"]:
+            written.add(R.fill(s["command"][3], values).removeprefix("RUN/"))
         else:
             for a in s["command"]:
                 a = R.fill(a, values)
@@ -120,11 +126,11 @@ def test_a_failed_step_stops_the_recipe_with_its_exit_code(tmp_path, capsys):
     assert "step 1 (bad) failed with exit code 2" in err and "never" not in err
 
 
-def test_next_recipe_packs_every_stage_it_trains_and_restores_it_first():
-    """recipes/next.toml: each train step's --set names a config field; its run is restored from
+def test_shipped_recipe_packs_every_stage_it_trains_and_restores_it_first():
+    """recipes/shipped.toml: each train step's --set names a config field; its run is restored from
     {weights} before it trains and packed there after it (rounded to fp16 first, so exactly; alone or
     sharing another packed file's tensors, --like)."""
-    rec = R.load_recipe(REPO / "recipes" / "next.toml")
+    rec = R.load_recipe(SHIPPED)
     values = R.Values(data="D", run="RUN", threads="1", models="M", temperature="0.7", weights="W", dry_run=True)
     steps = rec["step"]
     for i, s in enumerate(steps):

@@ -2,6 +2,8 @@
 restored as a run that evaluation, export and the next training stage start from."""
 from __future__ import annotations
 
+import json
+
 import pytest
 import torch
 
@@ -86,14 +88,14 @@ def test_cli_and_bad_input(vq_run, tmp_path, capsys):
     assert attt2m(["weights", "pack", str(tmp_path / "nothing"), str(f)]) == 2
 
 
-def test_the_next_chains_vq_restores_from_the_repository_and_runs(tmp_path):
-    """weights/next/vq.pt (recipes/next.toml's first stage, committed): exact fp16 weights that come
-    back as a VQ run the next stage reads, with its 3 residual layers."""
+def test_the_shipped_chains_vq_restores_from_the_repository_and_runs(tmp_path):
+    """weights/shipped/vq.pt (recipes/shipped.toml's first stage, committed): exact fp16 weights that
+    come back as a VQ run the next stage reads, with its 3 residual layers."""
     from pathlib import Path
 
     from attt2m.training.checkpoint import load_vq
 
-    f = Path(__file__).resolve().parents[2] / "weights" / "next" / "vq.pt"
+    f = Path(__file__).resolve().parents[2] / "weights" / "shipped" / "vq.pt"
     if not f.is_file():
         pytest.skip(f"{f}: no packed weights in this checkout")
     packed = torch.load(f, weights_only=False)
@@ -141,13 +143,13 @@ def test_like_leaves_out_what_another_packed_file_holds(vq_run, tmp_path):
         W.restore(w / "vq_film.pt", tmp_path / "back3")
 
 
-def test_the_next_chains_vq_film_restores_with_the_vqs_encoder(tmp_path):
-    """weights/next/vq_film.pt holds the caption-reading decoder; its encoder and codebooks are vq.pt's."""
+def test_the_shipped_chains_vq_film_restores_with_the_vqs_encoder(tmp_path):
+    """weights/shipped/vq_film.pt holds the caption-reading decoder; its encoder and codebooks are vq.pt's."""
     from pathlib import Path
 
     from attt2m.training.checkpoint import load_vq
 
-    d = Path(__file__).resolve().parents[2] / "weights" / "next"
+    d = Path(__file__).resolve().parents[2] / "weights" / "shipped"
     if not (d / "vq_film.pt").is_file():
         pytest.skip(f"{d}: no vq_film.pt in this checkout")
     W.restore(d / "vq_film.pt", tmp_path / "vq_film")
@@ -158,3 +160,30 @@ def test_the_next_chains_vq_film_restores_with_the_vqs_encoder(tmp_path):
     x = torch.randn(1, 32, vq.feature_dim)
     with torch.no_grad():
         assert torch.equal(film.encode_residual(x), vq.encode_residual(x))
+
+
+def test_the_shipped_model_rebuilds_from_the_repository_bit_for_bit(tmp_path):
+    """public/models is rebuilt from weights/shipped/ alone: the runs recipes/shipped.toml's export
+    reads, restored from their packed files, export to the same graphs (the same content-addressed
+    model_version and sha256 per file) on any host; the VQ encoder and codebooks come from vq.pt."""
+    from pathlib import Path
+
+    from attt2m.training import recipe as R
+
+    repo = Path(__file__).resolve().parents[2]
+    shipped = json.loads((repo / "public" / "models" / "manifest.json").read_text())
+    rec = R.load_recipe(repo / "recipes" / "shipped.toml")
+    values = R.Values(data="D", run=str(tmp_path / "runs"), threads="1", models=str(tmp_path / "models"),
+                      temperature="0.7", weights=str(repo / "weights" / "shipped"), dry_run=True)
+    argv = next(R.step_argv(s, values) for s in rec["step"] if s.get("name") == "export")[2:]
+    for flag in ("--training-data", "--vocabulary"):              # the manifest's text, not the graphs: they need the corpus
+        i = argv.index(flag)
+        del argv[i:i + 2]
+    for flag in ("--vq", "--gpt", "--residual"):
+        run = Path(argv[argv.index(flag) + 1])
+        W.restore(repo / "weights" / "shipped" / f"{run.name}.pt", run)
+    assert attt2m(argv) == 0
+    rebuilt = json.loads((tmp_path / "models" / "manifest.json").read_text())
+    assert rebuilt["model_version"] == shipped["model_version"]
+    for k in ("text_encoder", "word_kv", "generator_step", "residual_step", "vq_decoder", "tokenizer"):
+        assert rebuilt["files"][k]["sha256"] == shipped["files"][k]["sha256"], k

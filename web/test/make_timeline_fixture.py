@@ -84,7 +84,8 @@ cases = []
 for k, seed in enumerate([3, 7, 2026]):
     r = G.sample_timeline(backend, [G.Segment(t, s) for t, s in TIMELINE], seed)
     case = dict(seed=seed, segments=[dict(text=t, seconds=s, codes=[int(c) for c in p["codes"]], prefix=p["prefix"],
-                                          start_frame=int(a), end_frame=int(b))
+                                          start_frame=int(a), end_frame=int(b),
+                                          **({"residual_codes": p["residual_codes"].tolist()} if "residual_codes" in p else {}))
                                      for (t, s), p, (a, b) in zip(TIMELINE, r["plan"], r["bounds"])],
                 tokens=[int(c) for p in r["plan"] for c in p["codes"]], frames=int(len(r["features"])))
     if k == 0:                       # the spliced features and the joints of one case

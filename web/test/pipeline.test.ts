@@ -182,13 +182,8 @@ describe.skipIf(!present(residual) || !present(models))("the residual passes on 
 const variety = JSON.parse(readFileSync(new URL("./fixtures/variety.json", import.meta.url), "utf8"));
 describe.skipIf(!present(models) || !!process.env.ATTT2M_PUBLIC_DIR)("MotionGenerator on public/models at other temperatures (the app's variety)", () => {
   it("gives Python's tokens at every temperature of fixtures/variety.json, bit for bit", async () => {
-    const manifest = parseManifest(JSON.parse(readFileSync(new URL("manifest.json", models), "utf8")));
+    const { manifest, gen } = await openModel(models, "public/models");
     expect(manifest.files.generator_step.sha256, `fixtures/variety.json was made with ${variety.model.model_version}, public/models holds ${manifest.model_version}: rerun .venv/bin/python web/test/make_variety_fixture.py`).toBe(variety.model.generator_step_sha256);
-    const file = (k: Exclude<keyof typeof manifest.files, "golden">) => readFileSync(new URL(manifest.files[k]!.path, models));
-    const tok = new PromptTokenizer(JSON.parse(file("tokenizer").toString()), JSON.parse(file("tokenizer_config").toString()), manifest.text);
-    ort.env.wasm.numThreads = 1;
-    const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
-    const gen = new MotionGenerator(ort, manifest, tok, { textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder") });
     const cases = variety.model.cases as { text: string; seed: number; temperature: number; tokens: number[] }[];
     expect(cases.every((c) => c.temperature !== manifest.sampling.temperature)).toBe(true);
     let differs = 0; // cases whose tokens are not those of the manifest's temperature

@@ -72,7 +72,7 @@ describe.skipIf(!existsSync(new URL("manifest.json", models)) || !!process.env.A
     }
   }, 180_000);
 
-  // golden.json's timelines (export/golden.py TIMELINES, once the export writes them): the same checks
+  // golden.json's timelines (export/golden.py TIMELINES): the same checks
   const golden = JSON.parse(readFileSync(new URL("golden.json", models), "utf8"));
   it.skipIf(!golden.timelines)("reproduces golden.json's timelines: tokens bit for bit, joints within 1e-3", async () => {
     const { manifest, gen } = await setup();

@@ -3,7 +3,7 @@ any machine: `pack` keeps a run's weights (fp16 for every float tensor of rank >
 they are) with what the next stage needs (config, step, mean / std, skeleton), and none of its
 optimizer, scheduler or RNG state; `restore` writes them back as a run folder.
 
-    attt2m weights pack RUN FILE [--like OTHER]    # e.g. runs/next/vq weights/next/vq.pt
+    attt2m weights pack RUN FILE [--like OTHER]    # e.g. runs/shipped/vq weights/shipped/vq.pt
     attt2m weights restore FILE RUN [--missing-ok]
 
 `--like OTHER` (a packed file in the same folder) leaves out every tensor that OTHER holds under

@@ -449,9 +449,11 @@ def _as_version7(m: dict) -> dict:
     return old
 
 
-def test_upgrade_turns_a_version_7_manifest_into_the_shipped_one(tmp_path):
-    shipped = REPO / "public" / "models" / "manifest.json"
-    text = shipped.read_text()
+def test_upgrade_turns_a_version_7_manifest_into_version_8(tmp_path):
+    """A manifest without a residual generator (web/test/fixtures/guided's, written as version 8):
+    the same manifest as version 7 upgrades to it byte for byte."""
+    fixture = REPO / "web" / "test" / "fixtures" / "guided"
+    text = (fixture / "manifest.json").read_text()
     m = json.loads(text)
     assert m["residual"] is None and m["decoder"]["code_layers"] == 1
     up = manifest_mod.upgrade(_as_version7(m))
@@ -465,7 +467,7 @@ def test_upgrade_turns_a_version_7_manifest_into_the_shipped_one(tmp_path):
     d = tmp_path / "models"
     d.mkdir()
     (d / "manifest.json").write_text(json.dumps(_as_version7(m), indent=1) + "\n")
-    shutil.copy(REPO / "public" / "models" / "golden.json", d / "golden.json")
+    shutil.copy(fixture / "golden.json", d / "golden.json")
     cmd = [sys.executable, "-m", "attt2m.manifest", "--upgrade", str(d)]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=REPO)
     assert r.returncode == 0 and "version 7 -> 8" in r.stdout, r.stderr
