@@ -77,6 +77,8 @@ const die = (msg) => {
 if (!existsSync(path.join(publicDir, "models", "manifest.json"))) die(`${publicDir}/models/manifest.json not found (set BENCH_PUBLIC_DIR or run the export)`);
 const manifest = JSON.parse(readFileSync(path.join(publicDir, "models", "manifest.json"), "utf8"));
 if (manifest.generator.max_codes < CODES) die(`the model's max_codes is ${manifest.generator.max_codes}, the bench needs ${CODES}`);
+// why py_bench.py leaves out the PyTorch row: a model with residual codes (it times the base codes alone), or no runs
+const torchSkipped = manifest.residual ? "the model decodes residual codes, which the PyTorch row does not" : "the training runs are not in this clone (BENCH_CKPT)";
 
 const pct = (xs) => {
   const s = [...xs].sort((a, b) => a - b);
@@ -92,7 +94,7 @@ const r1 = (x) => Math.round(x * 10) / 10;
 // ---------- Python: onnxruntime on the same graphs, and the PyTorch sampler ----------
 let python;
 if (!playerOnly && !timelineOnly) {
-  console.log(`bench: Python onnxruntime${existsSync(path.join(ckpt, "gpt", "ckpt.pt")) ? " + PyTorch" : ` (no PyTorch row: ${path.relative(root, ckpt) || ckpt}/gpt/ckpt.pt not found)`} (${nPrompts} prompts, ${CODES} codes, 1 thread)…`);
+  console.log(`bench: Python onnxruntime${existsSync(path.join(ckpt, "gpt", "ckpt.pt")) && !manifest.residual ? " + PyTorch" : ` (no PyTorch row: ${manifest.residual ? "residual codes" : `${path.relative(root, ckpt) || ckpt}/gpt/ckpt.pt not found`})`} (${nPrompts} prompts, ${CODES} codes, 1 thread)…`);
   const py = path.join(root, ".venv/bin/python");
   try {
     const out = execFileSync(py, [path.join(root, "bench/py_bench.py"), "--models", path.join(publicDir, "models"), "--ckpt", ckpt, "--codes", String(CODES), "--prompts-json", JSON.stringify(prompts), "--seed", String(SEED), "--warmup", String(WARMUP)], {
@@ -523,14 +525,14 @@ const table = [
   row("browser, ORT wasm, 1 thread", browserResults.threads1),
   row("browser, ORT wasm, 2 threads", browserResults.threads2),
   row("Python onnxruntime, 1 thread", python.onnxruntime),
-  python.torch.skipped ? `| PyTorch (KV cache), 1 thread | not timed: ${python.torch.skipped.startsWith("the model decodes residual") ? "the model decodes residual codes, which the PyTorch row does not" : "the training runs are not in this clone (BENCH_CKPT)"} | | | | |` : row("PyTorch (KV cache), 1 thread", python.torch),
+  python.torch.skipped ? `| PyTorch (KV cache), 1 thread | not timed: ${torchSkipped} | | | | |` : row("PyTorch (KV cache), 1 thread", python.torch),
   ...(browserResults.threads1_unguided ? [row("browser, 1 thread, guidance off", browserResults.threads1_unguided)] : []),
   ...(python.onnxruntime_unguided ? [row("Python onnxruntime, 1 thread, guidance off", python.onnxruntime_unguided)] : []),
   "",
   manifest.sampling.guidance !== 1
     ? `Guidance ${manifest.sampling.guidance} (the manifest's) runs two batch rows per generator step (the caption and the empty caption); the rows "guidance off" are the app's "Guided" switch off (one row).`
     : "The manifest's guidance is 1: one batch row per generator step (a generator trained with cond_drop samples guided in two; a distilled one has the guidance in its weights).",
-  `Ratios (total p50, browser 1 thread): browser / onnxruntime = **${results.ratios.browser_over_onnxruntime.toFixed(2)}**, browser / PyTorch = ${results.ratios.browser_over_torch === null ? "not timed (no training runs)" : `**${results.ratios.browser_over_torch.toFixed(2)}**`}.`,
+  `Ratios (total p50, browser 1 thread): browser / onnxruntime = **${results.ratios.browser_over_onnxruntime.toFixed(2)}**, browser / PyTorch = ${results.ratios.browser_over_torch === null ? `not timed (${torchSkipped})` : `**${results.ratios.browser_over_torch.toFixed(2)}**`}.`,
   `Opening the app (1 thread): the page is usable (DOMContentLoaded) after ${r1(browserResults.threads1.dom_content_loaded_ms)} ms; the model is ready (Generate enabled) after ${browserResults.threads1.interactive_ms} ms on a first visit (files ${r1(browserResults.threads1.load_files_ms)} ms, sessions ${r1(browserResults.threads1.load_sessions_ms)} ms) and ${cachedInteractiveMs} ms on a return visit (the same browser profile: files from the Cache API ${r1(browserResults.threads1.load_cached_files_ms)} ms, ORT's WASM from Chrome's code cache); in an incognito context, which keeps no compiled WASM, ${browserResults.threads1.interactive_first_incognito_ms} ms on a first visit and ${browserResults.threads1.interactive_cached_incognito_ms} ms on a return visit.`,
   `Samples view (${browserResults.threads1_samples.samples} seeds of one prompt as one batch, 1 thread): ${r1(browserResults.threads1_samples.click_to_motions_ms.p50)} ms p50 from the click until all four motions are in (code generation ${r1(browserResults.threads1_samples.generate_ms.p50)} ms p50), against ${r1(browserResults.threads1.total_ms.p50)} ms for one motion.`,
   `Memory over ${memoryRuns} generations in one page (after GC): page JS heap ${mib(memoryResult.start.page_js_heap_bytes)} → ${mib(memoryResult.end.page_js_heap_bytes)} MiB, worker JS heap ${mib(memoryResult.start.worker_js_heap_bytes)} → ${mib(memoryResult.end.worker_js_heap_bytes)} MiB, WASM memory ${mib(memoryResult.start.wasm_bytes)} → ${mib(memoryResult.end.wasm_bytes)} MiB.`,

@@ -67,15 +67,14 @@ def main(argv: list[str] | None = None) -> int:
                   "(`attt2m recipe run recipes/shipped.toml`, or rebuilt from the graphs: docs/export.md, "
                   "\"PyTorch checkpoints back from the shipped graphs\"; BENCH_CKPT names another folder)"
                   if missing else None)
-    manifest = json.loads((Path(a.models) / "manifest.json").read_text())
-    if not skip_torch and manifest.get("residual"):   # TorchBackend(gpt, vq) would time the base codes alone
+    t0 = time.perf_counter()
+    onnx = OnnxBackend(a.models, threads=a.threads)
+    onnx_load = (time.perf_counter() - t0) * 1e3
+    if not skip_torch and onnx.manifest.get("residual"):   # TorchBackend(gpt, vq) would time the base codes alone
         skip_torch = ("the model decodes residual codes; the PyTorch row times a generator and a VQ run "
                       "(BENCH_CKPT/gpt, BENCH_CKPT/vq) without them, so it is not the model the other rows time")
     if skip_torch:
         print(f"py_bench: PyTorch row skipped: {skip_torch}", file=sys.stderr)
-    t0 = time.perf_counter()
-    onnx = OnnxBackend(a.models, threads=a.threads)
-    onnx_load = (time.perf_counter() - t0) * 1e3
     with torch.no_grad():
         out = {"onnxruntime": {"load_ms": onnx_load, "threads": a.threads, **time_backend(onnx, prompts, a.seed, a.codes, a.warmup)}}
         if skip_torch:
