@@ -136,6 +136,9 @@ test("no WebGL: a message in the player's place; generating, the heatmap, compar
 test("second visit loads the model from the browser cache", async ({ page }) => {
   await openReady(page);
   expect(await page.evaluate(() => window.__attt2m.fromCache)).toBe(false);
+  // every file but golden.json is cached, the prefill graph too (it loads after "ready")
+  const kept = await page.evaluate(() => Object.keys(window.__attt2m.manifest!.files).filter((k) => k !== "golden").length);
+  await expect.poll(() => page.evaluate(async () => (await (await caches.open("attt2m-models-v1")).keys()).length)).toBe(kept);
   await page.evaluate(async () => {
     const c = await caches.open("attt2m-models-v1");
     await c.put(new URL("models/old.onnx?sha256=" + "0".repeat(64), location.href).href, new Response("stale"));
@@ -149,7 +152,6 @@ test("second visit loads the model from the browser cache", async ({ page }) => 
   await expect(page.getByTestId("status")).toContainText("from the browser cache");
   // files of an older export are dropped from the cache
   await expect.poll(() => page.evaluate(async () => (await (await caches.open("attt2m-models-v1")).keys()).map((r) => r.url).filter((u) => u.includes("old.onnx")))).toEqual([]);
-  const kept = await page.evaluate(() => Object.keys(window.__attt2m.manifest!.files).filter((k) => k !== "golden").length); // every file but golden.json
   expect(await page.evaluate(async () => (await (await caches.open("attt2m-models-v1")).keys()).length)).toBe(kept);
 });
 
@@ -160,7 +162,7 @@ test("the demo server sends the model graphs and ORT's .wasm as they are, not gz
   await openReady(page);
   const manifest = await page.evaluate(() => window.__attt2m.manifest as { files: Record<string, { path: string; bytes: number }>; residual: unknown });
   const graphs = Object.values(manifest.files).filter((f) => f.path.endsWith(".onnx"));
-  expect(graphs.length).toBe(manifest.residual ? 5 : 4); // text encoder, word_kv, step, decoder (+ residual_step)
+  expect(graphs.length).toBe((manifest.residual ? 5 : 4) + ("generator_prefill" in manifest.files ? 1 : 0)); // text encoder, word_kv, step, decoder (+ residual_step, + generator_prefill)
   expect(wasm.length).toBe(1);
   for (const [url, bytes] of [...graphs.map((f) => [`models/${f.path}`, f.bytes] as const), [wasm[0], null] as const]) {
     const res = await request.get(url, { headers: { "Accept-Encoding": "gzip, deflate, br, zstd" } });

@@ -14,12 +14,14 @@ as MDM / MoMask evaluate; the app's fixed-length setting) instead of letting the
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
 
 from attt2m.corpus.checks import SIDE, SPEED_RATIO, SPEED_REF, Motion, check_motion
+from attt2m.data.text import attribute_free
 from attt2m.motion.features import motion_joints
 from attt2m.runtime.onnx_backend import OnnxBackend
 from attt2m.models.sample import sample_tokens, settings
@@ -42,6 +44,10 @@ def main() -> None:
     ap.add_argument("-n", type=int, default=0, help="first N clips of the split (0: all)")
     ap.add_argument("--temperature", type=float, default=None, help="default: the manifest's")
     ap.add_argument("--clip-length", action="store_true", help="generate exactly the clip's length")
+    ap.add_argument("--sentence", choices=["caption", "attribute-free", "attribute-free-all"], default="caption",
+                    help="the sentence feature the generator reads: the caption's (the app), or that of the caption "
+                         "without its attribute phrases (data.text.attribute_free; the words stay the caption's); "
+                         "-all: the residual generator and the decoder read it too")
     a = ap.parse_args()
     be = OnnxBackend(a.models, threads=1)
     root = Path(a.data)
@@ -61,13 +67,17 @@ def main() -> None:
             continue
         caption = (root / "texts" / f"{n}.txt").read_text(encoding="utf-8").splitlines()[0].split("#")[0]
         text = be.text(caption)
+        full = text
+        if a.sentence != "caption":
+            text = dataclasses.replace(text, sentence=be.text(attribute_free(caption)).sentence)
         if a.clip_length:
             M = min(len(x) // 4, int(be.gen["max_codes"]))
             codes = sample_tokens(be.stepper(text), seed=seed, end_id=int(be.gen["end_id"]), max_codes=M,
                                   **settings(be.sampling, a.temperature, None, M, None))
         else:
             codes, _ = be.sample(text, seed, temperature=a.temperature)
-        joints = {"original": motion_joints(x), "generated": motion_joints(be.features(text, codes, seed))}
+        joints = {"original": motion_joints(x),
+                  "generated": motion_joints(be.features(text if a.sentence == "attribute-free-all" else full, codes, seed))}
         checks = {t: check_motion(j, labels) for t, j in joints.items()}
         for t, c in checks.items():
             for k, v in c.items():
@@ -81,7 +91,7 @@ def main() -> None:
             paces.setdefault(key, []).append([pace(Motion(j), act, labels) for j in joints.values()])
     print(f"{a.split}: {len(length)} whole clips, model {be.dir} ({be.manifest.get('model_version', '?')}), "
           f"temperature {a.temperature if a.temperature is not None else be.sampling['temperature']}, "
-          f"{'the clip length' if a.clip_length else 'the model ends each motion'}")
+          f"{'the clip length' if a.clip_length else 'the model ends each motion'}, sentence: {a.sentence}")
     for k in sorted(rates):
         print(f"  {k:<24} {np.mean(rates[k]):.3f}  ({len(rates[k])} motions)")
     print(f"generated length / clip length: median {np.median(length):.2f}, 10-90 % {np.percentile(length, 10):.2f}-{np.percentile(length, 90):.2f}")

@@ -206,6 +206,8 @@ def _semantic_errors(m: dict):
     for key in ("tokenizer", "tokenizer_config"):
         if m["text"]["files"][key] != m["files"][key]["path"]:
             yield f"field text.files.{key} = {m['text']['files'][key]!r} is not files.{key}.path {m['files'][key]['path']!r}"
+    if ("generator_prefill" in m["files"]) != ("generator_prefill" in m["precision"]):
+        yield "fields files.generator_prefill and precision.generator_prefill: both or neither"
     res, L = m["residual"], m["decoder"]["code_layers"]
     if res is None:
         if L != 1:
@@ -278,26 +280,33 @@ def verify_files(manifest: dict, model_dir: str | Path) -> None:
 
 # --- upgrading (a manifest of the version before, whose graphs this version reads as they are) ----
 
-UPGRADABLE = 7     # the version `upgrade` takes: version 8 only added fields a model without them has
+UPGRADABLE = (7, 8)  # the versions `upgrade` takes: 8 added fields a model without them has, 9 an optional file
 
 
 def upgrade(m: dict, where: str = "manifest.json") -> dict:
-    """A version-7 manifest as version 8, its graphs and every other field as they are: `residual`
-    null (no residual generator) and `decoder.code_layers` 1 (vq_decoder.onnx reads codes [1, M]).
-    A manifest of this VERSION is returned as it is; any other version is a ManifestError. The
-    result is validated, and its keys are in build_manifest's order."""
+    """A version-7 or -8 manifest as this VERSION (9), its graphs and every other field as they are:
+    from 7, `residual` null (no residual generator) and `decoder.code_layers` 1 (vq_decoder.onnx reads
+    codes [1, M]); from 8 nothing but the version (version 9 only added the optional
+    `generator_prefill`: without it a timeline's prefix is stepped). A manifest of this VERSION is
+    returned as it is; any other version is a ManifestError. The result is validated, and its keys
+    are in build_manifest's order."""
     if not isinstance(m, dict):
         raise ManifestError(f"{where}: expected a JSON object, got {type(m).__name__}")
-    if m.get("version") == VERSION:
+    v = m.get("version")
+    if v == VERSION:
         return validate(m, where)
-    if m.get("format") != FORMAT or m.get("version") != UPGRADABLE:
-        raise ManifestError(f"{where}: manifest version {m.get('version')!r}: --upgrade turns version {UPGRADABLE} "
-                            f"into {VERSION} only (re-export an older one with attt2m export)")
-    if "residual" in m or "code_layers" in m.get("decoder", {}):
-        raise ManifestError(f"{where}: a version-{UPGRADABLE} manifest with version-{VERSION} fields: not upgraded")
+    if m.get("format") != FORMAT or v not in UPGRADABLE:
+        raise ManifestError(f"{where}: manifest version {v!r}: --upgrade turns version 7 or 8 into {VERSION} only "
+                            "(re-export an older one with attt2m export)")
+    if v == 7 and ("residual" in m or "code_layers" in m.get("decoder", {})):
+        raise ManifestError(f"{where}: a version-7 manifest with version-8 fields: not upgraded")
+    if "generator_prefill" in m.get("files", {}) or "generator_prefill" in m.get("precision", {}):
+        raise ManifestError(f"{where}: a version-{v} manifest with version-9 fields: not upgraded")
     order = ["format", "version", "model_version", "created", "skeleton", "normalisation", "text", "generator",
              "decoder", "sampling", "residual", "files", "training_data", "evaluation", "precision"]
-    new = {**m, "version": VERSION, "decoder": {**m["decoder"], "code_layers": 1}, "residual": None}
+    new = {**m, "version": VERSION}
+    if v == 7:
+        new = {**new, "decoder": {**m["decoder"], "code_layers": 1}, "residual": None}
     new = {**{k: new[k] for k in order if k in new}, **{k: v for k, v in new.items() if k not in order}}
     return validate(new, where)
 
@@ -305,16 +314,16 @@ def upgrade(m: dict, where: str = "manifest.json") -> dict:
 def upgrade_dir(model_dir: str | Path) -> bool:
     """`model_dir`/manifest.json upgraded in place (`upgrade`); no file it names changes (their sizes and
     sha256 are checked when they are there: a fixture folder may lack the shared text encoder).
-    -> True when it was rewritten, False when it already was this version."""
+    -> the version it was when it was rewritten, None when it already was this version."""
     path = Path(model_dir) / "manifest.json"
     m = _parse(path, "no manifest")
     new = upgrade(m, str(path))
     if new is m:
-        return False
+        return None
     verify_files({**new, "files": {k: e for k, e in new["files"].items() if (Path(model_dir) / e["path"]).is_file()}},
                  model_dir)
     write_manifest(new, Path(model_dir))
-    return True
+    return int(m["version"])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -324,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m attt2m.manifest",
                                  description="check or upgrade exported manifests (docs/contract.md \"Versions\")")
     ap.add_argument("--upgrade", nargs="+", metavar="DIR", required=True,
-                    help=f"rewrite DIR/manifest.json of version {UPGRADABLE} as version {VERSION} (no graph changes)")
+                    help=f"rewrite DIR/manifest.json of version 7 or 8 as version {VERSION} (no graph changes)")
     a = ap.parse_args(argv)
     for d in a.upgrade:
         try:
@@ -332,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
         except ManifestError as e:
             print(f"attt2m.manifest: {e}", file=sys.stderr)
             return 2
-        print(f"{d}/manifest.json: " + (f"version {UPGRADABLE} -> {VERSION}" if done else f"already version {VERSION}"))
+        print(f"{d}/manifest.json: " + (f"version {done} -> {VERSION}" if done else f"already version {VERSION}"))
     return 0
 
 

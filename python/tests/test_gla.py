@@ -101,3 +101,32 @@ def test_too_many_codes():
     codes, s, w, wm = batch(cfg, T=cfg.max_codes + 1)
     with pytest.raises(ValueError, match="max_codes"):
         m(codes, s, w, wm)
+
+
+def test_prefill_is_the_steps_from_position_0_at_once():
+    """prefill_kv over codes fed at positions 1..T: the logits at position T, the cache of positions
+    0..T and each position's cross-attention (row 0 zeros) are those of T + 1 step_kv calls."""
+    m, cfg = make()
+    codes, s, w, wm = batch(cfg)
+    wk, wv = m.word_kv(w)
+    with torch.no_grad():
+        logits, K, V, att = m.prefill_kv(codes, s, wk, wv, wm)
+        pk, pv = m.empty_cache(2)
+        rows = []
+        for p in range(codes.shape[1] + 1):
+            code = codes[:, p - 1:p] if p > 0 else torch.zeros(2, 1, dtype=torch.long)
+            last, pk, pv, a = m.step_kv(code, torch.tensor([p]), s, wk, wv, wm, pk, pv)
+            rows.append(a)
+    assert K.shape == (cfg.n_layer_global, 2, cfg.n_head, codes.shape[1] + 1, cfg.head_dim)
+    assert att.shape == (cfg.n_layer_local, 2, cfg.n_head, codes.shape[1] + 1, 5)
+    torch.testing.assert_close(logits, last, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close((K, V), (pk, pv), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(att, torch.stack(rows, 3), atol=1e-6, rtol=1e-6)
+    assert att[:, :, :, 0].abs().max() == 0
+
+
+def test_prefill_needs_the_full_model():
+    m, cfg = make(local=False)
+    codes, s, w, wm = batch(cfg)
+    with pytest.raises(ValueError, match="a full GLA generator only"):
+        m.prefill_kv(codes, s, *m.word_kv(w), wm)

@@ -69,6 +69,38 @@ def test_same_tokens_and_features_as_the_torch_checkpoint(exported):
         np.testing.assert_allclose(g.features, x, atol=1e-4, rtol=0)
 
 
+def test_a_prefix_prefilled_in_one_run_samples_what_its_steps_and_torch_sample(exported):
+    """generator_prefill.onnx runs a continued segment's prefix (codes + end) at once: the same new
+    codes and attention rows as the prefix stepped through generator_step.onnx, and as the torch
+    checkpoint's prefill (TorchStepper.prefill)."""
+    from attt2m.models.gla import TorchStepper
+    from attt2m.models.sample import sample_tokens
+    from attt2m.runtime.onnx_backend import OnnxBackend
+    from attt2m.training.checkpoint import load_gpt
+
+    out, _, gpt_dir = exported
+    b = OnnxBackend(out)
+    gpt, _ = load_gpt(gpt_dir)
+    assert "generator_prefill" in b.sessions
+    for prompt, seed, prefix in [("a person waves", 1, [3, 7, 1, 12]), ("jump twice", 99, [5, 5, 5, 5, 5, 5, 2]),
+                                 ("run!", 7, [0])]:
+        prefix = prefix + [b.end_id]
+        text = b.text(prompt)
+        codes, att = b.sample(text, seed, prefix=prefix)
+        prefill = b.sessions.pop("generator_prefill")
+        try:
+            stepped, att_stepped = b.sample(text, seed, prefix=prefix)
+        finally:
+            b.sessions["generator_prefill"] = prefill
+        assert codes == stepped and att.shape == att_stepped.shape, prompt
+        np.testing.assert_allclose(att, att_stepped, atol=1e-5)
+        step = TorchStepper(gpt, text.words, text.sentence)
+        ref = sample_tokens(step, seed=seed, end_id=gpt.cfg.end_id, max_codes=gpt.cfg.max_codes - len(prefix),
+                            min_codes=b.sampling["min_codes"], temperature=b.sampling["temperature"], prefix=prefix,
+                            prefill=step.prefill)
+        assert codes == ref, prompt
+
+
 def test_text_features_agree_with_the_torch_text_encoder(exported):
     from attt2m.runtime.onnx_backend import OnnxBackend
     from attt2m.data.text import TextEncoder

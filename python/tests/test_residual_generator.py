@@ -2,6 +2,7 @@
 and masking; training on a tiny residual VQ's codes (the loss falls; exact resume after kill -9; a
 VQ without residual layers refused); the seeded sampler's stream and determinism; the ONNX pass
 against PyTorch; the decoder graph with the residual codebooks against VQVAE.decode."""
+import json
 import os
 import signal
 import subprocess
@@ -178,6 +179,35 @@ def test_training_the_loss_falls_and_checkpoints(data, rvq, tmp_path):
     codes = model.sample(base, *text(1), [0])
     assert codes.shape == (1, base.shape[1], 3) and int(codes[..., 1:].max()) < 16
     vq.decode(codes)                                                          # what the decoder reads
+
+
+def test_a_shallower_model_of_the_first_layers_starts_from_a_deeper_one(data, rvq, tmp_path):
+    """`layers` 1 of the VQ's 2 and `init_blocks`: one block, started from block 1 of a 2-block run
+    and its layer-1 tables; it learns and scores layer 1 alone, and the export decodes the VQ's
+    first layer with it."""
+    from attt2m.export.run import export
+
+    deep, shallow = tmp_path / "deep", tmp_path / "shallow"
+    assert cli.main(residual_args(data, rvq, deep, "--set", "steps=4")) == 0
+    assert cli.main(residual_args(data, rvq, shallow, "--init", str(deep), "--set", "steps=4", "--set", "layers=1",
+                                  "--set", "n_layer=1", "--set", "init_blocks=1", "--set", "lr=0")) == 0
+    d, s = (torch.load(p / "ckpt.pt", weights_only=False) for p in (deep, shallow))
+    assert s["config"]["model"]["residual_layers"] == 1 and s["config"]["model"]["n_layer"] == 1
+    assert torch.equal(s["model"]["res_emb"], d["model"]["res_emb"][:1])
+    assert all(torch.equal(v, d["model"][k.replace("blocks.0.", "blocks.1.")]) for k, v in s["model"].items()
+               if k.startswith("blocks.0."))
+    val = [r for r in loop.read_jsonl(shallow / "metrics.jsonl") if r["split"] == "val"]
+    assert val and all("ce_1" in r and "ce_2" not in r for r in val)
+    items = torch.load(shallow / "codes_train.pt", weights_only=False)["items"]
+    assert all(c.shape[1] == 3 for ph, _ in items for c in ph)                 # the cache keeps every layer
+    gpt = tmp_path / "gpt"
+    assert cli.main(["gpt", "--data", str(data), "--vq", str(rvq), "--out", str(gpt), "--preset", "tiny",
+                     "--threads", "1", "--set", "steps=2"]) == 0
+    with pytest.raises(ValueError, match=r"--residual-layers 2: the residual generator .* writes layers 1..1"):
+        export(rvq, gpt, tmp_path / "bad", residual=shallow, residual_layers=2)
+    export(rvq, gpt, tmp_path / "pub", residual=shallow)
+    m = json.loads((tmp_path / "pub" / "manifest.json").read_text())
+    assert m["residual"]["layers"] == 1 and m["decoder"]["code_layers"] == 2
 
 
 def test_kill9_resume_repeats_the_uninterrupted_run(data, rvq, tmp_path):

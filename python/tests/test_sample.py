@@ -143,3 +143,29 @@ def test_sample_batch_rows_are_the_single_sequence_sampler():
                               temperature=0.8, guidance=guidance) for b, s in enumerate(seeds)]
         assert got == want
         assert len({len(c) for c in got}) > 1           # the rows really ended at different steps
+
+
+def test_a_prefill_gives_step_0_and_replaces_the_prefix_steps():
+    """With `prefill`, the prefix's L + 1 positions are not stepped: prefill(prefix) is called once
+    and its logits are step 0's; the draws and the later steps are those of the stepped prefix."""
+    from attt2m.models.sample import sample_batch
+
+    K, prefix = 9, [3, 1, 4, 9]
+
+    def logits_of(prev, i):
+        return np.random.default_rng([prev + 1, i]).standard_normal(K + 1).astype(np.float32)
+
+    calls = []
+
+    def step(prev, i):
+        calls.append(i)
+        return np.stack([logits_of(p, i) for p in prev])
+
+    stepped = sample_batch(step, [5, 6], end_id=K, max_codes=6, prefix=prefix)
+    assert calls[:len(prefix) + 1] == [0, 1, 2, 3, 4]
+    calls.clear()
+    seen = []
+    got = sample_batch(step, [5, 6], end_id=K, max_codes=6, prefix=prefix,
+                       prefill=lambda codes: seen.append(list(codes)) or np.stack([logits_of(prefix[-1], len(prefix))] * 2))
+    assert got == stepped and seen == [prefix] and calls[0] == len(prefix) + 1
+    assert sample_batch(step, [5], end_id=K, max_codes=3, prefill=lambda c: 1 / 0) == sample_batch(step, [5], end_id=K, max_codes=3)

@@ -17,7 +17,9 @@ def test_generate_then_samples_the_web_timeline_fixture(tmp_path):
         pytest.skip(f"no exported model in {DEFAULT_MODELS}")
     fx = json.loads(FIXTURE.read_text())
     manifest = json.loads((DEFAULT_MODELS / "manifest.json").read_text())
-    if manifest["files"]["generator_step"]["sha256"] != fx["model"]["generator_step_sha256"]:
+    prefill = manifest["files"].get("generator_prefill", {}).get("sha256")
+    if (manifest["files"]["generator_step"]["sha256"], prefill) != (fx["model"]["generator_step_sha256"],
+                                                                    fx["model"].get("generator_prefill_sha256")):
         pytest.fail(f"web/test/fixtures/timeline.json is of {fx['model']['model_version']}, public/models holds "
                     f"{manifest['model_version']}: rerun .venv/bin/python web/test/make_timeline_fixture.py")
     c = fx["model"]["cases"][0]

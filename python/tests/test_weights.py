@@ -185,5 +185,5 @@ def test_the_shipped_model_rebuilds_from_the_repository_bit_for_bit(tmp_path):
     assert attt2m(argv) == 0
     rebuilt = json.loads((tmp_path / "models" / "manifest.json").read_text())
     assert rebuilt["model_version"] == shipped["model_version"]
-    for k in ("text_encoder", "word_kv", "generator_step", "residual_step", "vq_decoder", "tokenizer"):
+    for k in ("text_encoder", "word_kv", "generator_step", "generator_prefill", "residual_step", "vq_decoder", "tokenizer"):
         assert rebuilt["files"][k]["sha256"] == shipped["files"][k]["sha256"], k

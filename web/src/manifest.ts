@@ -6,7 +6,7 @@
 // of another version is refused as such.
 
 /** The manifest version this app reads (the schema's `version.const`; docs/contract.md "Versions"). */
-export const MANIFEST_VERSION = 8;
+export const MANIFEST_VERSION = 9;
 
 import type { Rig } from "./kinematics";
 
@@ -16,7 +16,7 @@ export interface FileEntry {
   sha256: string;
 }
 
-export type FileKey = "text_encoder" | "word_kv" | "generator_step" | "vq_decoder" | "residual_step" | "tokenizer" | "tokenizer_config" | "golden";
+export type FileKey = "text_encoder" | "word_kv" | "generator_step" | "generator_prefill" | "vq_decoder" | "residual_step" | "tokenizer" | "tokenizer_config" | "golden";
 
 /** residual_step.onnx's inputs (docs/contract.md "Residual codes"): words / word_mask only with word attention. */
 export type ResidualInputs = ["codes", "layer", "sentence", "words", "word_mask", "code_mask"] | ["codes", "layer", "sentence", "code_mask"];
@@ -87,13 +87,14 @@ export interface Manifest {
   sampling: { rng: "mulberry32"; temperature: number; top_k: number; min_codes: number; guidance: number };
   /** the residual generator, null: none (the decoder reads the base codes) */
   residual: Residual | null;
-  /** golden.json is optional (only the tests read it); residual_step exactly when residual is not null. */
-  files: Record<Exclude<FileKey, "golden" | "residual_step">, FileEntry> & { residual_step?: FileEntry; golden?: FileEntry };
+  /** golden.json is optional (only the tests read it); residual_step exactly when residual is not null;
+   * generator_prefill optional (a timeline segment's prefix in one run; without it, stepped). */
+  files: Record<Exclude<FileKey, "golden" | "residual_step" | "generator_prefill">, FileEntry> & { generator_prefill?: FileEntry; residual_step?: FileEntry; golden?: FileEntry };
   training_data: string;
   /** `attt2m evaluate`'s results.json, as it is; null when the export had none. */
   evaluation: Record<string, unknown> | null;
   /** weight storage per graph, for people; the app does not read it */
-  precision: { text_encoder: string; word_kv: string; generator_step: string; vq_decoder: string; residual_step?: string };
+  precision: { text_encoder: string; word_kv: string; generator_step: string; generator_prefill?: string; vq_decoder: string; residual_step?: string };
 }
 
 /** Parameters of the foot grounding after joint recovery (recovery.ts `groundFeet`). */
@@ -157,11 +158,12 @@ function numArray(obj: Json, path: string, length?: number): number[] {
   return v as number[];
 }
 
-export const FILE_KEYS: readonly FileKey[] = ["text_encoder", "word_kv", "generator_step", "vq_decoder", "residual_step", "tokenizer", "tokenizer_config", "golden"];
+export const FILE_KEYS: readonly FileKey[] = ["text_encoder", "word_kv", "generator_step", "generator_prefill", "vq_decoder", "residual_step", "tokenizer", "tokenizer_config", "golden"];
 
-/** The files the app loads for this manifest: every one but golden.json, residual_step.onnx only with a residual generator. */
+/** The files the app loads for this manifest: every one but golden.json, residual_step.onnx only with a
+ * residual generator, generator_prefill.onnx when the manifest has it. */
 export function appFiles(m: Manifest): Exclude<FileKey, "golden">[] {
-  return FILE_KEYS.filter((k): k is Exclude<FileKey, "golden"> => k !== "golden" && (k !== "residual_step" || m.residual !== null));
+  return FILE_KEYS.filter((k): k is Exclude<FileKey, "golden"> => k !== "golden" && (k !== "residual_step" || m.residual !== null) && (k !== "generator_prefill" || m.files.generator_prefill !== undefined));
 }
 
 /** Validates a parsed manifest.json; throws ManifestError naming the first bad field. */
@@ -282,6 +284,7 @@ export function parseManifest(m: Json): Manifest {
   for (const key of FILE_KEYS) {
     if (key === "golden") continue; // optional at run time: only the tests read it
     if (key === "residual_step" && res === null) continue;
+    if (key === "generator_prefill" && !("generator_prefill" in (at(m, "files") as object))) continue;
     str(m, `files.${key}.path`);
     int(m, `files.${key}.bytes`, 1);
     const h = str(m, `files.${key}.sha256`);

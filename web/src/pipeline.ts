@@ -20,6 +20,9 @@ export interface Sessions {
   generatorStep: Session;
   vqDecoder: Session;
   residualStep?: Session; // residual_step.onnx, when the manifest has a residual generator
+  /** generator_prefill.onnx, when the manifest has it (opened after the model is ready): a
+   * timeline segment's prefix in one run; without it the prefix is stepped. */
+  generatorPrefill?: Promise<Session>;
 }
 
 export interface RunHooks {
@@ -131,7 +134,8 @@ export class MotionGenerator {
    * empty caption (zero features, the same N) of each prompt, stepped with that prompt's codes.
    * `cont` (a timeline's segment, timeline-run.ts): every row continues `prefix` (positions
    * 0..P-1 prefilled one at a time, fed prefix[q-1], logits not read, no draw; then step i at
-   * position P + i, fed prefix[P-1] at i = 0) and samples minCodes..maxCodes new codes.
+   * position P + i, fed prefix[P-1] at i = 0) and samples minCodes..maxCodes new codes. With
+   * generator_prefill.onnx, positions 0..P run at once (the prefix fed at 1..P) and give step 0's logits.
    * -> per row the codes and the cross-attention rows (code k over the pieces, (nL, H, N) each).
    */
   private async sampleBatch(items: Encoded[], seeds: readonly number[], codes: number | null, guidance: number, temperature: number, stop: () => boolean, onStep: (step: number) => void, cont: Continuation | null = null): Promise<{ tokens: number[]; rows: Float32Array[] }[] | null> {
@@ -163,7 +167,7 @@ export class MotionGenerator {
 
     // one batched run for the codes in `prev` (null: a row that is not stepping, fed code 0);
     // prefill: position i of the prefix, every row fed prefix[i - 1]
-    const run = async (i: number, prev: (readonly number[] | null)[], prefill = false): Promise<Float32Array> => {
+    let run = async (i: number, prev: (readonly number[] | null)[], prefill = false): Promise<Float32Array> => {
       prev.forEach((c, b) => (code[b] = code[guided ? B + b : b] = BigInt(prefill ? (i > 0 ? prefix[i - 1] : 0) : c ? (i > 0 ? c[i - 1] : first) : 0)));
       const out = await this.s.generatorStep.run({
         code: new ort.Tensor("int64", code.slice(), [R, 1]),
@@ -214,9 +218,29 @@ export class MotionGenerator {
         (e: unknown) => calls.forEach((c) => c?.reject(e)),
       );
     };
-    for (let q = 0; q < P; q++) {
-      await run(q, items.map(() => null), true);
+    const prefill = P ? await this.s.generatorPrefill : undefined;
+    if (prefill) {
+      // positions 0..P in one run: the cache and step 0's logits, as P + 1 steps leave them
+      const fed = new BigInt64Array(R * P);
+      for (let r = 0; r < R; r++) for (let q = 0; q < P; q++) fed[r * P + q] = BigInt(prefix[q]);
+      const out = await prefill.run({ codes: new ort.Tensor("int64", fed, [R, P]), sentence, word_key: wordKey, word_value: wordValue, word_mask: wordMask });
+      pastKey.dispose();
+      pastValue.dispose();
+      pastKey = out.present_key; // (nG, R, H, P+1, Dh)
+      pastValue = out.present_value;
+      const logits = f32(out.logits); // (R, K+1)
+      const inner = run;
+      run = async (i, prev, pre = false) => {
+        if (i > 0 || pre) return inner(i, prev, pre);
+        onStep(0);
+        return logits;
+      };
       if (stop()) return null;
+    } else {
+      for (let q = 0; q < P; q++) {
+        await run(q, items.map(() => null), true);
+        if (stop()) return null;
+      }
     }
     const opts = { endId: g.end_id, minCodes: cont?.minCodes ?? codes ?? mf.sampling.min_codes, maxCodes: cont?.maxCodes ?? codes ?? g.max_codes, temperature, topK: mf.sampling.top_k, guidance };
     const tokens = await Promise.all(

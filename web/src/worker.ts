@@ -1,7 +1,9 @@
 // Inference worker: loads and verifies the model files (src/loader.ts), opens the four graphs (five
 // with a residual generator: residual_step.onnx) in onnxruntime-web (WASM) and runs requests through
-// src/pipeline.ts. Requests are handled one at a time; a newer request supersedes the one in
-// flight, which notices between steps and stops.
+// src/pipeline.ts; a timeline's prefill graph (generator_prefill.onnx, when the manifest has it) is
+// loaded and opened after the model is ready, and a continued segment waits for it. Requests are
+// handled one at a time; a newer request supersedes the one in flight, which notices between steps
+// and stops.
 import * as ort from "onnxruntime-web/wasm";
 import ortWasmUrl from "onnxruntime-web/ort-wasm-simd-threaded.wasm?url";
 import ortMjsUrl from "onnxruntime-web/ort-wasm-simd-threaded.mjs?url";
@@ -17,7 +19,7 @@ interface Model {
   generator: MotionGenerator;
 }
 
-const GRAPHS = ["text_encoder", "word_kv", "generator_step", "vq_decoder", "residual_step"] as const; // residual_step: only when the manifest has a residual generator
+const GRAPHS = ["text_encoder", "word_kv", "generator_step", "vq_decoder", "residual_step", "generator_prefill"] as const; // residual_step: only when the manifest has a residual generator; generator_prefill: opened after "ready"
 type GraphKey = (typeof GRAPHS)[number];
 const isGraph = (k: FileKey): k is GraphKey => (GRAPHS as readonly string[]).includes(k);
 
@@ -63,7 +65,8 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
     throw new LoadError(`models/manifest.json is not valid JSON: ${(e as Error).message}`, "Re-run the ONNX export.");
   }
   post({ type: "manifest", manifest });
-  const keys = appFiles(manifest); // residual_step.onnx only with a residual generator
+  const all = appFiles(manifest); // residual_step.onnx only with a residual generator
+  const keys = all.filter((k) => k !== "generator_prefill"); // what "ready" waits for
   const total = keys.reduce((s, k) => s + manifest.files[k]!.bytes, 0);
   const loaded: Record<string, number> = {};
   let allCached = true;
@@ -103,7 +106,7 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
     abort.abort();
     throw e;
   });
-  void pruneCache(base, keys.map((k) => manifest.files[k]!));
+  void pruneCache(base, all.map((k) => manifest.files[k]!));
   const filesMs = performance.now() - t0;
   const dec = new TextDecoder();
   let tokenizer: PromptTokenizer;
@@ -113,7 +116,17 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
     throw new LoadError(`the tokenizer files could not be read: ${(e as Error).message}`, "Re-run the ONNX export.");
   }
   const [textEncoder, wordKv, generatorStep, vqDecoder, residualStep] = await Promise.all(GRAPHS.map((k) => sessions[k] ?? Promise.resolve(undefined)));
-  const opened = { textEncoder: textEncoder!, wordKv: wordKv!, generatorStep: generatorStep!, vqDecoder: vqDecoder!, residualStep };
+  const pf = manifest.files.generator_prefill;
+  let generatorPrefill: Promise<ort.InferenceSession> | undefined;
+  const later = new Promise<void>((resolve) => (pf ? setTimeout(resolve, 0) : resolve()));
+  if (pf) {
+    generatorPrefill = later.then(() => loadFile(base, pf, new AbortController().signal, () => undefined)).then((r) => {
+      data.generator_prefill = r.data;
+      return open("generator_prefill");
+    });
+    generatorPrefill.catch(() => undefined); // a timeline's continued segment reports it
+  }
+  const opened = { textEncoder: textEncoder!, wordKv: wordKv!, generatorStep: generatorStep!, vqDecoder: vqDecoder!, residualStep, generatorPrefill };
   model = { manifest, generator: new MotionGenerator(ort, manifest, tokenizer, opened) };
   post({ type: "ready", manifest, fromCache: allCached, loadMs: performance.now() - t0, filesMs });
 }

@@ -127,6 +127,7 @@ OUT.write_text(json.dumps(dict(
     rules=dict(max_codes=49, frames_per_code=4, seeds=seeds, seconds=secs, plans=plans, checks=checks),
     splice=dict(D=D, cases=splice_cases),
     model=dict(model_version=m["model_version"], generator_step_sha256=m["files"]["generator_step"]["sha256"],
+               generator_prefill_sha256=m["files"].get("generator_prefill", {}).get("sha256"),
                vq_decoder_sha256=m["files"]["vq_decoder"]["sha256"], sampling=m["sampling"], cases=cases),
     residual=residual,
 )))

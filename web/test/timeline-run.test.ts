@@ -28,12 +28,14 @@ describe.skipIf(!existsSync(new URL("manifest.json", models)) || !!process.env.A
     const manifest = parseManifest(JSON.parse(readFileSync(new URL("manifest.json", models), "utf8")));
     expect(manifest.files.generator_step.sha256, `fixtures/timeline.json was made with ${fx.model.model_version}, public/models holds ${manifest.model_version}: rerun .venv/bin/python web/test/make_timeline_fixture.py`).toBe(fx.model.generator_step_sha256);
     expect(manifest.files.vq_decoder.sha256).toBe(fx.model.vq_decoder_sha256);
-    const file = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder" | "residual_step" | "tokenizer" | "tokenizer_config") => readFileSync(new URL(manifest.files[k]!.path, models));
+    expect(manifest.files.generator_prefill?.sha256 ?? null, "the prefill graph (or none) the fixture was made with").toBe(fx.model.generator_prefill_sha256 ?? null);
+    const file = (k: "text_encoder" | "word_kv" | "generator_step" | "generator_prefill" | "vq_decoder" | "residual_step" | "tokenizer" | "tokenizer_config") => readFileSync(new URL(manifest.files[k]!.path, models));
     const tok = new PromptTokenizer(JSON.parse(file("tokenizer").toString()), JSON.parse(file("tokenizer_config").toString()), manifest.text);
     ort.env.wasm.numThreads = 1;
-    const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder" | "residual_step") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
+    const open = (k: "text_encoder" | "word_kv" | "generator_step" | "generator_prefill" | "vq_decoder" | "residual_step") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
     const residualStep = manifest.residual ? await open("residual_step") : undefined; // a residual generator's passes
-    return { manifest, gen: new MotionGenerator(ort, manifest, tok, { textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder"), residualStep }) };
+    const generatorPrefill = manifest.files.generator_prefill ? open("generator_prefill") : undefined; // a segment's prefix in one run
+    return { manifest, gen: new MotionGenerator(ort, manifest, tok, { textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder"), residualStep, generatorPrefill }) };
   };
 
   it("gives Python's tokens segment by segment, its frames, features and joints", async () => {

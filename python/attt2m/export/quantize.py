@@ -188,7 +188,10 @@ def round_weights_like(module, originals: dict[str, tuple[str, np.ndarray]]) -> 
     A weight that matches no parameter raises."""
     import torch
 
-    wanted = {(op, w.tobytes()): (name, int8_values(op, w)) for name, (op, w) in originals.items()}
+    wanted: dict = {}                                   # (op, bytes) -> (names, values): graphs may share a weight
+    for name, (op, w) in originals.items():
+        names, _ = wanted.setdefault((op, w.tobytes()), ([], int8_values(op, w)))
+        names.append(name)
     found: dict[str, torch.Tensor] = {}
     with torch.no_grad():
         for t in list(module.parameters()) + list(module.buffers()):
@@ -200,8 +203,8 @@ def round_weights_like(module, originals: dict[str, tuple[str, np.ndarray]]) -> 
                 keys.insert(0, ("MatMul", np.ascontiguousarray(a.T).tobytes()))
             for op, key in keys:
                 if (op, key) in wanted:
-                    name, deq = wanted[(op, key)]
-                    found[name] = t
+                    names, deq = wanted[(op, key)]
+                    found.update({name: t for name in names})
                     t.copy_(torch.from_numpy(np.ascontiguousarray(deq.T if op == "MatMul" else deq)))
                     break
             else:

@@ -30,7 +30,7 @@ from attt2m.training.checkpoint import check_residual, vq_residual_sizes
 
 from . import golden as golden_mod
 from . import text_encoder as te
-from .generator_step import export_generator_step, export_word_kv
+from .generator_step import export_generator_prefill, export_generator_step, export_word_kv
 from .quantize import BLOCK, MATMUL_MODES, round_weights_like, store_fp16, store_int8
 from .residual_step import export_residual_step, residual_inputs
 from .vq_decoder import DecoderGraph, decoder_inputs, export_vq_decoder
@@ -38,12 +38,12 @@ from .vq_decoder import DecoderGraph, decoder_inputs, export_vq_decoder
 MAX_BYTES = 40_000_000
 PARITY_ATOL = 1e-4
 FILES = {"text_encoder": "text_encoder.onnx", "word_kv": "word_kv.onnx", "generator_step": "generator_step.onnx",
-         "vq_decoder": "vq_decoder.onnx", "tokenizer": "tokenizer.json",
+         "generator_prefill": "generator_prefill.onnx", "vq_decoder": "vq_decoder.onnx", "tokenizer": "tokenizer.json",
          "tokenizer_config": "tokenizer_config.json"}
 RESIDUAL_FILE = "residual_step.onnx"     # files.residual_step, with --residual only
 GRAPH_WEIGHTS = ("fp32", "fp16", "int8")
 # --graph-weights int8: the ops whose large weights each graph stores as int8 (the rest fp16)
-INT8_OPS = {"word_kv": ("MatMul", "Gather"), "generator_step": ("MatMul", "Gather"),
+INT8_OPS = {"word_kv": ("MatMul", "Gather"), "generator_step": ("MatMul", "Gather"), "generator_prefill": ("MatMul", "Gather"),
             "residual_step": ("MatMul", "Gather"), "vq_decoder": ("Conv",)}
 
 
@@ -73,9 +73,10 @@ def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARIT
     kv = ort.InferenceSession(str(out / FILES["word_kv"]), providers=["CPUExecutionProvider"])
     word_key, word_value = kv.run(None, {"words": words.numpy()})
     step = ort.InferenceSession(str(out / FILES["generator_step"]), providers=["CPUExecutionProvider"])
-    worst = {"logits": 0.0, "cross_attention": 0.0, "features": 0.0}
-    code = 0
+    worst = {"logits": 0.0, "cross_attention": 0.0, "prefill_logits": 0.0, "features": 0.0}
+    code, fed = 0, []                                          # fed: the codes at positions 1..p
     for p in range(min(cfg.max_codes, 8)):
+        fed += [code] if p else []
         with torch.no_grad():
             logits, k, v, cross = gpt.step(torch.tensor([[code]]), torch.tensor([p]), sentence, words, mask, *past)
         o_logits, _, _, o_cross = step.run(None, {
@@ -86,6 +87,13 @@ def check_parity(gpt, graph: DecoderGraph, out: Path, atol: float | None = PARIT
         worst["cross_attention"] = max(worst["cross_attention"], float(np.abs(o_cross - cross.numpy()).max()))
         past = (k, v)
         code = int(torch.randint(0, cfg.codebook_size, (1,), generator=g))
+    prefill = ort.InferenceSession(str(out / FILES["generator_prefill"]), providers=["CPUExecutionProvider"])
+    with torch.no_grad():                                      # positions 0..p at once, against torch's prefill
+        ref, _, _, ref_cross = gpt.prefill_kv(torch.tensor([fed]), sentence, torch.from_numpy(word_key),
+                                              torch.from_numpy(word_value), mask)
+    o_logits, _, _, o_cross = prefill.run(None, {"codes": np.array([fed], np.int64), "sentence": sentence.numpy(),
+                                                 "word_key": word_key, "word_value": word_value, "word_mask": mask.numpy()})
+    worst["prefill_logits"] = max(float(np.abs(o_logits - ref.numpy()).max()), float(np.abs(o_cross - ref_cross.numpy()).max()))
     dec = ort.InferenceSession(str(out / FILES["vq_decoder"]), providers=["CPUExecutionProvider"])
     s_dec = sentence if graph.vq.reads_sentence else None
     if graph.residual:                          # codes (1, 7, 1 + R), each layer's from its codebook
@@ -169,12 +177,20 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     if residual is not None:             # refused before any file is written
         res_model, res_meta = load_residual(residual)
         check_residual(res_model, res_meta["path"], vq_model, vq_meta["path"], cfg.max_codes)
+        n = res_model.cfg.residual_layers        # the layers it writes: the VQ-VAE's R, or its first n
         if residual_layers is not None:
             R = vq_model.cfg.residual_layers
             if not 1 <= residual_layers <= R:
                 raise ValueError(f"--residual-layers {residual_layers}: the VQ-VAE {vq_meta['path']} has residual "
                                  f"layers 1..{R} (export without --residual for the base codes alone)")
-            vq_model, res_model = vq_model.first_layers(residual_layers), res_model.first_layers(residual_layers)
+            if residual_layers > n:
+                raise ValueError(f"--residual-layers {residual_layers}: the residual generator {res_meta['path']} "
+                                 f"writes layers 1..{n}")
+            n = residual_layers
+        if n < vq_model.cfg.residual_layers:
+            vq_model = vq_model.first_layers(n)
+        if n < res_model.cfg.residual_layers:
+            res_model = res_model.first_layers(n)
         res_cond_drop = float(res_meta["config"].get("cond_drop", 0.0))
         res_sampling = residual_settings(default_residual_sampling(res_model.cfg.residual_codebook_size),
                                          residual_temperature, residual_top_k, residual_guidance)
@@ -194,18 +210,20 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
     te.write_tokenizer_files(out)
     export_word_kv(gpt_model, out / FILES["word_kv"])
     export_generator_step(gpt_model, out / FILES["generator_step"])
+    export_generator_prefill(gpt_model, out / FILES["generator_prefill"])
     decoder = DecoderGraph(vq_model, mean, std, residual=res_model is not None)
     export_vq_decoder(decoder, out / FILES["vq_decoder"])
     if res_model is not None:
         export_residual_step(res_model, out / RESIDUAL_FILE)
-    graphs = [k for k in ("word_kv", "generator_step", "vq_decoder", "residual_step") if k in files]
+    graphs = [k for k in ("word_kv", "generator_step", "generator_prefill", "vq_decoder", "residual_step") if k in files]
     if graph_weights == "fp32":
         parity = check_parity(gpt_model, decoder, out, residual=res_model)
         deviation = None
     else:  # fp16 / int8 storage: exact against torch with the same rounded weights; say how far from fp32
         ref_gpt, ref_decoder, ref_res = copy.deepcopy(gpt_model), copy.deepcopy(decoder), copy.deepcopy(res_model)
         int8 = {"gpt": {}, "decoder": {}, "residual": {}}   # each model's int8 weights, from its graphs
-        owner = {"word_kv": "gpt", "generator_step": "gpt", "vq_decoder": "decoder", "residual_step": "residual"}
+        owner = {"word_kv": "gpt", "generator_step": "gpt", "generator_prefill": "gpt", "vq_decoder": "decoder",
+                 "residual_step": "residual"}
         for key in graphs:
             g = onnx.load(str(out / files[key]))
             if graph_weights == "int8":

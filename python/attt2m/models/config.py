@@ -170,6 +170,10 @@ class TrainResidualConfig:
     betas: tuple = (0.9, 0.99)
     phases: int = 2               # frame offsets at which motions are tokenised (as TrainGPTConfig.phases)
     cond_drop: float = 0.1        # a caption is replaced by the empty condition with this probability (guidance)
+    layers: int = 0               # learn the VQ-VAE's residual layers 1..n alone (0: all R); the model writes those n,
+                                  # as `attt2m export --residual-layers n` exports a model of all R
+    init_blocks: str = ""         # with --init from a deeper residual generator: which of its blocks this
+                                  # model's n_layer blocks start from, e.g. "0,3" ("" = all)
     seed: int = 0
     log_every: int = 10
     eval_every: int = 250

@@ -88,11 +88,14 @@ class CrossAttention(nn.Module):
         return self.drop(att) @ v, att                              # (B, H, T, Dh), (B, H, T, N)
 
     def forward(self, c, e_w, word_mask):                # c (B, T, d), e_w (B, N, d), word_mask (B, N)
+        return self.over(c, *self.keys_values(e_w), word_pad(word_mask))
+
+    def over(self, c, k, v, pad):                       # T tokens c (B, T, d) over the words' K, V (B, H, N, Dh)
         B, T, d = c.shape
         H = self.n_head
         q = self.W_q(c).view(B, T, H, d // H).transpose(1, 2)       # (B, H, T, Dh)
-        y, att = self.attend(q, *self.keys_values(e_w), word_pad(word_mask))
-        return self.proj(y.transpose(1, 2).reshape(B, T, d)), att
+        y, att = self.attend(q, k, v, pad)
+        return self.proj(y.transpose(1, 2).reshape(B, T, d)), att   # (B, T, d), (B, H, T, N)
 
     def step(self, c, k, v, pad):                       # one token: c (B, 1, d), k / v (B, H, N, Dh)
         # with T = 1, (B, 1, H, Dh) and (B, H, 1, Dh) are the same memory: the heads are split and
@@ -114,7 +117,10 @@ class LocalBlock(nn.Module):
         self.drop = nn.Dropout(cfg.dropout)
 
     def forward(self, c, e_w, word_mask):
-        y, att = self.cross(self.ln_c(c), self.ln_w(e_w), word_mask)
+        return self.over(c, *self.keys_values(e_w), word_pad(word_mask))
+
+    def over(self, c, k, v, pad):                       # T tokens c (B, T, d) over the words' K, V
+        y, att = self.cross.over(self.ln_c(c), k, v, pad)
         c = c + self.drop(y)
         return c + self.ffn(self.ln2(c)), att
 
@@ -304,6 +310,35 @@ class GLATransformer(nn.Module):
                  else sentence.new_zeros(0, B, cfg.n_head, word_mask.shape[1]))   # (n_layer_local, B, H, N)
         return logits, torch.stack(keys), torch.stack(values), cross
 
+    def prefill_kv(self, codes, sentence, word_key, word_value, word_mask):
+        """Positions 0..T at once from an empty cache, over the words' keys / values (`word_kv`):
+        the sentence token and the codes fed at positions 1..T, through `forward`'s causal stack;
+        what `generator_prefill.onnx` is (docs/contract.md). Equal to T + 1 `step_kv` calls from
+        position 0 within float rounding; a timeline segment prefills its prefix with it.
+        codes (B, T) int64, T >= 1; sentence (B, 384); word_key / word_value (n_layer_local, B, H, N, Dh);
+        word_mask (B, N) f32 -> logits (B, K+1) at position T, present_key / present_value
+        (n_layer_global, B, H, 1+T, Dh), cross_attention (n_layer_local, B, H, 1+T, N) (row 0, the
+        sentence token's, zeros)."""
+        cfg = self.cfg
+        if not (cfg.global_attention and cfg.local_attention):
+            raise ValueError("prefill_kv: a full GLA generator only (the sentence token and the words)")
+        T = codes.shape[1]
+        pos = self.pos_emb[torch.arange(T + 1)]                           # (1+T, d): a Gather, as the step's
+        c = self.tok_emb(codes) + pos[1:]                                 # (B, T, d)
+        pad = word_pad(word_mask)                                         # (B, 1, 1, N)
+        atts = []
+        for l, blk in enumerate(self.local):
+            c, att = blk.over(c, word_key[l], word_value[l], pad)
+            atts.append(torch.cat([torch.zeros_like(att[:, :, :1]), att], dim=2))   # (B, H, 1+T, N)
+        x = torch.cat([self.sent_proj(sentence).unsqueeze(1) + pos[:1], c], dim=1)   # (B, 1+T, d)
+        keys, values = [], []
+        for blk in self.blocks:
+            x, k, v = blk(x)                                              # causal; k, v (B, H, 1+T, Dh)
+            keys.append(k)
+            values.append(v)
+        logits = self.head(self.ln_f(x[:, -1:]))[:, 0]                    # (B, K+1), the step's MatMul
+        return logits, torch.stack(keys), torch.stack(values), torch.stack(atts)
+
     def step(self, code, position, sentence, words, word_mask, past_key, past_value):
         """One KV-cache step from the word features: `step_kv` over `word_kv(words)`.
         words (B, N, 384); the rest and the outputs as `step_kv`."""
@@ -346,4 +381,15 @@ class TorchStepper:
         else:
             codes = torch.tensor([self.codes] * self.B, dtype=torch.long).reshape(self.B, -1)
             logits = self.model(codes, self.sentence, self.words, self.word_mask)[:, -1]
+        return logits.numpy() if self.guided else logits[0].numpy()
+
+    @torch.no_grad()
+    def prefill(self, codes: list[int]):
+        """Positions 0..L at once (`prefill_kv`, the prefix fed at 1..L), as generator_prefill.onnx:
+        -> the logits at position L, (K+1,) or (2, K+1) when guided (kv_cache only)."""
+        self.codes.extend(int(c) for c in codes)
+        c = torch.tensor([list(codes)] * self.B, dtype=torch.long)                  # (B, L)
+        logits, k, v, att = self.model.prefill_kv(c, self.sentence, self.word_key, self.word_value, self.word_mask)
+        self.past = (k, v)
+        self.attention.extend(att[:, 0].permute(2, 0, 1, 3).numpy())                # (1+L, n_layer_local, H, N)
         return logits.numpy() if self.guided else logits[0].numpy()

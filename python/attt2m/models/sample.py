@@ -92,13 +92,16 @@ def choose(logits, u: float, *, end_id: int, allow_end: bool, temperature: float
 
 def sample_batch(step: Callable[[list, int], "np.ndarray"], seeds: list[int], *, end_id: int, max_codes: int = 49,
                  min_codes: int = 0, temperature: float = 1.0, top_k: int = 0, guidance: float = 1.0,
-                 prefix: list[int] | None = None) -> list[list[int]]:
+                 prefix: list[int] | None = None,
+                 prefill: Callable[[list[int]], "np.ndarray"] | None = None) -> list[list[int]]:
     """The algorithm above for B sequences at once, each with its own Mulberry32 stream:
     `step(prev_codes, position) -> logits (B, K+1)` (with guidance != 1: (B, 2, K+1), each row's
     caption and empty caption) is called until every sequence has ended or max_codes codes.
     A sequence that has ended keeps its last code in `prev_codes`; its rows are not read.
     `prefix`: codes every row continues (prefilled at positions 0..L-1, no draws; the step at
-    position L + i gives new code i; max_codes and min_codes count new codes)."""
+    position L + i gives new code i; max_codes and min_codes count new codes). `prefill(prefix)
+    -> logits (B, K+1)`: positions 0..L in one run (the prefix fed at 1..L, the step's cache then
+    holds them), whose logits are step 0's; without it the L + 1 positions are stepped one by one."""
     if min_codes > max_codes:
         raise ValueError(f"sampler: min_codes {min_codes} > max_codes {max_codes}")
     prefix = [int(c) for c in (prefix or [])]
@@ -108,14 +111,15 @@ def sample_batch(step: Callable[[list, int], "np.ndarray"], seeds: list[int], *,
     codes: list[list[int]] = [[] for _ in seeds]
     done = [False] * len(seeds)
     L = len(prefix)
-    for q in range(L):                                   # prefill: the prefix's positions, no draws
-        step([prefix[q - 1] if q else -1] * len(seeds), q)
+    if not (L and prefill):
+        for q in range(L):                               # prefill: the prefix's positions, no draws
+            step([prefix[q - 1] if q else -1] * len(seeds), q)
     prev = [prefix[-1] if L else -1] * len(seeds)
     for i in range(max_codes + 1):
         us = [r.random() for r in rngs]                  # one draw per step, first, always
         if i == max_codes or all(done):
             break
-        logits = step(list(prev), L + i)
+        logits = prefill(prefix) if i == 0 and L and prefill else step(list(prev), L + i)
         for b, u in enumerate(us):
             if done[b]:
                 continue
@@ -131,12 +135,14 @@ def sample_batch(step: Callable[[list, int], "np.ndarray"], seeds: list[int], *,
 
 def sample_tokens(step: Callable[[int, int], "np.ndarray"], *, seed: int, end_id: int, max_codes: int = 49,
                   min_codes: int = 0, temperature: float = 1.0, top_k: int = 0, guidance: float = 1.0,
-                  prefix: list[int] | None = None) -> list[int]:
+                  prefix: list[int] | None = None, prefill: Callable[[list[int]], "np.ndarray"] | None = None) -> list[int]:
     """One sequence: `step(prev_code, position) -> logits (K+1,)` (with guidance != 1: (2, K+1), the
-    caption's row and the empty caption's), through `sample_batch`."""
+    caption's row and the empty caption's), through `sample_batch`; `prefill(prefix) -> logits`
+    likewise one row's."""
+    one = None if prefill is None else (lambda codes: np.asarray(prefill(codes))[None])
     return sample_batch(lambda prev, i: np.asarray(step(prev[0], i))[None], [seed], end_id=end_id,
                         max_codes=max_codes, min_codes=min_codes, temperature=temperature, top_k=top_k,
-                        guidance=guidance, prefix=prefix)[0]
+                        guidance=guidance, prefix=prefix, prefill=one)[0]
 
 
 # ---------------------------------------------------------------- a timeline of prompts (continuation)

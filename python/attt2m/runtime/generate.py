@@ -78,6 +78,8 @@ class TorchBackend:
 
             self.residual, rmeta = load_residual(residual, device)
             check_residual(self.residual, str(residual), self.vq, str(vq), self.gpt.cfg.max_codes)
+            if self.residual.cfg.residual_layers < self.vq.cfg.residual_layers:   # it writes the first n layers
+                self.vq = self.vq.first_layers(self.residual.cfg.residual_layers)
             self.residual_cond_drop = float(rmeta["config"].get("cond_drop", 0.0))
             self.residual_sampling = default_residual_sampling(self.residual.cfg.residual_codebook_size)
         self.skel = get_skeleton(vmeta["config"]["model"]["skeleton"])
@@ -114,7 +116,8 @@ class TorchBackend:
         step = TorchStepper(self.gpt, text.words, text.sentence, kv_cache=True, guided=s["guidance"] != 1)
         room = self.max_codes - len(prefix or [])
         codes = sample_tokens(step, seed=seed, end_id=self.gpt.cfg.end_id,
-                              max_codes=room if max_codes is None else min(int(max_codes), room), prefix=prefix, **s)
+                              max_codes=room if max_codes is None else min(int(max_codes), room), prefix=prefix,
+                              prefill=step.prefill, **s)
         return codes, np.stack(step.attention)
 
     def residual_codes(self, text: Text, codes: list[int], seed: int, temperature: float | None = None,

@@ -53,10 +53,11 @@ class Generation:
 class OnnxStepper:
     """`step(prev_code, position) -> logits (K+1,)` over generator_step.onnx with its KV cache; the
     words' cross-attention keys / values come from word_kv.onnx once per prompt. `guided`: a batch
-    of two rows, the caption and the empty caption (zero features, the same N), -> logits (2, K+1)."""
+    of two rows, the caption and the empty caption (zero features, the same N), -> logits (2, K+1).
+    `prefill(codes)` (with generator_prefill.onnx): positions 0..L in one run from an empty cache."""
 
-    def __init__(self, session, gen: dict, text: Text, word_kv, guided: bool = False):
-        self.session = session
+    def __init__(self, session, gen: dict, text: Text, word_kv, guided: bool = False, prefill_session=None):
+        self.session, self.prefill_session = session, prefill_session
         words, sentence = text.words[None].astype(np.float32), text.sentence[None].astype(np.float32)
         if guided:
             words = np.concatenate([words, np.zeros_like(words)])              # (2, N, 384)
@@ -76,6 +77,16 @@ class OnnxStepper:
             "position": np.array([position], np.int64),
             "past_key": self.past_key, "past_value": self.past_value, **self.feeds})
         self.attention.append(cross[:, 0])                                     # the caption's row
+        return logits if self.guided else logits[0]
+
+    def prefill(self, codes: list[int]) -> np.ndarray:
+        """The prefix fed at positions 1..L (position 0: the sentence token) in one run of
+        generator_prefill.onnx -> the logits at position L, (K+1,) or guided (2, K+1); the cache
+        and one attention row per position, as L + 1 steps leave them."""
+        c = np.asarray([codes] * self.B, np.int64)                            # (B, L)
+        feeds = {k: self.feeds[k] for k in ("sentence", "word_key", "word_value", "word_mask")}
+        logits, self.past_key, self.past_value, cross = self.prefill_session.run(None, {"codes": c, **feeds})
+        self.attention.extend(cross[:, 0].transpose(2, 0, 1, 3))              # (1+L, L_local, H, N)
         return logits if self.guided else logits[0]
 
 
@@ -124,7 +135,7 @@ class OnnxBackend:
         so.intra_op_num_threads = threads
         so.inter_op_num_threads = 1
         self.residual = m["residual"]                  # None: no residual generator
-        graphs = GRAPHS + (("residual_step",) if self.residual is not None else ())
+        graphs = GRAPHS + tuple(k for k in ("generator_prefill", "residual_step") if k in m["files"])
         self.sessions = {k: ort.InferenceSession(str(self.dir / m["files"][k]["path"]), so,
                                                  providers=["CPUExecutionProvider"]) for k in graphs}
 
@@ -139,7 +150,8 @@ class OnnxBackend:
                     words=words[0, 1:-1], sentence=sentence[0])                # (N, 384), (384,)
 
     def stepper(self, text: Text, guided: bool = False) -> OnnxStepper:
-        return OnnxStepper(self.sessions["generator_step"], self.gen, text, self.sessions["word_kv"], guided)
+        return OnnxStepper(self.sessions["generator_step"], self.gen, text, self.sessions["word_kv"], guided,
+                           self.sessions.get("generator_prefill"))
 
     @property
     def max_codes(self) -> int:                        # positions of the generator (codes of one motion)
@@ -165,7 +177,8 @@ class OnnxBackend:
         step = self.stepper(text, guided=s["guidance"] != 1)
         room = self.max_codes - len(prefix or [])
         codes = sample_tokens(step, seed=seed, end_id=int(self.gen["end_id"]),
-                              max_codes=room if max_codes is None else min(int(max_codes), room), prefix=prefix, **s)
+                              max_codes=room if max_codes is None else min(int(max_codes), room), prefix=prefix,
+                              prefill=step.prefill if step.prefill_session is not None else None, **s)
         return codes, np.stack(step.attention)
 
     @property

@@ -103,13 +103,15 @@ def vq_residual_sizes(vq_cfg) -> dict:
 
 
 def check_residual(res_model, res_path: str, vq_model, vq_path: str, max_codes: int) -> None:
-    """--residual must write the VQ-VAE's residual layers: the same K, K_res and R, and positions
-    for every code the generator writes; else a ValueError naming both checkpoints."""
+    """--residual must write the VQ-VAE's residual layers: the same K and K_res, its first n <= R
+    layers (n < R: a model trained with `layers` n, which the VQ-VAE's `first_layers(n)` decodes),
+    and positions for every code the generator writes; else a ValueError naming both checkpoints."""
     want = vq_residual_sizes(vq_model.cfg)
     if want["residual_layers"] < 1:
         raise ValueError(f"--residual {res_path}: the VQ-VAE {vq_path} has no residual layers (residual_layers 0): "
                          "its decoder reads the base codes only; export without --residual, or with a residual VQ-VAE")
-    bad = [f"{k} {getattr(res_model.cfg, k)} != {v}" for k, v in want.items() if getattr(res_model.cfg, k) != v]
+    bad = [f"{k} {getattr(res_model.cfg, k)} != {v}" for k, v in want.items() if getattr(res_model.cfg, k) != v
+           and not (k == "residual_layers" and 1 <= res_model.cfg.residual_layers < v)]
     if bad:
         raise ValueError(f"--residual {res_path}: {', '.join(bad)} of the VQ-VAE {vq_path} (a residual generator "
                          "writes its VQ-VAE's codes: train it with `attt2m train residual --vq` on this VQ)")

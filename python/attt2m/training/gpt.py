@@ -122,17 +122,17 @@ def continuation_items(entries, phase_codes, fps: float, fpc: int, phases: int, 
     return out
 
 
-def take_global_layers(state: dict, keep: str, n_layer_global: int, source) -> dict:
-    """A generator state dict with only the Trans_global blocks listed in `keep` ("0,3"), renumbered
-    0, 1, ...: a shallower model's start from a deeper one (`--init RUN --set n_layer_global=2
-    --set init_global_layers=0,3`)."""
+def take_global_layers(state: dict, keep: str, n_layer_global: int, source, field: str = "init_global_layers") -> dict:
+    """A state dict with only the blocks (`blocks.i.`: Trans_global's, or the residual generator's)
+    listed in `keep` ("0,3"), renumbered 0, 1, ...: a shallower model's start from a deeper one
+    (`--init RUN --set n_layer_global=2 --set init_global_layers=0,3`)."""
     try:
         idx = [int(t) for t in keep.split(",")]
     except ValueError:
-        raise ValueError(f"init_global_layers {keep!r}: expected block numbers like 0,3") from None
+        raise ValueError(f"{field} {keep!r}: expected block numbers like 0,3") from None
     have = 1 + max((int(k.split(".")[1]) for k in state if k.startswith("blocks.")), default=-1)
     if len(idx) != n_layer_global or len(set(idx)) != len(idx) or not all(0 <= i < have for i in idx):
-        raise ValueError(f"init_global_layers {keep!r}: needs {n_layer_global} distinct blocks of the {have} in {source}")
+        raise ValueError(f"{field} {keep!r}: needs {n_layer_global} distinct blocks of the {have} in {source}")
     out = {k: v for k, v in state.items() if not k.startswith("blocks.")}
     for k, v in state.items():
         if k.startswith("blocks.") and int(k.split(".")[1]) in idx:

@@ -9,7 +9,10 @@ caption of an entry at one phase, and one layer r drawn uniformly in 1..R; the l
 cross-entropy of layer r's codes at every position of the motion, given the true layers 0..r-1.
 `cond_drop` trains the empty caption (gla.empty_condition) for classifier-free guidance.
 Validation scores every layer of every sample (`ce_r`, `acc_r`; `loss` their mean). A VQ-VAE
-without residual layers is refused."""
+without residual layers is refused. `layers` n: the model learns the first n of the VQ-VAE's R
+layers alone (every sample's r in 1..n), what an export with `--residual-layers n` decodes;
+`init_blocks` with `--init` starts a shallower model from some blocks of a deeper one (its tables
+of the layers past n dropped)."""
 from __future__ import annotations
 
 import sys
@@ -40,7 +43,7 @@ class ResidualData:
         rows, feats = [], []
         for _ in range(B):
             phases, captions = self.items[int(torch.randint(0, len(self.items), (1,), generator=gen))]
-            rows.append(phases[int(torch.randint(0, len(phases), (1,), generator=gen))][:cfg.max_codes])
+            rows.append(phases[int(torch.randint(0, len(phases), (1,), generator=gen))][:cfg.max_codes, :1 + cfg.residual_layers])
             feats.append(self.text[captions[int(torch.randint(0, len(captions), (1,), generator=gen))]])
         layer = torch.randint(1, cfg.residual_layers + 1, (B,), generator=gen)
         M = max(len(c) for c in rows)
@@ -72,6 +75,11 @@ class ResidualTrainer(Trainer):
 
         cfg, args = self.cfg, self.args
         vq_meta = self.code_source(residual_sizes)                     # the VQ's codes decide K, K_res, R
+        R, n = cfg.model.residual_layers, cfg.layers
+        if n:
+            if not 1 <= n <= R:
+                raise ValueError(f"layers {n}: the VQ-VAE {vq_meta['path']} has residual layers 1..{R}")
+            cfg.model.residual_layers = n                              # the first n layers alone
         text = self.text_cache()
         torch.manual_seed(cfg.seed)
         self.model = ResidualTransformer(cfg.model).to(self.device)
@@ -79,6 +87,20 @@ class ResidualTrainer(Trainer):
             self.init_from(args.init)
         self.train_data = ResidualData(self.codes("train", vq_meta), text, cfg.model)
         self.val_data = self._maybe(lambda: ResidualData(self.codes("val", vq_meta), text, cfg.model))
+
+    def init_state(self, ck: dict, path) -> dict:
+        """--init's weights: the blocks `init_blocks` names (all by default), and the tables of the
+        layers this model writes (the first n of a model that writes more)."""
+        from attt2m.training.gpt import take_global_layers
+
+        state = dict(ck["model"])
+        n = self.cfg.model.residual_layers
+        if "res_emb" in state and state["res_emb"].shape[0] > n:
+            for k in ("res_emb", "res_bias", "layer_emb.weight"):
+                state[k] = state[k][:n].clone()
+        if self.cfg.init_blocks:
+            state = take_global_layers(state, self.cfg.init_blocks, self.cfg.model.n_layer, path, "init_blocks")
+        return state
 
     def extra_state(self) -> dict:
         return {"vq": str(Path(self.args.vq).resolve())}
@@ -92,7 +114,7 @@ class ResidualTrainer(Trainer):
             entries = load_split(self.data_dir, split, self.skel)
             if self.rank == 0:
                 print(f"[train] tokenising {len(entries)} {split} entries x {self.cfg.phases} phases, "
-                      f"{1 + self.cfg.model.residual_layers} layers, with the VQ-VAE ...", file=sys.stderr, flush=True)
+                      f"{1 + self.vq.cfg.residual_layers} layers, with the VQ-VAE ...", file=sys.stderr, flush=True)
             return tokenise(self.vq, entries, self.mean, self.std, self.device, self.cfg.phases, residual=True)
         return self.cached(self.out / f"codes_{split}.pt", key, make)
 

@@ -15,7 +15,8 @@ from attt2m.motion.skeleton import T2M
 from attt2m import manifest as manifest_mod
 
 REPO = Path(__file__).resolve().parents[3]
-CONTRACT_FILES = {"text_encoder", "word_kv", "generator_step", "vq_decoder", "tokenizer", "tokenizer_config", "golden"}
+CONTRACT_FILES = {"text_encoder", "word_kv", "generator_step", "generator_prefill", "vq_decoder", "tokenizer", "tokenizer_config",
+                  "golden"}
 
 
 @pytest.fixture(scope="module")
