@@ -36,6 +36,17 @@ def pace(m: Motion, act: dict, labels: dict) -> float:
     return max(float(np.percentile(m.speed(SIDE[s][EFFECTOR[act["category"]]], w), 95)) for s in sides) / SPEED_REF[act["action"]]
 
 
+DIRECTION = ("straight ahead", "backwards", "backward", "forwards", "forward", "sideways")
+
+
+def without_direction(caption: str) -> str:
+    """The caption without its direction words (as data.text.attribute_free does for every attribute)."""
+    words = f" {' '.join(caption.lower().split())} "
+    for ph in DIRECTION:
+        words = words.replace(f" {ph} ", " ")
+    return " ".join(words.split()) or caption
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--models", default=None, help="exported model folder (default: public/models)")
@@ -48,8 +59,16 @@ def main() -> None:
                     help="the sentence feature the generator reads: the caption's (the app), or that of the caption "
                          "without its attribute phrases (data.text.attribute_free; the words stay the caption's); "
                          "-all: the residual generator and the decoder read it too")
+    ap.add_argument("--attribute-guidance", type=float, default=1.0, metavar="G",
+                    help="G != 1: each step's logits u + G (c - u), c the caption's, u those of the caption without "
+                         "its attribute phrases (data.text.attribute_free; words and sentence), which pushes the "
+                         "motion towards what the attribute words add; a caption without them is sampled as it is")
+    ap.add_argument("--guided-phrases", choices=["all", "direction"], default="all",
+                    help="which attribute phrases --attribute-guidance's other row leaves out: all of them, or "
+                         "the direction words alone (backward(s), forward(s), sideways, straight ahead)")
     a = ap.parse_args()
     be = OnnxBackend(a.models, threads=1)
+    without = attribute_free if a.guided_phrases == "all" else without_direction
     root = Path(a.data)
     names = [l.strip() for l in open(root / f"{a.split}.txt") if l.strip()]
     names = names[:a.n] if a.n else names
@@ -74,6 +93,11 @@ def main() -> None:
             M = min(len(x) // 4, int(be.gen["max_codes"]))
             codes = sample_tokens(be.stepper(text), seed=seed, end_id=int(be.gen["end_id"]), max_codes=M,
                                   **settings(be.sampling, a.temperature, None, M, None))
+        elif a.attribute_guidance != 1 and without(caption) != caption:
+            c, u = be.stepper(text), be.stepper(be.text(without(caption)))
+            codes = sample_tokens(lambda prev, i: np.stack([c(prev, i), u(prev, i)]), seed=seed,
+                                  end_id=int(be.gen["end_id"]), max_codes=int(be.gen["max_codes"]),
+                                  **settings(be.sampling, a.temperature, None, None, a.attribute_guidance))
         else:
             codes, _ = be.sample(text, seed, temperature=a.temperature)
         joints = {"original": motion_joints(x),
@@ -91,7 +115,8 @@ def main() -> None:
             paces.setdefault(key, []).append([pace(Motion(j), act, labels) for j in joints.values()])
     print(f"{a.split}: {len(length)} whole clips, model {be.dir} ({be.manifest.get('model_version', '?')}), "
           f"temperature {a.temperature if a.temperature is not None else be.sampling['temperature']}, "
-          f"{'the clip length' if a.clip_length else 'the model ends each motion'}, sentence: {a.sentence}")
+          f"{'the clip length' if a.clip_length else 'the model ends each motion'}, sentence: {a.sentence}, "
+          f"attribute guidance {a.attribute_guidance} ({a.guided_phrases})")
     for k in sorted(rates):
         print(f"  {k:<24} {np.mean(rates[k]):.3f}  ({len(rates[k])} motions)")
     print(f"generated length / clip length: median {np.median(length):.2f}, 10-90 % {np.percentile(length, 10):.2f}-{np.percentile(length, 90):.2f}")
