@@ -5,7 +5,8 @@ caption, seed = the clip's index in SPLIT.txt; the corpus caption checks run on 
 the original joints. Prints the pass rates, the speed check by the first action's category and speed
 label (original / generated), the effector pace the speed check reads (95th percentile of the
 wrist or ankle speed in the action's window / the action's reference, checks.SPEED_REF; median,
-original / generated) and the generated length / the clip's.
+original / generated), the generated length / the clip's, and for captions that name a count,
+how often the generated motion repeats fewer times, as many or more.
 `--clip-length` makes each motion exactly as long as its clip (min_codes = max_codes = frames / 4,
 as MDM / MoMask evaluate; the app's fixed-length setting) instead of letting the model end it.
 
@@ -20,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from attt2m.corpus import checks as C
 from attt2m.corpus.checks import SIDE, SPEED_RATIO, SPEED_REF, Motion, check_motion
 from attt2m.data.text import attribute_free
 from attt2m.motion.features import motion_joints
@@ -76,6 +78,10 @@ def main() -> None:
     by_label: dict[str, list[list[bool]]] = {}        # "category speed" -> [original, generated] speed check
     paces: dict[str, list[list[float]]] = {}          # "category speed" -> [original, generated] pace
     length: list[float] = []
+    reps: dict[str, list[list[int]]] = {}             # "action xN" -> [original, generated] counted repetitions
+    bumps: list[int] = []                             # what checks.count_bumps counted in one check_motion
+    count_bumps = C.count_bumps
+    C.count_bumps = lambda *args, **kw: bumps.append(count_bumps(*args, **kw)) or bumps[-1]
     for seed, n in enumerate(names):
         lab_path = root / "labels" / f"{n}.json"
         if not lab_path.exists():
@@ -102,7 +108,14 @@ def main() -> None:
             codes, _ = be.sample(text, seed, temperature=a.temperature)
         joints = {"original": motion_joints(x),
                   "generated": motion_joints(be.features(text if a.sentence == "attribute-free-all" else full, codes, seed))}
-        checks = {t: check_motion(j, labels) for t, j in joints.items()}
+        checks, counted = {}, {}
+        for t, j in joints.items():
+            bumps.clear()
+            checks[t] = check_motion(j, labels)
+            counted[t] = bumps[0] if bumps else None
+        asked = next((act for act in labels["actions"] if act.get("reps")), None)
+        if asked is not None and counted["generated"] is not None:
+            reps.setdefault(f"{asked['action']} x{asked['reps']}", []).append([counted[t] for t in joints])
         for t, c in checks.items():
             for k, v in c.items():
                 rates.setdefault(f"{t} {k}", []).append(bool(v))
@@ -124,6 +137,17 @@ def main() -> None:
     lo, hi = SPEED_RATIO
     show(f"limb actions: effector pace / reference, median (the check: slow < {lo} < normal < {hi} < fast): "
          "original / generated", paces, np.median)
+    print("repetitions the reps check counted, by action and the count asked: how often the generated motion "
+          "counts fewer / as many / more (the originals' share that count as asked)")
+    for n in (1, 2, 3):
+        reps[f"every action x{n}"] = [r for k, v in reps.items() if k.endswith(f" x{n}") for r in v]
+    for k in sorted(reps):
+        if not reps[k]:
+            continue
+        o, g = np.array(reps[k]).T
+        n = int(k.rsplit("x", 1)[1])
+        print(f"  {k:<22} {np.mean(g < n):.2f} / {np.mean(g == n):.2f} / {np.mean(g > n):.2f}  "
+              f"(originals {np.mean(o == n):.2f}; {len(g)} motions)")
 
 
 def show(title: str, rows: dict[str, list[list]], agg) -> None:
