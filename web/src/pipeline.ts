@@ -20,8 +20,9 @@ export interface Sessions {
   generatorStep: Session;
   vqDecoder: Session;
   residualStep?: Session; // residual_step.onnx, when the manifest has a residual generator
-  /** generator_prefill.onnx, when the manifest has it (opened after the model is ready): a
-   * timeline segment's prefix in one run; without it the prefix is stepped. */
+  /** generator_prefill.onnx, when the manifest has it (read only when a segment has a prefix, so
+   * the worker opens it then): a timeline segment's prefix in one run; without it the prefix is
+   * stepped. */
   generatorPrefill?: Promise<Session>;
 }
 

@@ -1,7 +1,7 @@
 // Inference worker: loads and verifies the model files (src/loader.ts), opens the four graphs (five
 // with a residual generator: residual_step.onnx) in onnxruntime-web (WASM) and runs requests through
 // src/pipeline.ts; a timeline's prefill graph (generator_prefill.onnx, when the manifest has it) is
-// loaded and opened after the model is ready, and a continued segment waits for it. Requests are
+// loaded after the model is ready and opened when a continued segment first needs it. Requests are
 // handled one at a time; a newer request supersedes the one in flight, which notices between steps
 // and stops.
 import * as ort from "onnxruntime-web/wasm";
@@ -19,7 +19,7 @@ interface Model {
   generator: MotionGenerator;
 }
 
-const GRAPHS = ["text_encoder", "word_kv", "generator_step", "vq_decoder", "residual_step", "generator_prefill"] as const; // residual_step: only when the manifest has a residual generator; generator_prefill: opened after "ready"
+const GRAPHS = ["text_encoder", "word_kv", "generator_step", "vq_decoder", "residual_step", "generator_prefill"] as const; // residual_step: only when the manifest has a residual generator; generator_prefill: opened when a timeline first needs it
 type GraphKey = (typeof GRAPHS)[number];
 const isGraph = (k: FileKey): k is GraphKey => (GRAPHS as readonly string[]).includes(k);
 
@@ -70,13 +70,13 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   const total = keys.reduce((s, k) => s + manifest.files[k]!.bytes, 0);
   const loaded: Record<string, number> = {};
   let allCached = true;
-  const data = {} as Record<FileKey, ArrayBuffer>;
+  const data: Partial<Record<FileKey, ArrayBuffer>> = {}; // each file's bytes until its session or the tokenizer has read them
   ort.env.wasm.wasmPaths = { mjs: ortMjsUrl, wasm: ortWasmUrl };
   // default 1 (the page's ?threads=N overrides): measured, threads do not help step-by-step decoding on small CPUs (docs/bench.md)
   ort.env.wasm.numThreads = threads;
   const open = async (k: GraphKey): Promise<ort.InferenceSession> => {
     try {
-      return await ort.InferenceSession.create(new Uint8Array(data[k]), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
+      return await ort.InferenceSession.create(new Uint8Array(data[k]!), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
     } catch (e) {
       throw new LoadError(`onnxruntime could not open ${manifest.files[k]!.path}: ${(e as Error).message ?? e}`, "WebAssembly may be blocked, or the file is not a valid ONNX model: re-run the export and reload.");
     }
@@ -111,22 +111,28 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   const dec = new TextDecoder();
   let tokenizer: PromptTokenizer;
   try {
-    tokenizer = new PromptTokenizer(JSON.parse(dec.decode(data.tokenizer)), JSON.parse(dec.decode(data.tokenizer_config)), manifest.text);
+    tokenizer = new PromptTokenizer(JSON.parse(dec.decode(data.tokenizer!)), JSON.parse(dec.decode(data.tokenizer_config!)), manifest.text);
   } catch (e) {
     throw new LoadError(`the tokenizer files could not be read: ${(e as Error).message}`, "Re-run the ONNX export.");
   }
   const [textEncoder, wordKv, generatorStep, vqDecoder, residualStep] = await Promise.all(GRAPHS.map((k) => sessions[k] ?? Promise.resolve(undefined)));
+  for (const k of keys) delete data[k]; // the sessions hold their own copies
+  // The prefill graph is downloaded, checked and cached after "ready" (so a return visit has it);
+  // its session, which holds the step's weights a second time, is opened when a timeline first
+  // continues a segment. A failure is reported by that segment.
   const pf = manifest.files.generator_prefill;
-  let generatorPrefill: Promise<ort.InferenceSession> | undefined;
-  const later = new Promise<void>((resolve) => (pf ? setTimeout(resolve, 0) : resolve()));
-  if (pf) {
-    generatorPrefill = later.then(() => loadFile(base, pf, new AbortController().signal, () => undefined)).then((r) => {
-      data.generator_prefill = r.data;
-      return open("generator_prefill");
-    });
-    generatorPrefill.catch(() => undefined); // a timeline's continued segment reports it
-  }
-  const opened = { textEncoder: textEncoder!, wordKv: wordKv!, generatorStep: generatorStep!, vqDecoder: vqDecoder!, residualStep, generatorPrefill };
+  const prefillFile = pf ? new Promise<void>((resolve) => setTimeout(resolve, 0)).then(() => loadFile(base, pf, new AbortController().signal, () => undefined)) : undefined;
+  prefillFile?.catch(() => undefined);
+  let prefillSession: Promise<ort.InferenceSession> | undefined;
+  const opened = {
+    textEncoder: textEncoder!, wordKv: wordKv!, generatorStep: generatorStep!, vqDecoder: vqDecoder!, residualStep,
+    get generatorPrefill() {
+      return prefillFile && (prefillSession ??= prefillFile.then((r) => {
+        data.generator_prefill = r.data;
+        return open("generator_prefill").finally(() => delete data.generator_prefill);
+      }));
+    },
+  };
   model = { manifest, generator: new MotionGenerator(ort, manifest, tokenizer, opened) };
   post({ type: "ready", manifest, fromCache: allCached, loadMs: performance.now() - t0, filesMs });
 }

@@ -88,13 +88,15 @@ class CrossAttention(nn.Module):
         return self.drop(att) @ v, att                              # (B, H, T, Dh), (B, H, T, N)
 
     def forward(self, c, e_w, word_mask):                # c (B, T, d), e_w (B, N, d), word_mask (B, N)
-        return self.over(c, *self.keys_values(e_w), word_pad(word_mask))
+        return self.over(c, lambda: (*self.keys_values(e_w), word_pad(word_mask)))
 
-    def over(self, c, k, v, pad):                       # T tokens c (B, T, d) over the words' K, V (B, H, N, Dh)
+    def over(self, c, words):                           # T tokens c (B, T, d); words() -> K, V (B, H, N, Dh), pad
+        # the words' side is computed after the queries: one op order in every graph exported through
+        # forward (an ONNX graph's op order decides how much memory onnxruntime-web plans for it)
         B, T, d = c.shape
         H = self.n_head
         q = self.W_q(c).view(B, T, H, d // H).transpose(1, 2)       # (B, H, T, Dh)
-        y, att = self.attend(q, k, v, pad)
+        y, att = self.attend(q, *words())
         return self.proj(y.transpose(1, 2).reshape(B, T, d)), att   # (B, T, d), (B, H, T, N)
 
     def step(self, c, k, v, pad):                       # one token: c (B, 1, d), k / v (B, H, N, Dh)
@@ -117,10 +119,12 @@ class LocalBlock(nn.Module):
         self.drop = nn.Dropout(cfg.dropout)
 
     def forward(self, c, e_w, word_mask):
-        return self.over(c, *self.keys_values(e_w), word_pad(word_mask))
+        return self.then_ffn(c, *self.cross(self.ln_c(c), self.ln_w(e_w), word_mask))
 
     def over(self, c, k, v, pad):                       # T tokens c (B, T, d) over the words' K, V
-        y, att = self.cross.over(self.ln_c(c), k, v, pad)
+        return self.then_ffn(c, *self.cross.over(self.ln_c(c), lambda: (k, v, pad)))
+
+    def then_ffn(self, c, y, att):                      # the attention's residual, then the FFN's
         c = c + self.drop(y)
         return c + self.ffn(self.ln2(c)), att
 
