@@ -166,9 +166,15 @@ export class MotionGenerator {
     const P = prefix.length; // step i runs at position P + i
     const first = P ? prefix[P - 1] : 0; // what step 0 is fed (ignored at position 0)
 
+    let stepZero: Float32Array | null = null; // step 0's logits when generator_prefill ran positions 0..P
+
     // one batched run for the codes in `prev` (null: a row that is not stepping, fed code 0);
     // prefill: position i of the prefix, every row fed prefix[i - 1]
-    let run = async (i: number, prev: (readonly number[] | null)[], prefill = false): Promise<Float32Array> => {
+    const run = async (i: number, prev: (readonly number[] | null)[], prefill = false): Promise<Float32Array> => {
+      if (i === 0 && !prefill && stepZero) {
+        onStep(0);
+        return stepZero;
+      }
       prev.forEach((c, b) => (code[b] = code[guided ? B + b : b] = BigInt(prefill ? (i > 0 ? prefix[i - 1] : 0) : c ? (i > 0 ? c[i - 1] : first) : 0)));
       const out = await this.s.generatorStep.run({
         code: new ort.Tensor("int64", code.slice(), [R, 1]),
@@ -219,23 +225,17 @@ export class MotionGenerator {
         (e: unknown) => calls.forEach((c) => c?.reject(e)),
       );
     };
-    const prefill = P ? await this.s.generatorPrefill : undefined;
-    if (prefill) {
+    const prefillSession = P ? await this.s.generatorPrefill : undefined;
+    if (prefillSession) {
       // positions 0..P in one run: the cache and step 0's logits, as P + 1 steps leave them
       const fed = new BigInt64Array(R * P);
       for (let r = 0; r < R; r++) for (let q = 0; q < P; q++) fed[r * P + q] = BigInt(prefix[q]);
-      const out = await prefill.run({ codes: new ort.Tensor("int64", fed, [R, P]), sentence, word_key: wordKey, word_value: wordValue, word_mask: wordMask });
+      const out = await prefillSession.run({ codes: new ort.Tensor("int64", fed, [R, P]), sentence, word_key: wordKey, word_value: wordValue, word_mask: wordMask });
       pastKey.dispose();
       pastValue.dispose();
       pastKey = out.present_key; // (nG, R, H, P+1, Dh)
       pastValue = out.present_value;
-      const logits = f32(out.logits); // (R, K+1)
-      const inner = run;
-      run = async (i, prev, pre = false) => {
-        if (i > 0 || pre) return inner(i, prev, pre);
-        onStep(0);
-        return logits;
-      };
+      stepZero = f32(out.logits); // (R, K+1)
       if (stop()) return null;
     } else {
       for (let q = 0; q < P; q++) {

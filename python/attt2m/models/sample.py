@@ -111,7 +111,8 @@ def sample_batch(step: Callable[[list, int], "np.ndarray"], seeds: list[int], *,
     codes: list[list[int]] = [[] for _ in seeds]
     done = [False] * len(seeds)
     L = len(prefix)
-    if not (L and prefill):
+    one_run = bool(L and prefill)                        # positions 0..L in one prefill run
+    if not one_run:
         for q in range(L):                               # prefill: the prefix's positions, no draws
             step([prefix[q - 1] if q else -1] * len(seeds), q)
     prev = [prefix[-1] if L else -1] * len(seeds)
@@ -119,7 +120,7 @@ def sample_batch(step: Callable[[list, int], "np.ndarray"], seeds: list[int], *,
         us = [r.random() for r in rngs]                  # one draw per step, first, always
         if i == max_codes or all(done):
             break
-        logits = prefill(prefix) if i == 0 and L and prefill else step(list(prev), L + i)
+        logits = prefill(prefix) if i == 0 and one_run else step(list(prev), L + i)
         for b, u in enumerate(us):
             if done[b]:
                 continue
