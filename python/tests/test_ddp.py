@@ -1,5 +1,6 @@
 """Data-parallel training: the EMA codebook's all-reduce under gloo, and `torchrun --nproc_per_node 2`
 of the training CLI for a few steps (CPU, gloo)."""
+import gc
 import os
 import shutil
 import socket
@@ -52,6 +53,33 @@ def test_ema_update_is_summed_over_ranks(tmp_path):
     q(x)                                                   # one process, the whole batch
     for r in (0, 1):
         torch.testing.assert_close(torch.load(tmp_path / f"cb{r}.pt"), q.codebook, atol=1e-6, rtol=1e-6)
+
+
+def _train_worker(rank, port, data, out):
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    dist.init_process_group("gloo", rank=rank, world_size=2)
+    torch.set_num_threads(1)
+    gc.disable()                                           # only the code under test collects
+    destroy, alive = dist.destroy_process_group, []
+
+    def recording_destroy(*a, **k):
+        alive.append(sum(isinstance(o, torch.nn.parallel.DistributedDataParallel) for o in gc.get_objects()))
+        destroy(*a, **k)
+
+    dist.destroy_process_group = recording_destroy
+    code = cli.main(["vq", "--data", data, "--out", f"{out}/run", "--preset", "tiny", "--set", "steps=2",
+                     "--set", "decoder_steps=1"])
+    Path(f"{out}/alive{rank}.txt").write_text(f"{code} {alive}")
+
+
+def test_ddp_wrappers_are_freed_before_the_group(tmp_path):
+    """The trainer and its DDP wrappers sit in reference cycles; left to the interpreter's exit they
+    outlive the process group, and a gloo process could abort there ("terminate called without an
+    active exception"). `attt2m train` frees them before it destroys the group."""
+    data = write_dataset(tmp_path / "ds")
+    mp.spawn(_train_worker, args=(free_port(), str(data), str(tmp_path)), nprocs=2, join=True)
+    for r in (0, 1):
+        assert (tmp_path / f"alive{r}.txt").read_text() == "0 [0]"
 
 
 @pytest.mark.skipif(shutil.which("torchrun", path=str(Path(sys.executable).parent)) is None, reason="no torchrun")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import os
 import sys
 from pathlib import Path
@@ -97,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"attt2m train {a.stage}: --vq RUN/vq is required (the frozen VQ-VAE that tokenises motions)")
     if int(os.environ.get("WORLD_SIZE", "1")) > 1 and not dist.is_initialized():
         dist.init_process_group("nccl" if torch.cuda.is_available() and a.device != "cpu" else "gloo")
+    trainer = None
     try:
         ck_path = Path(a.out) / CKPT
         cls, model_cls = {"vq": (TrainVQConfig, VQConfig), "gpt": (TrainGPTConfig, GLAConfig),
@@ -123,9 +125,14 @@ def main(argv: list[str] | None = None) -> int:
             cfg.model.local_attention = False
         if a.no_global:
             cfg.model.global_attention = False
-        return make_trainer(a.stage, cfg, a).run()
+        trainer = make_trainer(a.stage, cfg, a)
+        return trainer.run()
     finally:
         if dist.is_initialized():
+            # the trainer's DDP wrappers (their reducers hold the group's pending work) go first, while
+            # the group and the interpreter are alive; then the group
+            trainer = None
+            gc.collect()
             dist.destroy_process_group()
 
 
