@@ -145,3 +145,33 @@ def test_shipped_recipe_packs_every_stage_it_trains_and_restores_it_first():
         packed = [k for k, a in enumerate(after) if a[:6] == pack and (a[6:] == [] or a[6:7] == ["--like"])]
         rounded = [k for k, a in enumerate(after) if a[:2] == ["-m", "attt2m.export.round_fp16"] and run in a]
         assert packed and rounded and rounded[0] < packed[0], s["name"]
+
+
+def test_steps_scale_set_and_until_shape_a_longer_chain(capsys):
+    """`recipe run --steps-scale 2 --set batch_size=160 --until NAME`: every train step twice as long
+    (its own steps or its preset's; decoder-only stages keep steps 0), the --set after the step's own,
+    and nothing after NAME."""
+    last = "gpt_distill into the repository"
+    assert R.main(["run", str(SHIPPED), "--data", "D", "--out", "RUN", "--weights", "W", "--dry-run",
+                   "--steps-scale", "2", "--set", "batch_size=160", "--until", last]) == 0
+    argvs = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    train = {}
+    for a in argvs:
+        if a[:3] == ["-m", "attt2m.cli", "train"]:
+            sets = dict(a[i + 1].split("=", 1) for i, x in enumerate(a) if x == "--set")
+            assert a[-2:] == ["--set", "batch_size=160"]
+            train.setdefault(a[a.index("--out") + 1], []).append(sets)
+    assert train["RUN/vq"] == [{"residual_layers": "3", "quantizer_dropout": "0.2", "steps": "4800",
+                                "decoder_steps": "9600", "batch_size": "160"}]
+    assert [s["steps"] for s in train["RUN/gpt_cfg"]] == ["3000", "6000"]       # 1,500 then on to 3,000, doubled
+    assert train["RUN/vq_film"][0]["steps"] == "0" and train["RUN/vq_film"][0]["decoder_steps"] == "5000"
+    assert train["RUN/gpt"][0]["steps"] == str(2 * preset("gpt").steps)
+    assert "RUN/vq_genr" not in train and argvs[-1][:4] == ["-m", "attt2m.cli", "weights", "pack"]
+
+
+@pytest.mark.parametrize("args, message", [(["--until", "no such step"], "names no step"),
+                                           (["--steps-scale", "0"], "must be > 0"),
+                                           (["--set", "batch_size"], "is not KEY=VALUE")])
+def test_recipe_run_options_refuse_bad_values(args, message):
+    with pytest.raises(ValueError, match=message):
+        R.main(["run", str(SHIPPED), "--dry-run", *args])

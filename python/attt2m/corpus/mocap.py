@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +49,10 @@ ACTION = {"backflip": "backflip", "cartwheel": "cartwheel", "crawl": "crawl", "d
 
 
 def motions_dir() -> Path:
+    """The DeepMimic clips: $ATTT2M_MOCAP_DIR when set (a machine without pybullet, e.g. the GPU
+    machine's carried copy: scripts/device_prepare.sh), else pybullet_data's."""
+    if os.environ.get("ATTT2M_MOCAP_DIR"):
+        return Path(os.environ["ATTT2M_MOCAP_DIR"])
     import pybullet_data
     return Path(pybullet_data.getDataPath()) / "data" / "motions"
 

@@ -11,6 +11,9 @@ A recipe is a list of `[[step]]` tables, each one `attt2m` command, run in order
 - `round_fp16 = [run folders]`: `python -m attt2m.export.round_fp16` on them;
 - `command = [argv...]`: any other `attt2m` subcommand (corpus, text-cache, evaluate, export);
 - `unless = PATH`: the step is skipped when PATH exists.
+`--set KEY=VALUE` is given to every train step after its own (e.g. a larger `batch_size` on a GPU),
+`--steps-scale F` multiplies every train step's `steps` and `decoder_steps` (its own or its preset's:
+a chain F times as long, the stages in the same proportions) and `--until NAME` stops after that step.
 Strings may hold {data}, {run}, {threads}, {models}, {temperature} (the app's default sampling
 temperature), {training_data} (the corpus's description, from {data}/corpus.json) and {weights}
 (where the chain keeps its weights in the repository: `weights/NAME` beside the recipe's folder, or
@@ -84,8 +87,22 @@ def set_value(v) -> str:
     return str(v)
 
 
-def step_argv(step: dict, values: Values) -> list[str]:
-    """One step -> the argv after the Python interpreter."""
+STEP_FIELDS = {"vq": ("steps", "decoder_steps"), "gpt": ("steps",), "residual": ("steps",)}
+
+
+def scaled_steps(step: dict, scale: float) -> dict[str, int]:
+    """A train step's `steps` (and a VQ step's `decoder_steps`) times `scale`: its own `set` values,
+    else its preset's."""
+    from attt2m.models.config import preset
+
+    cfg = preset(step["train"], step.get("preset", "cpu"))
+    own = step.get("set", {})
+    return {k: int(round(int(own.get(k, getattr(cfg, k))) * scale)) for k in STEP_FIELDS[step["train"]]}
+
+
+def step_argv(step: dict, values: Values, sets: tuple[str, ...] = (), steps_scale: float = 1.0) -> list[str]:
+    """One step -> the argv after the Python interpreter; `sets` and `steps_scale` as `recipe run`'s
+    --set and --steps-scale (train steps only)."""
     run = Path(values["run"])
     if "train" in step:
         argv = ["-m", "attt2m.cli", "train", step["train"], "--data", values["data"], "--out", str(run / step["out"])]
@@ -96,23 +113,40 @@ def step_argv(step: dict, values: Values) -> list[str]:
         if "preset" in step:
             argv += ["--preset", step["preset"]]
         argv += ["--threads", values["threads"]]
-        for k, v in step.get("set", {}).items():
+        own = dict(step.get("set", {}))
+        if steps_scale != 1.0:
+            own.update(scaled_steps(step, steps_scale))
+        for k, v in own.items():
             argv += ["--set", f"{k}={fill(set_value(v), values)}"]
+        for kv in sets:
+            argv += ["--set", kv]
         return argv
     if "round_fp16" in step:
         return ["-m", "attt2m.export.round_fp16", *(str(run / r) for r in step["round_fp16"])]
     return ["-m", "attt2m.cli", *(fill(a, values) for a in step["command"])]
 
 
-def plan_step(i: int, step: dict, values: Values) -> tuple[str, str | None, list[str]]:
+def plan_step(i: int, step: dict, values: Values, sets: tuple[str, ...] = (),
+              steps_scale: float = 1.0) -> tuple[str, str | None, list[str]]:
     """Step i (from 1) -> (name, unless path or None, argv)."""
     unless = fill(step["unless"], values) if "unless" in step else None
-    return step.get("name", f"step {i}"), unless, step_argv(step, values)
+    return step.get("name", f"step {i}"), unless, step_argv(step, values, sets, steps_scale)
 
 
-def plan(recipe: dict, values: Values) -> list[tuple[str, str | None, list[str]]]:
+def plan(recipe: dict, values: Values, sets: tuple[str, ...] = (),
+         steps_scale: float = 1.0) -> list[tuple[str, str | None, list[str]]]:
     """-> (name, unless path or None, argv) per step."""
-    return [plan_step(i, s, values) for i, s in enumerate(recipe["step"], 1)]
+    return [plan_step(i, s, values, sets, steps_scale) for i, s in enumerate(recipe["step"], 1)]
+
+
+def until_index(recipe: dict, name: str | None) -> int:
+    """The number of steps to run for `--until NAME` (all of them for None)."""
+    names = [s.get("name", f"step {i}") for i, s in enumerate(recipe["step"], 1)]
+    if name is None:
+        return len(names)
+    if name not in names:
+        raise ValueError(f"recipe: --until {name!r} names no step (the steps: {', '.join(map(repr, names))})")
+    return names.index(name) + 1
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -128,17 +162,29 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--models", default="public/models", help="where an export step writes (default public/models)")
     r.add_argument("--weights", default=None, help="the chain's weights in the repository (default: weights/NAME "
                    "beside the recipe's folder)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a config field for every train step, after the step's own (e.g. batch_size=160)")
+    r.add_argument("--steps-scale", type=float, default=1.0, metavar="F",
+                   help="every train step's steps and decoder_steps times F (default 1)")
+    r.add_argument("--until", default=None, metavar="NAME", help="stop after the step of this name")
     r.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     a = ap.parse_args(argv)
+    if a.steps_scale <= 0:
+        raise ValueError(f"recipe: --steps-scale {a.steps_scale:g} must be > 0")
+    for kv in a.set:
+        if "=" not in kv:
+            raise ValueError(f"recipe: --set {kv!r} is not KEY=VALUE")
     recipe = load_recipe(a.recipe)
+    last = until_index(recipe, a.until)
     name = recipe.get("name", Path(a.recipe).stem)
     values = Values(data=a.data, run=a.out or f"runs/{name}",
                     weights=a.weights or str(Path(a.recipe).resolve().parent.parent / "weights" / name),
                     threads=str(a.threads), models=a.models, temperature=str(DEFAULT_SAMPLING["temperature"]),
                     dry_run=a.dry_run)
-    n = len(recipe["step"])
-    for i, s in enumerate(recipe["step"], 1):
-        name, unless, cmd = plan_step(i, s, values)   # one at a time: {training_data} needs the corpus built
+    n = last
+    for i, s in enumerate(recipe["step"][:last], 1):
+        # one at a time: {training_data} needs the corpus built
+        name, unless, cmd = plan_step(i, s, values, tuple(a.set), a.steps_scale)
         if unless and Path(unless).exists():
             print(f"[recipe] {i}/{n} {name}: skipped ({unless} exists)", file=sys.stderr)
             continue
