@@ -8,7 +8,7 @@
 #                                         # DEVICE_WAIT_S (540), DEVICE_CORPUS ("--seed 0 --variety 1 --crossed"),
 #                                         # DEVICE_THREADS (8), DEVICE_ROOT (/tmp/attt2m), OUT ($DEVICE_ROOT/out)
 #
-# Stopped at DEVICE_WAIT_S, it keeps what it has: run it again on the same machine (within its warm
+# Stopped DEVICE_WAIT_S after it started, it keeps what it has: run it again on the same machine (within its warm
 # time) and every stage goes on from its checkpoint; the finished stages' weights are in $OUT either
 # way. On this machine, tiny: DEVICE_SCALE=0.002 DEVICE_SETS="batch_size=8" DEVICE_CORPUS="--seed 0
 # --limit 60" bash scripts/device_chain.sh
@@ -48,8 +48,10 @@ args=(recipe run recipes/shipped.toml --data "$data" --out "$ROOT_DIR/runs" --we
       --threads "$THREADS" --steps-scale "$SCALE" --until "vq_genr3h into the repository")
 for kv in $SETS; do args+=(--set "$kv"); done
 start=$SECONDS
+left=$((WAIT - SECONDS))          # DEVICE_WAIT_S counts from the script's start: the corpus is in it
+[ "$left" -gt 30 ] || { echo "device_chain: no time left for the recipe (DEVICE_WAIT_S $WAIT)" | tee -a "$log"; exit 124; }
 set +e
-timeout "$WAIT" $PY -m attt2m.cli "${args[@]}" 2>&1 | grep --line-buffered -E '^\[recipe\]|Error|error|Traceback' | while IFS= read -r line; do
+timeout "$left" $PY -m attt2m.cli "${args[@]}" 2>&1 | grep --line-buffered -E '^\[recipe\]|Error|error|Traceback' | while IFS= read -r line; do
   echo "$((SECONDS - start))s $line"
 done | tee -a "$log"
 rc=${PIPESTATUS[0]}
