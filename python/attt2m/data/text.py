@@ -89,9 +89,10 @@ class TextEncoder:
 
         self.max_tokens = max_tokens
         self.tokenizer = load_tokenizer(max_tokens)
-        kept = model_dir() / "kept_ids.json"      # a pruned copy (scripts/device_prepare.py): only these rows
+        self.dir = model_dir()
+        kept = self.dir / "kept_ids.json"          # a pruned copy (scripts/device_prepare.py): only these rows
         self.kept = set(json.loads(kept.read_text())) if kept.exists() else None
-        self.model = BertModel.from_pretrained(str(model_dir()), add_pooling_layer=False).eval()
+        self.model = BertModel.from_pretrained(str(self.dir), add_pooling_layer=False).eval()
         for p in self.model.parameters():
             p.requires_grad_(False)
         if int8:
@@ -104,7 +105,7 @@ class TextEncoder:
         ids = self.tokenizer.encode(text).ids
         if self.kept is not None and not self.kept.issuperset(ids):
             raise ValueError(f"{text!r}: word pieces {sorted(set(ids) - self.kept)} are not in the pruned MiniLM at "
-                             f"{model_dir()} (made for another corpus: rerun scripts/device_prepare.py)")
+                             f"{self.dir} (made for another corpus: rerun scripts/device_prepare.py)")
         return ids
 
     def encode(self, texts: list[str], batch_size: int = 64):

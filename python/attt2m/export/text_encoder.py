@@ -11,16 +11,12 @@ import onnx
 import torch
 from torch import nn
 
+from attt2m.data.text import model_dir
+
 from .quantize import quantize_weights_int8
 
 MAX_TOKENS = 64  # contract: at most 64 ids including [CLS] and [SEP]
 DIM = 384
-
-
-def minilm_dir() -> Path:
-    from attt2m.data.text import model_dir
-
-    return model_dir()
 
 
 class MiniLMFeatures(nn.Module):
@@ -41,7 +37,7 @@ class MiniLMFeatures(nn.Module):
 def load_minilm() -> MiniLMFeatures:
     from transformers import BertModel
 
-    bert = BertModel.from_pretrained(str(minilm_dir()), add_pooling_layer=False, attn_implementation="eager")
+    bert = BertModel.from_pretrained(str(model_dir()), add_pooling_layer=False, attn_implementation="eager")
     return MiniLMFeatures(bert.eval()).eval()
 
 
@@ -73,7 +69,7 @@ def export_text_encoder(out: Path, work: Path, matmul: str = "folded") -> Path:
 def write_tokenizer_files(out: Path) -> tuple[Path, Path]:
     """MiniLM's tokenizer.json with the contract's truncation (64 ids) and no padding (the shipped
     file pads to 128), and its tokenizer_config.json with model_max_length = 64."""
-    src = minilm_dir()
+    src = model_dir()
     tok = json.loads((src / "tokenizer.json").read_text(encoding="utf-8"))
     tok["truncation"] = {"direction": "Right", "max_length": MAX_TOKENS, "strategy": "LongestFirst", "stride": 0}
     tok["padding"] = None

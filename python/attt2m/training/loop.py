@@ -12,7 +12,6 @@ A stage (attt2m.training.vq, attt2m.training.gpt) subclasses `Trainer` and defin
 data (`setup`) and its loss (`loss`)."""
 from __future__ import annotations
 
-import gc
 import hashlib
 import json
 import os
@@ -226,9 +225,6 @@ class Trainer:
     def wrap(self):
         """self.net: the model, under DistributedDataParallel when there are several processes (DDP
         tracks the parameters that require a gradient when it is built, so freezing re-wraps)."""
-        if self.world > 1 and getattr(self, "net", None) is not None and self.net is not self.model:
-            self.net = None
-            gc.collect()                 # the wrapper it replaces (in a reference cycle) goes now, not at exit
         self.net = self.model
         if self.world > 1:
             self.net = torch.nn.parallel.DistributedDataParallel(

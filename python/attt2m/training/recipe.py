@@ -133,10 +133,9 @@ def plan_step(i: int, step: dict, values: Values, sets: tuple[str, ...] = (),
     return step.get("name", f"step {i}"), unless, step_argv(step, values, sets, steps_scale)
 
 
-def plan(recipe: dict, values: Values, sets: tuple[str, ...] = (),
-         steps_scale: float = 1.0) -> list[tuple[str, str | None, list[str]]]:
+def plan(recipe: dict, values: Values) -> list[tuple[str, str | None, list[str]]]:
     """-> (name, unless path or None, argv) per step."""
-    return [plan_step(i, s, values, sets, steps_scale) for i, s in enumerate(recipe["step"], 1)]
+    return [plan_step(i, s, values) for i, s in enumerate(recipe["step"], 1)]
 
 
 def until_index(recipe: dict, name: str | None) -> int:
@@ -181,14 +180,13 @@ def main(argv: list[str] | None = None) -> int:
                     weights=a.weights or str(Path(a.recipe).resolve().parent.parent / "weights" / name),
                     threads=str(a.threads), models=a.models, temperature=str(DEFAULT_SAMPLING["temperature"]),
                     dry_run=a.dry_run)
-    n = last
     for i, s in enumerate(recipe["step"][:last], 1):
         # one at a time: {training_data} needs the corpus built
         name, unless, cmd = plan_step(i, s, values, tuple(a.set), a.steps_scale)
         if unless and Path(unless).exists():
-            print(f"[recipe] {i}/{n} {name}: skipped ({unless} exists)", file=sys.stderr)
+            print(f"[recipe] {i}/{last} {name}: skipped ({unless} exists)", file=sys.stderr)
             continue
-        print(f"[recipe] {i}/{n} {name}: python {' '.join(cmd)}", file=sys.stderr, flush=True)
+        print(f"[recipe] {i}/{last} {name}: python {' '.join(cmd)}", file=sys.stderr, flush=True)
         if a.dry_run:
             print(json.dumps(cmd))
             continue

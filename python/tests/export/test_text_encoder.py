@@ -99,7 +99,7 @@ def test_fp32_graph_with_padding_in_a_batch(text_encoder_dir, tok, torch_feature
 def test_sentence_feature_is_what_sentence_transformers_gives(text_encoder_dir):
     from sentence_transformers import SentenceTransformer
 
-    st = SentenceTransformer(str(te.minilm_dir()), device="cpu")
+    st = SentenceTransformer(str(te.model_dir()), device="cpu")
     ref = st.encode(PROMPTS[:5], normalize_embeddings=True)
     tok = Tokenizer.from_file(str(text_encoder_dir / "tokenizer.json"))
     s32 = session(text_encoder_dir / "text_encoder_fp32.onnx")
