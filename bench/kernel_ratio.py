@@ -60,11 +60,14 @@ def kernel_graphs(out: Path) -> list[dict]:
 
 
 def model_graphs(models: Path) -> list[dict]:
+    from attt2m.export.prepare import standalone
+
     m = json.loads((models / "manifest.json").read_text())
     g, K = m["generator"], int(m["generator"]["codebook_size"])
     nG, H, Dh, nL = g["n_layer_global"], g["n_head"], g["head_dim"], g["n_layer_local"]
     E = int(m["text"]["dim"])
-    f = lambda k: str(models / m["files"][k]["path"])  # noqa: E731
+    work = Path(tempfile.mkdtemp(prefix="attt2m-kernel-ratio-"))   # prepared graphs, made self-contained
+    f = lambda k: str(standalone(models, m["files"][k], work / f"{k}.onnx"))  # noqa: E731
     N, P = 10, 24
     return [
         {"name": "text_encoder.onnx", "what": "12 tokens ([CLS] + 10 pieces + [SEP])", "file": f("text_encoder"),

@@ -6,6 +6,10 @@ import path from "node:path";
 
 const dir = process.argv[2] ?? "public/models";
 const mf = JSON.parse(readFileSync(path.join(dir, "manifest.json"), "utf8"));
+if (Object.values(mf.files).some((e) => e.weights)) {
+  console.error(`${dir}: prepared graphs open with the optimiser off, at no other level (docs/export.md "Prepared graphs"); time them with bench/session_cold.mjs, or give an export without --prepare`);
+  process.exit(2);
+}
 ort.env.wasm.numThreads = 1;
 ort.env.logLevel = "error";
 const bytes = Object.fromEntries(["text_encoder", "word_kv", "generator_step", "vq_decoder"].map((k) => [k, new Uint8Array(readFileSync(path.join(dir, mf.files[k].path)))]));

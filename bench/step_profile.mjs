@@ -2,14 +2,12 @@
 // session.run versus the JS around it, for prompts of N word pieces (word_kv.onnx once, then 50
 // steps of generator_step.onnx, as web/src/pipeline.ts does). node bench/step_profile.mjs [models dir] [N ...]
 import * as ort from "onnxruntime-web";
-import { readFileSync } from "node:fs";
-import path from "node:path";
+import { graphs } from "./graphs.mjs";
 
 const dir = process.argv[2] ?? "public/models";
-const mf = JSON.parse(readFileSync(path.join(dir, "manifest.json"), "utf8"));
-const g = mf.generator;
 ort.env.wasm.numThreads = 1;
-const open = (k) => ort.InferenceSession.create(new Uint8Array(readFileSync(path.join(dir, mf.files[k].path))), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
+const { manifest: mf, open } = await graphs(ort, dir); // as the app opens them (prepared or not)
+const g = mf.generator;
 const s = await open("generator_step");
 const kv = await open("word_kv");
 const E = 384, [nG, H, Dh] = [g.n_layer_global, g.n_head, g.head_dim];

@@ -136,15 +136,15 @@ test("no WebGL: a message in the player's place; generating, the heatmap, compar
 test("second visit loads the model from the browser cache", async ({ page }) => {
   await openReady(page);
   expect(await page.evaluate(() => window.__attt2m.fromCache)).toBe(false);
-  // every file but golden.json is cached, the prefill graph too (it loads after "ready")
-  const kept = await page.evaluate(() => Object.keys(window.__attt2m.manifest!.files).filter((k) => k !== "golden").length);
+  // every file but golden.json is cached, the prefill graph too (it loads after "ready"), and each prepared graph's weights file
+  const kept = await page.evaluate(() => Object.entries(window.__attt2m.manifest!.files as Record<string, { weights?: unknown }>).filter(([k]) => k !== "golden").reduce((n, [, e]) => n + (e.weights ? 2 : 1), 0));
   await expect.poll(() => page.evaluate(async () => (await (await caches.open("attt2m-models-v1")).keys()).length)).toBe(kept);
   await page.evaluate(async () => {
     const c = await caches.open("attt2m-models-v1");
     await c.put(new URL("models/old.onnx?sha256=" + "0".repeat(64), location.href).href, new Response("stale"));
   });
   const onnx: string[] = [];
-  page.on("request", (r) => r.url().endsWith(".onnx") && onnx.push(r.url()));
+  page.on("request", (r) => /\.(onnx|weights)$/.test(r.url()) && onnx.push(r.url()));
   await page.reload();
   await page.waitForFunction(() => window.__attt2m?.ready === true);
   expect(await page.evaluate(() => window.__attt2m.fromCache)).toBe(true);
@@ -162,9 +162,10 @@ test("the demo server sends the model graphs and ORT's .wasm as they are, not gz
   await openReady(page);
   const manifest = await page.evaluate(() => window.__attt2m.manifest as { files: Record<string, { path: string; bytes: number }>; residual: unknown });
   const graphs = Object.values(manifest.files).filter((f) => f.path.endsWith(".onnx"));
+  const weights = Object.values(manifest.files as Record<string, { weights?: { path: string; bytes: number } }>).flatMap((f) => (f.weights ? [f.weights] : [])); // prepared graphs' weights files
   expect(graphs.length).toBe((manifest.residual ? 5 : 4) + ("generator_prefill" in manifest.files ? 1 : 0)); // text encoder, word_kv, step, decoder (+ residual_step, + generator_prefill)
   expect(wasm.length).toBe(1);
-  for (const [url, bytes] of [...graphs.map((f) => [`models/${f.path}`, f.bytes] as const), [wasm[0], null] as const]) {
+  for (const [url, bytes] of [...[...graphs, ...weights].map((f) => [`models/${f.path}`, f.bytes] as const), [wasm[0], null] as const]) {
     const res = await request.get(url, { headers: { "Accept-Encoding": "gzip, deflate, br, zstd" } });
     expect(res.ok(), url).toBe(true);
     expect(res.headers()["content-encoding"], url).toBeUndefined();

@@ -186,8 +186,7 @@ def cost(be: OnnxBackend, graph: Path, windows: list[int]) -> None:
     so = ort.SessionOptions()
     so.intra_op_num_threads, so.inter_op_num_threads = 1, 1
     multi = ort.InferenceSession(str(graph), so, providers=["CPUExecutionProvider"])
-    one = ort.InferenceSession(str(be.dir / be.manifest["files"]["generator_step"]["path"]), so,
-                               providers=["CPUExecutionProvider"])
+    one = ort.InferenceSession(be.graph(be.manifest["files"]["generator_step"]), so, providers=["CPUExecutionProvider"])
     text = be.text("a person walks forward and waves with the left hand")
     st = OnnxStepper(one, be.gen, text, be.sessions["word_kv"])
     fed = [-1, 5, 9, 5, 9, 31, 7, 7, 12, 40, 41, 3, 5, 9, 60, 61, 62, 63, 64, 65, 66, 67, 68, 69, 70]

@@ -3,17 +3,16 @@
 // positions, rounds interleaved. node research/speculative_positions.mjs [GRAPH] [models dir]
 import * as ort from "onnxruntime-web";
 import { readFileSync } from "node:fs";
-import path from "node:path";
+import { graphs } from "../bench/graphs.mjs";
 
 const graph = process.argv[2] ?? "/tmp/attt2m_generator_steps.onnx";
 const dir = process.argv[3] ?? "public/models";
-const mf = JSON.parse(readFileSync(path.join(dir, "manifest.json"), "utf8"));
-const g = mf.generator;
 ort.env.wasm.numThreads = 1;
-const open = (p) => ort.InferenceSession.create(new Uint8Array(readFileSync(p)), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
-const one = await open(path.join(dir, mf.files.generator_step.path));
-const multi = await open(graph);
-const kv = await open(path.join(dir, mf.files.word_kv.path));
+const { manifest: mf, open } = await graphs(ort, dir); // the shipped graphs as the app opens them (prepared or not)
+const g = mf.generator;
+const one = await open("generator_step");
+const multi = await ort.InferenceSession.create(new Uint8Array(readFileSync(graph)), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
+const kv = await open("word_kv");
 const E = 384, N = 10, P = 20, [nG, H, Dh] = [g.n_layer_global, g.n_head, g.head_dim];
 const { word_key, word_value } = await kv.run({ words: new ort.Tensor("float32", new Float32Array(N * E).fill(0.02), [1, N, E]) });
 const cache = new ort.Tensor("float32", new Float32Array(nG * H * P * Dh).fill(0.01), [nG, 1, H, P, Dh]);

@@ -19,7 +19,7 @@ const uncompressedWeights: Plugin = {
   name: "attt2m:uncompressed-weights",
   configurePreviewServer(server) {
     server.middlewares.use((req, _res, next) => {
-      if (req.url && /\.(onnx|wasm)(\?|$)/.test(req.url)) delete req.headers["accept-encoding"];
+      if (req.url && /\.(onnx|weights|wasm)(\?|$)/.test(req.url)) delete req.headers["accept-encoding"];
       next();
     });
   },

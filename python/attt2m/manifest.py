@@ -99,10 +99,10 @@ def hash_files(paths: list[Path]) -> str:
 
 def check_budget(files: dict, max_bytes: int) -> int:
     """Total bytes of the manifest's files; RuntimeError naming every file when over max_bytes."""
-    total = sum(e["bytes"] for e in files.values())
+    total = sum(e["bytes"] for _, e in entries(files))
     if total > max_bytes:
         raise RuntimeError(f"exported files total {total} bytes > --max-bytes {max_bytes}: "
-                           + ", ".join(f"{e['path']} {e['bytes']}" for e in files.values()))
+                           + ", ".join(f"{e['path']} {e['bytes']}" for _, e in entries(files)))
     return total
 
 
@@ -159,6 +159,14 @@ def _schema_error(e, m: dict) -> str:
     return f"field {field}: {e.message}"
 
 
+def block_bytes(kind: str, shape: list[int]) -> int:
+    """Bytes of a prepared graph's weights block (attt2m.export.prepare): 4-byte aligned parts."""
+    n = 1
+    for d in shape:
+        n *= d
+    return n + -n % 4 + 4 * shape[0] * shape[2] if kind == "i8" else 2 * n + -(2 * n) % 4
+
+
 def _semantic_errors(m: dict):
     """What the schema cannot state; `m` is schema-valid."""
     sk = m["skeleton"]
@@ -208,6 +216,12 @@ def _semantic_errors(m: dict):
             yield f"field text.files.{key} = {m['text']['files'][key]!r} is not files.{key}.path {m['files'][key]['path']!r}"
     if ("generator_prefill" in m["files"]) != ("generator_prefill" in m["precision"]):
         yield "fields files.generator_prefill and precision.generator_prefill: both or neither"
+    for key, e in m["files"].items():
+        if "weights" in e:
+            w = e["weights"]
+            need = sum(block_bytes(b["kind"], b["shape"]) for b in w["blocks"])
+            if need != w["bytes"]:
+                yield f"field files.{key}.weights.blocks need {need} bytes, files.{key}.weights.bytes is {w['bytes']}"
     res, L = m["residual"], m["decoder"]["code_layers"]
     if res is None:
         if L != 1:
@@ -264,9 +278,15 @@ def read_manifest(model_dir: str | Path) -> dict:
     return validate(_parse(path, "no manifest (export one: attt2m export ...)"), str(path))
 
 
+def entries(files: dict) -> list[tuple[str, dict]]:
+    """(key, entry) of every file a manifest's `files` names, a prepared graph's weights file too."""
+    return [x for key, e in files.items()
+            for x in [(key, e)] + ([(f"{key}.weights", e["weights"])] if "weights" in e else [])]
+
+
 def verify_files(manifest: dict, model_dir: str | Path) -> None:
     """Every file of the manifest exists with its recorded size and sha256, else ManifestError."""
-    for key, entry in manifest["files"].items():
+    for key, entry in entries(manifest["files"]):
         p = Path(model_dir) / entry["path"]
         if not p.is_file():
             raise ManifestError(f"{p}: missing (manifest files.{key})")
@@ -280,14 +300,15 @@ def verify_files(manifest: dict, model_dir: str | Path) -> None:
 
 # --- upgrading (a manifest of the version before, whose graphs this version reads as they are) ----
 
-UPGRADABLE = (7, 8)  # the versions `upgrade` takes: 8 added fields a model without them has, 9 an optional file
+UPGRADABLE = (7, 8, 9)  # the versions `upgrade` takes: 8 added fields a model without them has, 9 and 10 optional ones
 
 
 def upgrade(m: dict, where: str = "manifest.json") -> dict:
-    """A version-7 or -8 manifest as this VERSION (9), its graphs and every other field as they are:
+    """A version-7, -8 or -9 manifest as this VERSION (10), its graphs and every other field as they are:
     from 7, `residual` null (no residual generator) and `decoder.code_layers` 1 (vq_decoder.onnx reads
-    codes [1, M]); from 8 nothing but the version (version 9 only added the optional
-    `generator_prefill`: without it a timeline's prefix is stepped). A manifest of this VERSION is
+    codes [1, M]); from 8 and 9 nothing but the version (version 9 only added the optional
+    `generator_prefill`: without it a timeline's prefix is stepped; 10 a graph's optional `weights`:
+    without them a graph is opened as exported). A manifest of this VERSION is
     returned as it is; any other version is a ManifestError. The result is validated, and its keys
     are in build_manifest's order."""
     if not isinstance(m, dict):
@@ -296,12 +317,14 @@ def upgrade(m: dict, where: str = "manifest.json") -> dict:
     if v == VERSION:
         return validate(m, where)
     if m.get("format") != FORMAT or v not in UPGRADABLE:
-        raise ManifestError(f"{where}: manifest version {v!r}: --upgrade turns version 7 or 8 into {VERSION} only "
+        raise ManifestError(f"{where}: manifest version {v!r}: --upgrade turns version 7, 8 or 9 into {VERSION} only "
                             "(re-export an older one with attt2m export)")
     if v == 7 and ("residual" in m or "code_layers" in m.get("decoder", {})):
         raise ManifestError(f"{where}: a version-7 manifest with version-8 fields: not upgraded")
-    if "generator_prefill" in m.get("files", {}) or "generator_prefill" in m.get("precision", {}):
+    if v < 9 and ("generator_prefill" in m.get("files", {}) or "generator_prefill" in m.get("precision", {})):
         raise ManifestError(f"{where}: a version-{v} manifest with version-9 fields: not upgraded")
+    if any(isinstance(e, dict) and "weights" in e for e in m.get("files", {}).values()):
+        raise ManifestError(f"{where}: a version-{v} manifest with version-10 fields: not upgraded")
     order = ["format", "version", "model_version", "created", "skeleton", "normalisation", "text", "generator",
              "decoder", "sampling", "residual", "files", "training_data", "evaluation", "precision"]
     new = {**m, "version": VERSION}
@@ -333,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m attt2m.manifest",
                                  description="check or upgrade exported manifests (docs/contract.md \"Versions\")")
     ap.add_argument("--upgrade", nargs="+", metavar="DIR", required=True,
-                    help=f"rewrite DIR/manifest.json of version 7 or 8 as version {VERSION} (no graph changes)")
+                    help=f"rewrite DIR/manifest.json of version 7, 8 or 9 as version {VERSION} (no graph changes)")
     a = ap.parse_args(argv)
     for d in a.upgrade:
         try:

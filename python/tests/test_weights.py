@@ -165,7 +165,8 @@ def test_the_shipped_chains_vq_film_restores_with_the_vqs_encoder(tmp_path):
 def test_the_shipped_model_rebuilds_from_the_repository_bit_for_bit(tmp_path):
     """public/models is rebuilt from weights/shipped/ alone: the runs recipes/shipped.toml's export
     reads, restored from their packed files, export to the same graphs (the same content-addressed
-    model_version and sha256 per file) on any host; the VQ encoder and codebooks come from vq.pt."""
+    model_version and sha256 per file, the prepared graphs' weights files too) on any host; the VQ
+    encoder and codebooks come from vq.pt."""
     from pathlib import Path
 
     from attt2m.training import recipe as R
@@ -187,3 +188,4 @@ def test_the_shipped_model_rebuilds_from_the_repository_bit_for_bit(tmp_path):
     assert rebuilt["model_version"] == shipped["model_version"]
     for k in ("text_encoder", "word_kv", "generator_step", "generator_prefill", "residual_step", "vq_decoder", "tokenizer"):
         assert rebuilt["files"][k]["sha256"] == shipped["files"][k]["sha256"], k
+        assert rebuilt["files"][k].get("weights") == shipped["files"][k].get("weights"), k    # prepared graphs' weights files

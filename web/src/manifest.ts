@@ -6,14 +6,20 @@
 // of another version is refused as such.
 
 /** The manifest version this app reads (the schema's `version.const`; docs/contract.md "Versions"). */
-export const MANIFEST_VERSION = 9;
+export const MANIFEST_VERSION = 10;
 
 import type { Rig } from "./kinematics";
+import type { GraphWeights } from "./prepared";
 
 export interface FileEntry {
   path: string;
   bytes: number;
   sha256: string;
+}
+
+/** A graph's file; with `weights` a prepared graph (src/prepared.ts). */
+export interface GraphEntry extends FileEntry {
+  weights?: GraphWeights;
 }
 
 export type FileKey = "text_encoder" | "word_kv" | "generator_step" | "generator_prefill" | "vq_decoder" | "residual_step" | "tokenizer" | "tokenizer_config" | "golden";
@@ -89,7 +95,7 @@ export interface Manifest {
   residual: Residual | null;
   /** golden.json is optional (only the tests read it); residual_step exactly when residual is not null;
    * generator_prefill optional (a timeline segment's prefix in one run; without it, stepped). */
-  files: Record<Exclude<FileKey, "golden" | "residual_step" | "generator_prefill">, FileEntry> & { generator_prefill?: FileEntry; residual_step?: FileEntry; golden?: FileEntry };
+  files: Record<"text_encoder" | "word_kv" | "generator_step" | "vq_decoder", GraphEntry> & Record<"tokenizer" | "tokenizer_config", FileEntry> & { generator_prefill?: GraphEntry; residual_step?: GraphEntry; golden?: FileEntry };
   training_data: string;
   /** `attt2m evaluate`'s results.json, as it is; null when the export had none. */
   evaluation: Record<string, unknown> | null;
@@ -289,6 +295,31 @@ export function parseManifest(m: Json): Manifest {
     int(m, `files.${key}.bytes`, 1);
     const h = str(m, `files.${key}.sha256`);
     if (!/^[0-9a-f]{64}$/.test(h)) throw new ManifestError(`manifest.json: "files.${key}.sha256" is not a sha256 hex digest`);
+    if ("weights" in (at(m, `files.${key}`) as object)) checkWeights(m, key);
   }
   return m as Manifest;
+}
+
+const GRAPH_KEYS: readonly FileKey[] = ["text_encoder", "word_kv", "generator_step", "generator_prefill", "vq_decoder", "residual_step"];
+
+/** A prepared graph's `weights` entry (src/prepared.ts): its file and blocks. */
+function checkWeights(m: Json, key: FileKey): void {
+  const w = `files.${key}.weights`;
+  if (!GRAPH_KEYS.includes(key)) throw new ManifestError(`manifest.json: "${w}": only a graph has weights`);
+  str(m, `${w}.path`);
+  str(m, `${w}.external`);
+  const bytes = int(m, `${w}.bytes`, 0);
+  if (!/^[0-9a-f]{64}$/.test(str(m, `${w}.sha256`))) throw new ManifestError(`manifest.json: "${w}.sha256" is not a sha256 hex digest`);
+  const blocks = at(m, `${w}.blocks`);
+  if (!Array.isArray(blocks)) throw new ManifestError(`manifest.json: "${w}.blocks" must be a list`);
+  let need = 0;
+  blocks.forEach((b, i) => {
+    const kind = b !== null && typeof b === "object" && !Array.isArray(b) ? b.kind : undefined;
+    const shape = b !== null && typeof b === "object" && !Array.isArray(b) ? b.shape : undefined;
+    const ok = (kind === "i8" || kind === "f16") && Array.isArray(shape) && shape.length === (kind === "i8" ? 3 : 1) && shape.every((x) => Number.isInteger(x) && (x as number) >= 1);
+    if (!ok) throw new ManifestError(`manifest.json: "${w}.blocks[${i}]" must be {kind: "i8", shape: [A, B, C]} or {kind: "f16", shape: [n]} with whole numbers >= 1, got ${JSON.stringify(b)}`);
+    const [A, B, C] = shape as number[];
+    need += kind === "i8" ? A! * B! * C! + ((4 - ((A! * B! * C!) % 4)) % 4) + 4 * A! * C! : 2 * A! + ((4 - ((2 * A!) % 4)) % 4);
+  });
+  if (need !== bytes) throw new ManifestError(`manifest.json: "${w}.blocks" need ${need} bytes, "${w}.bytes" says ${bytes}`);
 }

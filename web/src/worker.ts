@@ -1,5 +1,6 @@
 // Inference worker: loads and verifies the model files (src/loader.ts), opens the four graphs (five
-// with a residual generator: residual_step.onnx) in onnxruntime-web (WASM) and runs requests through
+// with a residual generator: residual_step.onnx) in onnxruntime-web (WASM; prepared graphs with their
+// weights rebuilt on src/rebuild-worker.ts, src/prepared.ts) and runs requests through
 // src/pipeline.ts; a timeline's prefill graph (generator_prefill.onnx, when the manifest has it) is
 // loaded after the model is ready and opened when a continued segment first needs it. Requests are
 // handled one at a time; a newer request supersedes the one in flight, which notices between steps
@@ -13,6 +14,8 @@ import { PromptTokenizer } from "./text";
 import { MotionGenerator } from "./pipeline";
 import type { FromWorker, GenerateRequest, Motion, TimelineRequest, ToWorker } from "./protocol";
 import { runTimeline } from "./timeline-run";
+import { fp32Weights, openGraph, type WeightsBlock } from "./prepared";
+import type { RebuildReply, RebuildRequest } from "./rebuild-worker";
 
 interface Model {
   manifest: Manifest;
@@ -42,6 +45,33 @@ for (const name of ["instantiate", "instantiateStreaming"] as const) {
 }
 const wasmBytes = (): number => wasmMemories.reduce((s, m) => s + m.buffer.byteLength, 0);
 
+// A prepared graph's fp32 weights, rebuilt on a worker of their own (src/rebuild-worker.ts), or here
+// where a worker cannot start one.
+let rebuilder: Worker | null | undefined;
+let rebuildId = 0;
+const rebuilding = new Map<number, { resolve: (w: Float32Array) => void; reject: (e: Error) => void }>();
+function rebuild(weights: ArrayBuffer, blocks: WeightsBlock[]): Promise<Float32Array> {
+  if (rebuilder === undefined) {
+    try {
+      rebuilder = new Worker(new URL("./rebuild-worker.ts", import.meta.url), { type: "module" });
+      rebuilder.onmessage = (e: MessageEvent<RebuildReply>) => {
+        const r = rebuilding.get(e.data.id)!;
+        rebuilding.delete(e.data.id);
+        if ("fp32" in e.data) r.resolve(e.data.fp32);
+        else r.reject(new Error(e.data.error));
+      };
+    } catch {
+      rebuilder = null;
+    }
+  }
+  if (!rebuilder) return Promise.resolve().then(() => fp32Weights(new Uint8Array(weights), blocks));
+  const id = rebuildId++;
+  return new Promise((resolve, reject) => {
+    rebuilding.set(id, { resolve, reject });
+    rebuilder!.postMessage({ id, weights, blocks } satisfies RebuildRequest, [weights]);
+  });
+}
+
 async function init(modelsUrl: string, threads: number): Promise<void> {
   const t0 = performance.now();
   if (typeof WebAssembly !== "object") {
@@ -67,16 +97,19 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   post({ type: "manifest", manifest });
   const all = appFiles(manifest); // residual_step.onnx only with a residual generator
   const keys = all.filter((k) => k !== "generator_prefill"); // what "ready" waits for
-  const total = keys.reduce((s, k) => s + manifest.files[k]!.bytes, 0);
+  const weightsOf = (k: FileKey) => (isGraph(k) ? manifest.files[k]?.weights : undefined); // a prepared graph's weights file
+  const total = keys.reduce((s, k) => s + manifest.files[k]!.bytes + (weightsOf(k)?.bytes ?? 0), 0);
   const loaded: Record<string, number> = {};
   let allCached = true;
   const data: Partial<Record<FileKey, ArrayBuffer>> = {}; // each file's bytes until its session or the tokenizer has read them
+  const fp32: Partial<Record<GraphKey, Promise<Float32Array>>> = {}; // a prepared graph's rebuilt weights, until its session is open
   ort.env.wasm.wasmPaths = { mjs: ortMjsUrl, wasm: ortWasmUrl };
   // default 1 (the page's ?threads=N overrides): measured, threads do not help step-by-step decoding on small CPUs (docs/bench.md)
   ort.env.wasm.numThreads = threads;
   const open = async (k: GraphKey): Promise<ort.InferenceSession> => {
     try {
-      return await ort.InferenceSession.create(new Uint8Array(data[k]!), { executionProviders: ["wasm"], graphOptimizationLevel: "all" });
+      const w = manifest.files[k]!.weights;
+      return await openGraph(ort, new Uint8Array(data[k]!), w && { entry: w, fp32: await fp32[k]! });
     } catch (e) {
       throw new LoadError(`onnxruntime could not open ${manifest.files[k]!.path}: ${(e as Error).message ?? e}`, "WebAssembly may be blocked, or the file is not a valid ONNX model: re-run the export and reload.");
     }
@@ -89,12 +122,15 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   const abort = new AbortController(); // the first failure stops the other downloads
   await Promise.all(
     keys.map(async (k) => {
-      const r = await loadFile(base, manifest.files[k]!, abort.signal, (n) => {
-        loaded[k] = n;
+      const progress = (key: string) => (n: number) => {
+        loaded[key] = n;
         post({ type: "progress", loaded: Object.values(loaded).reduce((a, b) => a + b, 0), total });
-      });
+      };
+      const w = weightsOf(k);
+      const [r, rw] = await Promise.all([loadFile(base, manifest.files[k]!, abort.signal, progress(k)), w && loadFile(base, w, abort.signal, progress(`${k}.weights`))]);
       data[k] = r.data;
-      allCached &&= r.fromCache;
+      if (rw) fp32[k as GraphKey] = rebuild(rw.data, w!.blocks);
+      allCached &&= r.fromCache && (rw?.fromCache ?? true);
       if (isGraph(k)) {
         const s = queue.then(() => open(k));
         s.catch(() => undefined); // handled below, after the downloads
@@ -106,7 +142,7 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
     abort.abort();
     throw e;
   });
-  void pruneCache(base, all.map((k) => manifest.files[k]!));
+  void pruneCache(base, all.flatMap((k) => [manifest.files[k]!, ...(weightsOf(k) ? [weightsOf(k)!] : [])]));
   const filesMs = performance.now() - t0;
   const dec = new TextDecoder();
   let tokenizer: PromptTokenizer;
@@ -116,20 +152,28 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
     throw new LoadError(`the tokenizer files could not be read: ${(e as Error).message}`, "Re-run the ONNX export.");
   }
   const [textEncoder, wordKv, generatorStep, vqDecoder, residualStep] = await Promise.all(GRAPHS.map((k) => sessions[k] ?? Promise.resolve(undefined)));
-  for (const k of keys) delete data[k]; // the sessions hold their own copies
+  for (const k of keys) {
+    delete data[k]; // the sessions hold their own copies
+    if (isGraph(k)) delete fp32[k];
+  }
   // The prefill graph is downloaded, checked and cached after "ready" (so a return visit has it);
   // its session, which holds the step's weights a second time, is opened when a timeline first
   // continues a segment. A failure is reported by that segment.
   const pf = manifest.files.generator_prefill;
-  const prefillFile = pf ? new Promise<void>((resolve) => setTimeout(resolve, 0)).then(() => loadFile(base, pf, new AbortController().signal, () => undefined)) : undefined;
+  const later = (f: { path: string; bytes: number; sha256: string }) => new Promise<void>((resolve) => setTimeout(resolve, 0)).then(() => loadFile(base, f, new AbortController().signal, () => undefined));
+  const prefillFile = pf ? Promise.all([later(pf), pf.weights ? later(pf.weights) : undefined]) : undefined;
   prefillFile?.catch(() => undefined);
   let prefillSession: Promise<ort.InferenceSession> | undefined;
   const opened = {
     textEncoder: textEncoder!, wordKv: wordKv!, generatorStep: generatorStep!, vqDecoder: vqDecoder!, residualStep,
     get generatorPrefill() {
-      return prefillFile && (prefillSession ??= prefillFile.then((r) => {
+      return prefillFile && (prefillSession ??= prefillFile.then(([r, rw]) => {
         data.generator_prefill = r.data;
-        return open("generator_prefill").finally(() => delete data.generator_prefill);
+        if (rw) fp32.generator_prefill = rebuild(rw.data, pf!.weights!.blocks);
+        return open("generator_prefill").finally(() => {
+          delete data.generator_prefill;
+          delete fp32.generator_prefill;
+        });
       }));
     },
   };

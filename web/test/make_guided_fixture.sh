@@ -13,4 +13,6 @@ export HF_HUB_OFFLINE=1
 out=web/test/fixtures/guided
 rm -rf "$out" && mkdir -p "$out"
 cp "$tmp"/models/{manifest.json,golden.json,word_kv.onnx,generator_step.onnx,vq_decoder.onnx} "$out/"
+# the fixture reads public/models' text encoder (the same exported graph, prepared there)
+.venv/bin/python -c "import sys; sys.path.insert(0, 'web/test'); from make_residual_fixture import share_text_encoder; from pathlib import Path; share_text_encoder(Path('$out/manifest.json'))"
 echo "$out: $(du -sh "$out" | cut -f1)"

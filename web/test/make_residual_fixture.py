@@ -34,6 +34,14 @@ PROMPTS = [("a person walks forward and waves with the left hand", 3), ("a man k
 SAMPLES = ("a person jumps up and down", [20, 21, 22, 23])
 
 
+def share_text_encoder(path: Path) -> None:
+    """The fixture reads public/models' text encoder: its entry becomes that manifest's (the same
+    exported graph, prepared there: docs/export.md "Prepared graphs")."""
+    m = json.loads(path.read_text())
+    m["files"]["text_encoder"] = json.loads((REPO / "public" / "models" / "manifest.json").read_text())["files"]["text_encoder"]
+    path.write_text(json.dumps(m, indent=1) + "\n")
+
+
 def main() -> int:
     py = sys.executable
     with tempfile.TemporaryDirectory() as tmp:
@@ -62,6 +70,7 @@ def main() -> int:
             old.unlink()
         for name in COPY:
             shutil.copy(tmp / "models" / name, OUT / name)
+    share_text_encoder(OUT / "manifest.json")
     (OUT / "cases.json").write_text(json.dumps({"model_version": b.manifest["model_version"], "cases": cases,
                                                 "samples": {"text": text, "motions": samples}}) + "\n")
     total = sum(p.stat().st_size for p in OUT.iterdir())

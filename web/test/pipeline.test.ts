@@ -11,7 +11,8 @@ import { existsSync, readFileSync } from "node:fs";
 import path from "node:path";
 import { pathToFileURL } from "node:url";
 import * as ort from "onnxruntime-web";
-import { parseManifest, type Manifest } from "../src/manifest";
+import { parseManifest, type GraphEntry, type Manifest } from "../src/manifest";
+import { fp32Weights, openGraph } from "../src/prepared";
 import { PromptTokenizer } from "../src/text";
 import { MotionGenerator } from "../src/pipeline";
 
@@ -24,8 +25,8 @@ const present = (dir: URL) => existsSync(new URL("manifest.json", dir)) && exist
 /** A MotionGenerator on the model in `dir`: a file the folder lacks comes from public/models, and must be the one its manifest names. */
 async function openModel(dir: URL, label: string, edit: (m: Manifest) => Manifest = (m) => m) {
   const manifest = edit(parseManifest(JSON.parse(readFileSync(new URL("manifest.json", dir), "utf8"))));
-  const file = (k: Exclude<keyof typeof manifest.files, "golden">) => {
-    const entry = manifest.files[k]!;
+  const file = (k: Exclude<keyof typeof manifest.files, "golden">, weights = false) => {
+    const entry = weights ? (manifest.files[k] as GraphEntry).weights! : manifest.files[k]!;
     const own = new URL(entry.path, dir);
     if (existsSync(own)) return readFileSync(own);
     const b = readFileSync(new URL(entry.path, models));
@@ -34,7 +35,10 @@ async function openModel(dir: URL, label: string, edit: (m: Manifest) => Manifes
   };
   const tok = new PromptTokenizer(JSON.parse(file("tokenizer").toString()), JSON.parse(file("tokenizer_config").toString()), manifest.text);
   ort.env.wasm.numThreads = 1;
-  const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder" | "residual_step") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
+  const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder" | "residual_step") => {
+    const w = manifest.files[k]!.weights;
+    return openGraph(ort, new Uint8Array(file(k)), w && { entry: w, fp32: fp32Weights(new Uint8Array(file(k, true)), w.blocks) });
+  };
   const sessions = {
     textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder"),
     residualStep: manifest.residual ? await open("residual_step") : undefined,

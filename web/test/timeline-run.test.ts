@@ -6,6 +6,7 @@ import { describe, expect, it } from "vitest";
 import { existsSync, readFileSync } from "node:fs";
 import * as ort from "onnxruntime-web";
 import { parseManifest } from "../src/manifest";
+import { fp32Weights, openGraph } from "../src/prepared";
 import { PromptTokenizer } from "../src/text";
 import { MotionGenerator } from "../src/pipeline";
 import { runTimeline } from "../src/timeline-run";
@@ -32,7 +33,10 @@ describe.skipIf(!existsSync(new URL("manifest.json", models)) || !!process.env.A
     const file = (k: "text_encoder" | "word_kv" | "generator_step" | "generator_prefill" | "vq_decoder" | "residual_step" | "tokenizer" | "tokenizer_config") => readFileSync(new URL(manifest.files[k]!.path, models));
     const tok = new PromptTokenizer(JSON.parse(file("tokenizer").toString()), JSON.parse(file("tokenizer_config").toString()), manifest.text);
     ort.env.wasm.numThreads = 1;
-    const open = (k: "text_encoder" | "word_kv" | "generator_step" | "generator_prefill" | "vq_decoder" | "residual_step") => ort.InferenceSession.create(new Uint8Array(file(k)), { executionProviders: ["wasm"] });
+    const open = (k: "text_encoder" | "word_kv" | "generator_step" | "generator_prefill" | "vq_decoder" | "residual_step") => {
+      const w = manifest.files[k]!.weights;
+      return openGraph(ort, new Uint8Array(file(k)), w && { entry: w, fp32: fp32Weights(new Uint8Array(readFileSync(new URL(w.path, models))), w.blocks) });
+    };
     const residualStep = manifest.residual ? await open("residual_step") : undefined; // a residual generator's passes
     const generatorPrefill = manifest.files.generator_prefill ? open("generator_prefill") : undefined; // a segment's prefix in one run
     return { manifest, gen: new MotionGenerator(ort, manifest, tok, { textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder"), residualStep, generatorPrefill }) };
@@ -124,7 +128,11 @@ describe.skipIf(!existsSync(new URL("manifest.json", residual)) || !existsSync(n
     };
     const tok = new PromptTokenizer(JSON.parse(file("tokenizer").toString()), JSON.parse(file("tokenizer_config").toString()), manifest.text);
     ort.env.wasm.numThreads = 1;
-    const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder" | "residual_step") => ort.InferenceSession.create(new Uint8Array(k === "residual_step" ? readFileSync(new URL(manifest.files.residual_step!.path, residual)) : file(k)), { executionProviders: ["wasm"] });
+    const open = (k: "text_encoder" | "word_kv" | "generator_step" | "vq_decoder" | "residual_step") => {
+      const w = manifest.files[k]!.weights; // a prepared graph: the fixture's own graphs are not, the shared text encoder is
+      const own = (path: string) => (existsSync(new URL(path, residual)) ? new URL(path, residual) : new URL(path, models));
+      return openGraph(ort, new Uint8Array(readFileSync(own(manifest.files[k]!.path))), w && { entry: w, fp32: fp32Weights(new Uint8Array(readFileSync(own(w.path))), w.blocks) });
+    };
     const gen = new MotionGenerator(ort, manifest, tok, { textEncoder: await open("text_encoder"), wordKv: await open("word_kv"), generatorStep: await open("generator_step"), vqDecoder: await open("vq_decoder"), residualStep: await open("residual_step") });
     let features: Float32Array = new Float32Array(0);
     const segs = (await runTimeline(gen, r.segments.map((s) => ({ text: s.text, seconds: s.seconds })), r.seed, { onSegment: (_, m) => (features = m.features) }))!;

@@ -78,12 +78,22 @@ def weight_uses(path: Path) -> list[tuple[int, int, np.ndarray]]:
     return [(i, j, value[x]) for i, n in enumerate(nodes) for j, x in enumerate(n.input) if x in value]
 
 
+def check_unprepared(models: Path) -> None:
+    """from_onnx reads graphs as exported: a prepared export's are onnxruntime's optimised graphs,
+    their weights fused and renamed (docs/export.md "Prepared graphs")."""
+    prepared = [k for k, e in read_manifest(models)["files"].items() if "weights" in e]
+    if prepared:
+        raise ValueError(f"{models}: prepared graphs ({', '.join(prepared)}): from_onnx reads graphs as "
+                         "exported (attt2m export without --prepare)")
+
+
 def gpt_from_graphs(models: Path, gen: dict, **cfg_fields) -> GLATransformer:
     """The generator of `models` (manifest section `gen`; GLAConfig defaults for the rest, or
     `cfg_fields`) as a GLATransformer. A model of the same config with unique random values in
     every parameter is exported the same way; each weight its graphs read is found among its
     parameters by value (as is or transposed), and the shipped graph's weight at the same node
     input gives that parameter's value."""
+    check_unprepared(models)
     cfg = GLAConfig(codebook_size=gen["codebook_size"], max_codes=gen["max_codes"], d_model=gen["d_model"],
                     n_head=gen["n_head"], n_layer_local=gen["n_layer_local"], n_layer_global=gen["n_layer_global"],
                     **cfg_fields)
@@ -131,6 +141,7 @@ def vq_from_graph(models: Path, encoder_run, decoder_only: bool = False) -> tupl
     vq_decoder.onnx (a caption-reading one when the graph has FiLM weights). -> (model, the encoder
     run's checkpoint dict with the rebuilt model's config). `decoder_only`: the encoder run's
     codebook may differ (its encoder then does not give the model's codes)."""
+    check_unprepared(models)
     p, ck = open_checkpoint(encoder_run, "vq")
     w = graph_weights(models / "vq_decoder.onnx")
     sd = dict(ck["model"])

@@ -29,6 +29,7 @@ from attt2m.models.sample import DEFAULT_SAMPLING, check_guidance, default_guida
 from attt2m.training.checkpoint import check_residual, vq_residual_sizes
 
 from . import golden as golden_mod
+from . import prepare as prepare_mod
 from . import text_encoder as te
 from .generator_step import export_generator_prefill, export_generator_step, export_word_kv
 from .quantize import BLOCK, MATMUL_MODES, round_weights_like, store_fp16, store_int8
@@ -135,8 +136,9 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
            graph_weights: str = "fp32", text_matmul: str = "folded", prompts=golden_mod.PROMPTS,
            residual: str | Path | None = None, residual_temperature: float | None = None,
            residual_top_k: int | None = None, residual_guidance: float | None = None,
-           residual_layers: int | None = None) -> dict:
-    """`residual`: a residual generator run (`attt2m train residual`) of the VQ-VAE's residual layers;
+           residual_layers: int | None = None, prepare: bool = False) -> dict:
+    """`prepare`: the graphs prepared at the end (attt2m.export.prepare: onnxruntime's optimised
+    graphs, their weights in files of their own; the same model, opened faster). `residual`: a residual generator run (`attt2m train residual`) of the VQ-VAE's residual layers;
     its sampling defaults are `default_residual_sampling` unless given. `residual_layers` n: the
     model decodes the base codes and the first n residual layers alone (its generator runs n passes;
     `VQVAE.first_layers`, `ResidualTransformer.first_layers`), default all of them."""
@@ -202,6 +204,8 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
 
     for stale in ("manifest.json", "golden.json"):  # a half-finished export must not look complete
         (out / stale).unlink(missing_ok=True)
+    for key in prepare_mod.GRAPH_KEYS:               # an earlier prepared export's weights files
+        (out / f"{key}.weights").unlink(missing_ok=True)
     files = dict(FILES, **({"residual_step": RESIDUAL_FILE} if res_model is not None else {}))
     if res_model is None:
         (out / RESIDUAL_FILE).unlink(missing_ok=True)   # an earlier export's, which this manifest would not name
@@ -281,12 +285,16 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
         (out / "manifest.json").unlink()  # over budget: no manifest, the web will not load it
         raise
     manifest_mod.write_manifest(manifest, out)
+    if prepare:
+        prepare_mod.prepare_export(out)
+        manifest = manifest_mod.read_manifest(out)
+        total = manifest_mod.check_budget(manifest["files"], max_bytes)
     return {"out": str(out), "model_version": model_version, "gpt": gpt_meta["path"], "gpt_step": gpt_meta["step"],
             "vq": vq_meta["path"], "vq_step": vq_meta["step"],
             **({"residual": res_meta["path"], "residual_step": res_meta["step"]} if res_model is not None else {}),
             "graph_weights": graph_weights, "text_matmul": text_matmul,
             "max_abs_vs_fp32_torch": deviation, "total_bytes": total, "parity_max_abs": parity,
-            "files": {k: e["bytes"] for k, e in manifest["files"].items()}}
+            "files": {k: e["bytes"] for k, e in manifest["files"].items()}, "prepared": prepare}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -319,6 +327,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--guidance", type=float, default=None,
                     help="sampling default: classifier-free guidance scale (1 = none; != 1 needs a generator "
                          "trained with cond_drop; default: %s for such a generator, else 1)" % DEFAULT_SAMPLING["guidance"])
+    ap.add_argument("--prepare", action="store_true",
+                    help="prepare the graphs (onnxruntime's optimised graphs, their weights in files of their own: "
+                         "the same model, opened faster; docs/export.md \"Prepared graphs\")")
     ap.add_argument("--max-bytes", type=int, default=MAX_BYTES, help="fail when the files total more (default 40 MB)")
     ap.add_argument("--graph-weights", choices=GRAPH_WEIGHTS, default="fp32",
                     help="storage of the generator/decoder weights (fp16: half the bytes, fp32 compute on "
@@ -343,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
                     min_codes=a.min_codes, guidance=a.guidance, max_bytes=a.max_bytes, graph_weights=a.graph_weights,
                     text_matmul=a.text_matmul, residual=a.residual, residual_temperature=a.residual_temperature,
                     residual_top_k=a.residual_top_k, residual_guidance=a.residual_guidance,
-                    residual_layers=a.residual_layers)
+                    residual_layers=a.residual_layers, prepare=a.prepare)
     print(json.dumps(report, indent=1))
     return 0
 

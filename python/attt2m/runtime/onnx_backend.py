@@ -136,8 +136,18 @@ class OnnxBackend:
         so.inter_op_num_threads = 1
         self.residual = m["residual"]                  # None: no residual generator
         graphs = GRAPHS + tuple(k for k in ("generator_prefill", "residual_step") if k in m["files"])
-        self.sessions = {k: ort.InferenceSession(str(self.dir / m["files"][k]["path"]), so,
-                                                 providers=["CPUExecutionProvider"]) for k in graphs}
+        self.sessions = {k: ort.InferenceSession(self.graph(m["files"][k]), so, providers=["CPUExecutionProvider"])
+                         for k in graphs}
+
+    def graph(self, entry: dict) -> str | bytes:
+        """A graph for onnxruntime: its path, or a prepared graph's bytes with its weights rebuilt
+        (attt2m.export.prepare; the web does the same, web/src/prepared.ts)."""
+        if "weights" not in entry:
+            return str(self.dir / entry["path"])
+        from attt2m.export.prepare import load_prepared
+
+        w = entry["weights"]
+        return load_prepared(self.dir / entry["path"], (self.dir / w["path"]).read_bytes(), w["blocks"])
 
     def text(self, prompt: str) -> Text:
         enc = self.tokenizer.encode(prompt)

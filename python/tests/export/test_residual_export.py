@@ -1,8 +1,8 @@
-"""`attt2m export --residual` (manifest version 9, docs/contract.md "Residual codes"): a random-init tiny
+"""`attt2m export --residual` (manifest version 10, docs/contract.md "Residual codes"): a random-init tiny
 model with 2 residual layers exported end to end; the manifest's residual fields and their
 validation; the export's refusals; OnnxBackend's residual codes against PyTorch's
 `ResidualTransformer.sample`; the decoder at every depth; golden.json; `attt2m generate`'s JSON;
-`python -m attt2m.manifest --upgrade` (versions 7, 8 -> 9)."""
+`python -m attt2m.manifest --upgrade` (versions 7, 8, 9 -> 10)."""
 import copy
 import json
 import shutil
@@ -54,7 +54,7 @@ def backend(rexp):
 
 def test_the_manifest_names_the_residual_generator_and_its_graph(rexp):
     m = rexp.manifest
-    assert m["version"] == manifest_mod.VERSION == 9
+    assert m["version"] == manifest_mod.VERSION == 10
     assert m["residual"] == {"layers": 2, "codebook_size": 16, "d_model": 32, "n_layer": 2, "n_head": 2,
                              "word_attention": True, "inputs": INPUTS, "cond_drop": 0.1,
                              "sampling": {"rng": "mulberry32", "seed_xor": 2 ** 31, "temperature": 1.0, "top_k": 2,
@@ -100,7 +100,7 @@ def _no_residual(m):
     (lambda m: m["residual"]["sampling"].update(seed_xor=0), r"field residual\.sampling\.seed_xor is 0, must be 2147483648"),
     (lambda m: m["residual"]["sampling"].update(temperature=-1), r"field residual\.sampling\.temperature = -1 must be >= 0"),
     (lambda m: m["residual"]["sampling"].pop("top_k"), r"field residual\.sampling\.top_k missing"),
-    (lambda m: m["residual"].update(extra=1), r"field residual\.extra is not part of manifest version 9"),
+    (lambda m: m["residual"].update(extra=1), r"field residual\.extra is not part of manifest version 10"),
     (lambda m: m["files"].pop("residual_step"), r"field files\.residual_step missing \(residual is not null\)"),
     (lambda m: m["precision"].pop("residual_step"), r"field precision\.residual_step missing \(residual is not null\)"),
     (lambda m: m.update(residual=None), r"field decoder\.code_layers = 3 must be 1 without a residual generator"),
@@ -441,7 +441,7 @@ def test_from_onnx_refuses_a_model_with_a_residual_generator(rexp, tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-# ------------------------------------------------------------------ versions 7, 8 -> 9 (python -m attt2m.manifest --upgrade)
+# ------------------------------------------------------------------ versions 7, 8, 9 -> 10 (python -m attt2m.manifest --upgrade)
 def _as_version7(m: dict) -> dict:
     old = {k: v for k, v in copy.deepcopy(m).items() if k != "residual"}
     old["version"] = 7
@@ -449,24 +449,30 @@ def _as_version7(m: dict) -> dict:
     return old
 
 
-def test_upgrade_turns_a_version_7_or_8_manifest_into_version_9(tmp_path):
-    """A manifest without a residual generator or a prefill graph (web/test/fixtures/guided's,
-    written as version 8, upgraded): the same manifest as version 7 or 8 upgrades to it byte for byte."""
+def test_upgrade_turns_a_version_7_8_or_9_manifest_into_version_10(tmp_path):
+    """A manifest without a residual generator, a prefill graph or prepared graphs (web/test/fixtures/guided's,
+    written as version 8, upgraded; its text encoder's entry as exported): the same manifest as version 7,
+    8 or 9 upgrades to it byte for byte."""
     fixture = REPO / "web" / "test" / "fixtures" / "guided"
-    text = (fixture / "manifest.json").read_text()
-    m = json.loads(text)
+    m = json.loads((fixture / "manifest.json").read_text())
+    weights = m["files"]["text_encoder"].pop("weights")                 # public/models' prepared text encoder
+    text = json.dumps(m, indent=1) + "\n"
     assert m["residual"] is None and m["decoder"]["code_layers"] == 1
     up = manifest_mod.upgrade(_as_version7(m))
     assert json.dumps(up, indent=1) + "\n" == text                       # the same bytes, keys in order
     assert json.dumps(manifest_mod.upgrade({**m, "version": 8}), indent=1) + "\n" == text
-    assert manifest_mod.upgrade(m) is m                                  # already version 9
-    with pytest.raises(manifest_mod.ManifestError, match=r"manifest version 6: --upgrade turns version 7 or 8 into 9 only"):
+    assert json.dumps(manifest_mod.upgrade({**m, "version": 9}), indent=1) + "\n" == text
+    assert manifest_mod.upgrade(m) is m                                  # already version 10
+    with pytest.raises(manifest_mod.ManifestError, match=r"manifest version 6: --upgrade turns version 7, 8 or 9 into 10 only"):
         manifest_mod.upgrade({**_as_version7(m), "version": 6})
     with pytest.raises(manifest_mod.ManifestError, match=r"version-7 manifest with version-8 fields"):
         manifest_mod.upgrade({**_as_version7(m), "residual": None})
     pf = {"path": "generator_prefill.onnx", "bytes": 1, "sha256": "0" * 64}
     with pytest.raises(manifest_mod.ManifestError, match=r"version-8 manifest with version-9 fields"):
         manifest_mod.upgrade({**m, "version": 8, "files": {**m["files"], "generator_prefill": pf}})
+    prepared = {**m["files"]["text_encoder"], "weights": weights}
+    with pytest.raises(manifest_mod.ManifestError, match=r"version-9 manifest with version-10 fields"):
+        manifest_mod.upgrade({**m, "version": 9, "files": {**m["files"], "text_encoder": prepared}})
     # the command, on a folder with the manifest and only some of its files (a fixture's): those are checked
     d = tmp_path / "models"
     d.mkdir()
@@ -474,10 +480,10 @@ def test_upgrade_turns_a_version_7_or_8_manifest_into_version_9(tmp_path):
     shutil.copy(fixture / "golden.json", d / "golden.json")
     cmd = [sys.executable, "-m", "attt2m.manifest", "--upgrade", str(d)]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=REPO)
-    assert r.returncode == 0 and "version 7 -> 9" in r.stdout, r.stderr
+    assert r.returncode == 0 and "version 7 -> 10" in r.stdout, r.stderr
     assert (d / "manifest.json").read_text() == text
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=REPO)
-    assert r.returncode == 0 and "already version 9" in r.stdout
+    assert r.returncode == 0 and "already version 10" in r.stdout
     (d / "manifest.json").write_text(json.dumps(_as_version7(m)))
     (d / "golden.json").write_text("{}")                                 # a file that is not the manifest's
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=60, cwd=REPO)
