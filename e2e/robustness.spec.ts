@@ -74,6 +74,20 @@ test("a corrupted model file fails its hash check", async ({ page }) => {
   await expect(page.getByTestId("status")).toContainText("vq_decoder.onnx failed its hash check");
 });
 
+test("a corrupted weights file of a prepared graph fails its hash check, named", async ({ page }) => {
+  const manifest = (await (await page.request.get("/models/manifest.json")).json()) as { files: Record<string, { weights?: { path: string } }> };
+  test.skip(!manifest.files.text_encoder.weights, "the model's graphs are not prepared");
+  await page.route(`**/models/${manifest.files.text_encoder.weights!.path}`, async (r) => {
+    const res = await r.fetch();
+    const body = Buffer.from(await res.body());
+    body[0] ^= 0xff;
+    await r.fulfill({ status: 200, body, headers: { "content-type": "application/octet-stream" } });
+  });
+  await page.goto("/");
+  await expect(page.getByTestId("status")).toContainText("text_encoder.weights failed its hash check");
+  await expect(page.getByTestId("generate")).toBeDisabled();
+});
+
 test("a missing manifest says that no model is exported", async ({ page }) => {
   await page.route("**/models/manifest.json", (r) => r.fulfill({ status: 404, body: "" }));
   await page.goto("/");
