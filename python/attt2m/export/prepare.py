@@ -86,7 +86,7 @@ def optimise(model: onnx.ModelProto) -> onnx.ModelProto:
         return onnx.load(so.optimized_model_filepath)
 
 
-def prepare(graph: Path) -> tuple[Path, list[list]]:
+def prepare(graph: Path) -> tuple[Path, list[dict]]:
     """Rewrite `graph` (X.onnx) in place as a prepared graph and write X.weights beside it.
     Returns (the weights file, its blocks)."""
     graph = Path(graph)
@@ -127,7 +127,7 @@ def prepare(graph: Path) -> tuple[Path, list[list]]:
 
 
 
-def fp32_weights(weights: bytes, blocks: list[list]) -> np.ndarray:
+def fp32_weights(weights: bytes, blocks: list[dict]) -> np.ndarray:
     """The virtual file X.fp32 from X.weights and its blocks (the loaders' half; web: src/prepared.ts)."""
     out, p = [], 0
     for b in blocks:
@@ -149,7 +149,7 @@ def fp32_weights(weights: bytes, blocks: list[list]) -> np.ndarray:
     return np.concatenate(out) if out else np.zeros(0, np.float32)
 
 
-def load_prepared(graph: Path, weights: bytes, blocks: list[list]) -> bytes:
+def load_prepared(graph: Path, weights: bytes, blocks: list[dict]) -> bytes:
     """A prepared graph with its external weights filled in, as model bytes for onnxruntime."""
     m = onnx.load(str(graph), load_external_data=False)
     data = fp32_weights(weights, blocks).tobytes()
