@@ -9,7 +9,7 @@
 export const MANIFEST_VERSION = 10;
 
 import type { Rig } from "./kinematics";
-import type { GraphWeights } from "./prepared";
+import { blockBytes, type GraphWeights, type WeightsBlock } from "./prepared";
 
 export interface FileEntry {
   path: string;
@@ -314,12 +314,10 @@ function checkWeights(m: Json, key: FileKey): void {
   if (!Array.isArray(blocks)) throw new ManifestError(`manifest.json: "${w}.blocks" must be a list`);
   let need = 0;
   blocks.forEach((b, i) => {
-    const kind = b !== null && typeof b === "object" && !Array.isArray(b) ? b.kind : undefined;
-    const shape = b !== null && typeof b === "object" && !Array.isArray(b) ? b.shape : undefined;
+    const { kind, shape } = b !== null && typeof b === "object" && !Array.isArray(b) ? b : {};
     const ok = (kind === "i8" || kind === "f16") && Array.isArray(shape) && shape.length === (kind === "i8" ? 3 : 1) && shape.every((x) => Number.isInteger(x) && (x as number) >= 1);
     if (!ok) throw new ManifestError(`manifest.json: "${w}.blocks[${i}]" must be {kind: "i8", shape: [A, B, C]} or {kind: "f16", shape: [n]} with whole numbers >= 1, got ${JSON.stringify(b)}`);
-    const [A, B, C] = shape as number[];
-    need += kind === "i8" ? A! * B! * C! + ((4 - ((A! * B! * C!) % 4)) % 4) + 4 * A! * C! : 2 * A! + ((4 - ((2 * A!) % 4)) % 4);
+    need += blockBytes(b as unknown as WeightsBlock);
   });
   if (need !== bytes) throw new ManifestError(`manifest.json: "${w}.blocks" need ${need} bytes, "${w}.bytes" says ${bytes}`);
 }

@@ -22,6 +22,12 @@ export interface GraphWeights {
 
 const pad4 = (n: number): number => (4 - (n % 4)) % 4;
 
+/** A block's bytes in the weights file, each part 4-byte aligned. */
+export function blockBytes(b: WeightsBlock): number {
+  const n = b.shape.reduce((x, y) => x * y, 1);
+  return b.kind === "i8" ? n + pad4(n) + 4 * b.shape[0]! * b.shape[2]! : 2 * n + pad4(2 * n);
+}
+
 /** fp16 bits -> the number (exact in fp32). */
 export function halfToFloat(h: number): number {
   const sign = h & 0x8000 ? -1 : 1;

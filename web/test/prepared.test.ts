@@ -2,7 +2,9 @@
 // "Prepared graphs"), exactly as fp32 arithmetic gives them; a file that does not match its blocks
 // is refused by name.
 import { describe, expect, it } from "vitest";
-import { fp32Weights, halfToFloat, type WeightsBlock } from "../src/prepared";
+import { readFileSync } from "node:fs";
+import { ManifestError, parseManifest } from "../src/manifest";
+import { blockBytes, fp32Weights, halfToFloat, type WeightsBlock } from "../src/prepared";
 
 /** A weights file of the given parts, each padded to 4 bytes. */
 function file(parts: ArrayBufferView[]): Uint8Array {
@@ -38,5 +40,18 @@ describe("fp32Weights", () => {
     expect(() => fp32Weights(good.subarray(0, 12), blocks)).toThrow(/reads past the file's 12 bytes/);
     expect(() => fp32Weights(file([new Int8Array(8), new Float32Array(3)]), blocks)).toThrow("the weights file has 20 bytes, its blocks 16");
     expect(() => fp32Weights(good, [{ kind: "i4" as "i8", shape: [1] }])).toThrow(/the kind must be "i8" or "f16"/);
+  });
+});
+
+describe("blockBytes and the manifest's weights entries", () => {
+  it("counts each part 4-byte aligned, and the app refuses blocks that do not add up to the file", () => {
+    expect(blockBytes({ kind: "i8", shape: [1, 5, 3] })).toBe(16 + 12); // 15 int8 padded to 16, 3 fp32 scales
+    expect(blockBytes({ kind: "f16", shape: [7] })).toBe(16);
+    const m = JSON.parse(readFileSync(new URL("../../public/models/manifest.json", import.meta.url), "utf8"));
+    if (!m.files.word_kv.weights) return; // an export without --prepare
+    expect(() => parseManifest(m)).not.toThrow();
+    m.files.word_kv.weights.bytes += 4;
+    expect(() => parseManifest(m)).toThrow(ManifestError);
+    expect(() => parseManifest(m)).toThrow(/"files\.word_kv\.weights\.blocks" need \d+ bytes/);
   });
 });

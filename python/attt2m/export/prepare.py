@@ -34,6 +34,10 @@ def _sources(model: onnx.ModelProto) -> dict[str, tuple]:
     """name of a folded weight -> ("i8", q, s) or ("f16", v), from the exported graph's dequantising nodes."""
     inits = {t.name: t for t in model.graph.initializer}
     made = {o: n for n in model.graph.node for o in n.output}
+    used_by: dict[str, list] = {}
+    for n in model.graph.node:
+        for i in n.input:
+            used_by.setdefault(i, []).append(n)
 
     def const(name: str) -> np.ndarray | None:            # an initializer, or Cast(fp16 initializer)
         if name in inits:
@@ -64,7 +68,7 @@ def _sources(model: onnx.ModelProto) -> dict[str, tuple]:
         A, B = int(np.prod(q.shape[:ones[0]])), int(np.prod(q.shape[ones[0]:ones[-1] + 1]))
         block = ("i8", q.reshape(A, B, -1), s.reshape(A, 1, -1))
         out[n.output[0]] = block
-        after = [m for m in model.graph.node if n.output[0] in m.input]
+        after = used_by.get(n.output[0], [])
         if len(after) == 1 and after[0].op_type == "Reshape":
             out[after[0].output[0]] = block
     return out
@@ -86,9 +90,9 @@ def optimise(model: onnx.ModelProto) -> onnx.ModelProto:
         return onnx.load(so.optimized_model_filepath)
 
 
-def prepare(graph: Path) -> tuple[Path, list[dict]]:
+def prepare(graph: Path) -> tuple[Path, dict]:
     """Rewrite `graph` (X.onnx) in place as a prepared graph and write X.weights beside it.
-    Returns (the weights file, its blocks)."""
+    Returns (the weights file, the manifest's `external` and `blocks` for it)."""
     graph = Path(graph)
     src = onnx.load(str(graph))
     sources = _sources(src)
@@ -123,8 +127,7 @@ def prepare(graph: Path) -> tuple[Path, list[dict]]:
     weights = graph.with_suffix(".weights")
     weights.write_bytes(b"".join(chunks))
     onnx.save(opt, str(graph))
-    return weights, blocks
-
+    return weights, {"external": virtual, "blocks": blocks}
 
 
 def fp32_weights(weights: bytes, blocks: list[dict]) -> np.ndarray:
@@ -169,9 +172,10 @@ def load_prepared(graph: Path, weights: bytes, blocks: list[dict]) -> bytes:
 GRAPH_KEYS = ("text_encoder", "word_kv", "generator_step", "generator_prefill", "vq_decoder", "residual_step")
 
 
-def prepare_export(model_dir: str | Path) -> dict:
+def prepare_export(model_dir: str | Path, max_bytes: int | None = None) -> dict:
     """Every graph of an export folder prepared in place, its manifest's entries updated (each graph's
-    `weights`); the model_version is kept (the model computes what it computed). Then golden.json is
+    `weights`); the model_version is kept (the model computes what it computed). The files must total
+    at most max_bytes (default: the export's MAX_BYTES). Then golden.json is
     computed again from the prepared files and must give the same tokens and joints within 1e-5, else
     the folder is left as it was. -> {key: (graph bytes, weights bytes)}."""
     import json
@@ -199,12 +203,10 @@ def prepare_export(model_dir: str | Path) -> dict:
             files, sizes = dict(m["files"]), {}
             for k in keys:
                 g = d / m["files"][k]["path"]
-                weights, blocks = prepare(g)
-                files[k] = {**file_entry(d, g.name),
-                            "weights": {**file_entry(d, weights.name), "external": g.with_suffix(".fp32").name,
-                                        "blocks": blocks}}
+                weights, layout = prepare(g)
+                files[k] = {**file_entry(d, g.name), "weights": {**file_entry(d, weights.name), **layout}}
                 sizes[k] = (files[k]["bytes"], files[k]["weights"]["bytes"])
-            check_budget(files, MAX_BYTES)              # RuntimeError naming every file when over
+            check_budget(files, MAX_BYTES if max_bytes is None else max_bytes)   # RuntimeError naming every file
             write_manifest({**m, "files": files}, d)
             if "golden" in m["files"]:
                 old = json.loads((d / m["files"]["golden"]["path"]).read_text())
@@ -244,9 +246,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m attt2m.export.prepare",
                                  description="prepare an export's graphs in place (docs/export.md \"Prepared graphs\")")
     ap.add_argument("models", help="an export folder (manifest.json and its files), e.g. public/models")
+    ap.add_argument("--max-bytes", type=int, default=None, help="fail when the files total more (default 40 MB)")
     a = ap.parse_args(argv)
     try:
-        sizes = prepare_export(a.models)
+        sizes = prepare_export(a.models, a.max_bytes)
     except (ValueError, OSError, RuntimeError) as e:
         print(f"attt2m.export.prepare: {e}", file=sys.stderr)
         return 2

@@ -286,7 +286,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
         raise
     manifest_mod.write_manifest(manifest, out)
     if prepare:
-        prepare_mod.prepare_export(out)
+        prepare_mod.prepare_export(out, max_bytes)     # refused (the folder as it was) over max_bytes
         manifest = manifest_mod.read_manifest(out)
         total = manifest_mod.check_budget(manifest["files"], max_bytes)
     return {"out": str(out), "model_version": model_version, "gpt": gpt_meta["path"], "gpt_step": gpt_meta["step"],

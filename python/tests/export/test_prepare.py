@@ -112,6 +112,16 @@ def test_a_folder_is_prepared_once_and_left_as_it_was_when_the_check_fails(pair,
     assert {p.name: p.read_bytes() for p in d.iterdir()} == before
 
 
+def test_the_budget_given_is_the_one_checked(pair, tmp_path):
+    d = tmp_path / "m"
+    shutil.copytree(pair.plain, d)
+    before = {p.name: p.read_bytes() for p in d.iterdir()}
+    with pytest.raises(RuntimeError, match=r"exported files total \d+ bytes > --max-bytes 1000"):
+        prep.prepare_export(d, max_bytes=1000)
+    assert {p.name: p.read_bytes() for p in d.iterdir()} == before
+    assert prep.prepare_export(d, max_bytes=10 ** 9)
+
+
 def test_the_shipped_model_is_prepared():
     from attt2m.runtime.onnx_backend import DEFAULT_MODELS
 
