@@ -1,7 +1,8 @@
 // A/B of app variants in headless Chromium, interleaved so that a shared machine's load hits all
 // variants alike: for each round and each variant, a fresh browser context (empty cache) opens the
-// app (first visit), runs AB_PROMPTS timed 196-frame generations (after 1 warm-up), then opens it
-// again in the same context (files from the Cache API). Prints the medians over all rounds.
+// app (first visit), runs AB_PROMPTS timed 196-frame generations (after the first one, timed apart as
+// "first motion"), then opens it again in the same context (files from the Cache API). Prints the
+// medians over all rounds.
 //
 //   node bench/ab.mjs LABEL=PUBLIC_DIR[,SRC_ROOT[,CONTEXT]] ...
 //
@@ -12,6 +13,8 @@
 // env: AB_ROUNDS (default 3), AB_PROMPTS (default 6), AB_PORT (first port, default 4180), CHROMIUM_PATH,
 //      AB_MBPS: throttle the page's network to this many Mbit/s (CDP; the worker's fetches included)
 //      AB_SETTLE_MS: wait after starting a browser before opening the app (default 4000)
+//      AB_FIRST_WAIT_MS: wait after a first visit's model is ready before its first motion, the
+//      column "first motion" (default 1500: a person typing)
 import { chromium } from "@playwright/test";
 import { untilStill } from "./still.mjs";
 import { newProfile, settle } from "./profile.mjs";
@@ -50,7 +53,7 @@ for (const v of variants) {
     if (t > 300) throw new Error(`preview of ${v.label} did not answer`);
     await new Promise((r) => setTimeout(r, 100));
   }
-  v.r = { interactive: [], interactive_cached: [], files: [], sessions: [], sessions_cached: [], encode: [], generate: [], decode: [], total: [], wasm_mib: [] };
+  v.r = { interactive: [], interactive_cached: [], first_motion: [], files: [], sessions: [], sessions_cached: [], encode: [], generate: [], decode: [], total: [], wasm_mib: [] };
 }
 const launchOptions = {
   executablePath: env.CHROMIUM_PATH ?? "/usr/bin/chromium",
@@ -59,6 +62,7 @@ const launchOptions = {
 };
 const viewport = { width: 1280, height: 800 };
 const settleMs = Number(env.AB_SETTLE_MS ?? 4000);
+const firstWaitMs = Number(env.AB_FIRST_WAIT_MS ?? 1500);
 const browser = await chromium.launch(launchOptions);
 await settle(settleMs);
 /** A new context with an empty cache: incognito, or a browser profile of its own on disk (bench/profile.mjs). */
@@ -107,10 +111,14 @@ for (let round = 0; round < rounds; round++) {
     v.r.files.push(first.filesMs);
     v.r.sessions.push(first.loadMs - first.filesMs);
     await first.page.selectOption('[data-testid="length"]', "9.8");
+    await settle(firstWaitMs);
     for (let k = 0; k <= nPrompts; k++) {
       const m = await generate(first.page, PROMPTS[k % PROMPTS.length]);
       if (m.n !== 49) throw new Error(`${v.label}: ${m.n} codes`);
-      if (k === 0) continue;
+      if (k === 0) {
+        v.r.first_motion.push(m.t.encode_ms + m.t.generate_ms + m.t.decode_ms);
+        continue;
+      }
       v.r.encode.push(m.t.encode_ms);
       v.r.generate.push(m.t.generate_ms);
       v.r.decode.push(m.t.decode_ms);
@@ -125,7 +133,7 @@ for (let round = 0; round < rounds; round++) {
     await close();
     const last = (x, n = 1) => x.slice(-n).map((y) => y.toFixed(0)).join("/");
     // per round too, so that a run cut short still says something
-    console.log(`ab: round ${round + 1} ${v.label}: ready ${last(v.r.interactive)} first, ${last(v.r.interactive_cached)} cached; totals ${last(v.r.total, nPrompts)} ms (load ${os.loadavg()[0].toFixed(2)})`);
+    console.log(`ab: round ${round + 1} ${v.label}: ready ${last(v.r.interactive)} first, ${last(v.r.interactive_cached)} cached; first motion ${last(v.r.first_motion)}; totals ${last(v.r.total, nPrompts)} ms (load ${os.loadavg()[0].toFixed(2)})`);
   }
 }
 await browser.close();
@@ -135,10 +143,10 @@ const med = (xs) => {
 };
 if (notStill) console.log(`ab: ${notStill} generations started while the page was still redrawing`);
 console.log(`\nab: ${rounds} rounds x ${nPrompts} prompts${mbps > 0 ? `, network ${mbps} Mbit/s` : ""}, medians (ms); 1-min load average ${loadStart.toFixed(2)} at the start, ${os.loadavg()[0].toFixed(2)} at the end\n`);
-console.log("| variant | ready, first visit | ready, cached | files | sessions | sessions, cached | encode | generate | decode | total | WASM MiB |");
-console.log("|---|---|---|---|---|---|---|---|---|---|---|");
+console.log("| variant | ready, first visit | ready, cached | first motion | files | sessions | sessions, cached | encode | generate | decode | total | WASM MiB |");
+console.log("|---|---|---|---|---|---|---|---|---|---|---|---|");
 for (const v of variants) {
   const r = v.r;
-  console.log(`| ${v.label} | ${[r.interactive, r.interactive_cached, r.files, r.sessions, r.sessions_cached, r.encode, r.generate, r.decode, r.total, r.wasm_mib].map((x) => med(x).toFixed(1)).join(" | ")} |`);
+  console.log(`| ${v.label} | ${[r.interactive, r.interactive_cached, r.first_motion, r.files, r.sessions, r.sessions_cached, r.encode, r.generate, r.decode, r.total, r.wasm_mib].map((x) => med(x).toFixed(1)).join(" | ")} |`);
 }
 process.exit(0);

@@ -16,7 +16,7 @@
 //                        "timeline" and its block in docs/bench.md (also part of a full run)
 import { chromium } from "@playwright/test";
 import { untilStill } from "./still.mjs";
-import { newProfile } from "./profile.mjs";
+import { newProfile, settle } from "./profile.mjs";
 import { spawn, execFileSync } from "node:child_process";
 import { readFileSync, writeFileSync, existsSync } from "node:fs";
 import os from "node:os";
@@ -32,6 +32,8 @@ const memoryRuns = Number(env.BENCH_MEMORY_RUNS ?? 200);
 const port = Number(env.BENCH_PORT ?? 4175);
 const CODES = 49; // 196 frames; the length select's "9.8 s (max)" at 20 fps
 const WARMUP = 2;
+// the first motion of a first visit is asked for this long after the model is ready (a person typing)
+const FIRST_WAIT_MS = Number(env.BENCH_FIRST_WAIT_MS ?? 1500);
 const SEED = 0;
 const BASE_PROMPTS = [
   "a person walks forward and waves with the left hand",
@@ -419,16 +421,19 @@ for (const threads of [1, 2]) {
   console.log(`bench: browser, ${threads} thread(s): page usable after ${r1(domMs)} ms, model ready after ${interactiveMs} ms (worker: files ${r1(filesMs)} ms + sessions ${r1(loadMs - filesMs)} ms), crossOriginIsolated=${isolated}`);
   if (threads > 1 && !isolated) die("the page is not crossOriginIsolated, so ORT cannot use threads (check COOP/COEP on the preview server)");
   const t = { encode: [], generate: [], decode: [], total: [] };
+  let firstMs = null; // the first motion of the visit (the first warm-up), worker time
+  await settle(FIRST_WAIT_MS);
   for (let k = 0; k < WARMUP + prompts.length; k++) {
     const p = k < WARMUP ? prompts[k] : prompts[k - WARMUP];
     const m = await generate(page, p, SEED);
+    if (k === 0) firstMs = m.encode_ms + m.generate_ms + m.decode_ms;
     if (k < WARMUP) continue;
     t.encode.push(m.encode_ms);
     t.generate.push(m.generate_ms);
     t.decode.push(m.decode_ms);
     t.total.push(m.encode_ms + m.generate_ms + m.decode_ms);
   }
-  browserResults[`threads${threads}`] = { load_ms: loadMs, load_files_ms: filesMs, load_sessions_ms: loadMs - filesMs, dom_content_loaded_ms: domMs, interactive_ms: interactiveMs, encode_ms: pct(t.encode), generate_ms: pct(t.generate), decode_ms: pct(t.decode), total_ms: pct(t.total) };
+  browserResults[`threads${threads}`] = { load_ms: loadMs, load_files_ms: filesMs, load_sessions_ms: loadMs - filesMs, dom_content_loaded_ms: domMs, interactive_ms: interactiveMs, first_motion_ms: firstMs, first_wait_ms: FIRST_WAIT_MS, encode_ms: pct(t.encode), generate_ms: pct(t.generate), decode_ms: pct(t.decode), total_ms: pct(t.total) };
   if (threads === 1 && manifest.sampling.guidance !== 1) {
     // the same prompts with the app's "Guided" switch off: one batch row per step instead of two
     await page.uncheck('[data-testid="guidance"]');
@@ -533,7 +538,7 @@ const table = [
     ? `Guidance ${manifest.sampling.guidance} (the manifest's) runs two batch rows per generator step (the caption and the empty caption); the rows "guidance off" are the app's "Guided" switch off (one row).`
     : "The manifest's guidance is 1: one batch row per generator step (a generator trained with cond_drop samples guided in two; a distilled one has the guidance in its weights).",
   `Ratios (total p50, browser 1 thread): browser / onnxruntime = **${results.ratios.browser_over_onnxruntime.toFixed(2)}**, browser / PyTorch = ${results.ratios.browser_over_torch === null ? `not timed (${torchSkipped})` : `**${results.ratios.browser_over_torch.toFixed(2)}**`}.`,
-  `Opening the app (1 thread): the page is usable (DOMContentLoaded) after ${r1(browserResults.threads1.dom_content_loaded_ms)} ms; the model is ready (Generate enabled) after ${browserResults.threads1.interactive_ms} ms on a first visit (files ${r1(browserResults.threads1.load_files_ms)} ms, sessions ${r1(browserResults.threads1.load_sessions_ms)} ms) and ${cachedInteractiveMs} ms on a return visit (the same browser profile: files from the Cache API ${r1(browserResults.threads1.load_cached_files_ms)} ms, ORT's WASM from Chrome's code cache); in an incognito context, which keeps no compiled WASM, ${browserResults.threads1.interactive_first_incognito_ms} ms on a first visit and ${browserResults.threads1.interactive_cached_incognito_ms} ms on a return visit.`,
+  `Opening the app (1 thread): the page is usable (DOMContentLoaded) after ${r1(browserResults.threads1.dom_content_loaded_ms)} ms; the model is ready (Generate enabled) after ${browserResults.threads1.interactive_ms} ms on a first visit (files ${r1(browserResults.threads1.load_files_ms)} ms, sessions ${r1(browserResults.threads1.load_sessions_ms)} ms) and ${cachedInteractiveMs} ms on a return visit (the same browser profile: files from the Cache API ${r1(browserResults.threads1.load_cached_files_ms)} ms, ORT's WASM from Chrome's code cache); in an incognito context, which keeps no compiled WASM, ${browserResults.threads1.interactive_first_incognito_ms} ms on a first visit and ${browserResults.threads1.interactive_cached_incognito_ms} ms on a return visit. The first motion of a first visit, asked for ${browserResults.threads1.first_wait_ms} ms after the model is ready: ${r1(browserResults.threads1.first_motion_ms)} ms (the later ones ${r1(browserResults.threads1.total_ms.p50)} ms p50).`,
   `Samples view (${browserResults.threads1_samples.samples} seeds of one prompt as one batch, 1 thread): ${r1(browserResults.threads1_samples.click_to_motions_ms.p50)} ms p50 from the click until all four motions are in (code generation ${r1(browserResults.threads1_samples.generate_ms.p50)} ms p50), against ${r1(browserResults.threads1.total_ms.p50)} ms for one motion.`,
   `Memory over ${memoryRuns} generations in one page (after GC): page JS heap ${mib(memoryResult.start.page_js_heap_bytes)} → ${mib(memoryResult.end.page_js_heap_bytes)} MiB, worker JS heap ${mib(memoryResult.start.worker_js_heap_bytes)} → ${mib(memoryResult.end.worker_js_heap_bytes)} MiB, WASM memory ${mib(memoryResult.start.wasm_bytes)} → ${mib(memoryResult.end.wasm_bytes)} MiB.`,
 ].join("\n");

@@ -9,6 +9,9 @@ original / generated), the generated length / the clip's, and for captions that 
 how often the generated motion repeats fewer times, as many or more.
 `--clip-length` makes each motion exactly as long as its clip (min_codes = max_codes = frames / 4,
 as MDM / MoMask evaluate; the app's fixed-length setting) instead of letting the model end it.
+`--residual-temperature / --residual-top-k / --residual-guidance` sample the residual layers otherwise
+than the manifest says (the base codes, and so the seeds' motions, stay the same); `--whole-window`
+judges a one-action clip over the whole motion instead of its label's window.
 
     .venv/bin/python research/gen_consistency.py --data data/corpus --split val
 """
@@ -68,8 +71,18 @@ def main() -> None:
     ap.add_argument("--guided-phrases", choices=["all", "direction"], default="all",
                     help="which attribute phrases --attribute-guidance's other row leaves out: all of them, or "
                          "the direction words alone (backward(s), forward(s), sideways, straight ahead)")
+    ap.add_argument("--residual-temperature", type=float, default=None, help="the residual generator's sampling (default: the manifest's residual.sampling)")
+    ap.add_argument("--residual-top-k", type=int, default=None)
+    ap.add_argument("--residual-guidance", type=float, default=None)
+    ap.add_argument("--whole-window", action="store_true",
+                    help="judge a clip of one action with its window set to the whole motion (the label's "
+                         "start / end left out), both the original and the generated motion")
     a = ap.parse_args()
     be = OnnxBackend(a.models, threads=1)
+    if be.residual is not None:
+        for k, v in (("temperature", a.residual_temperature), ("top_k", a.residual_top_k), ("guidance", a.residual_guidance)):
+            if v is not None:
+                be.residual["sampling"][k] = v
     without = attribute_free if a.guided_phrases == "all" else without_direction
     root = Path(a.data)
     names = [l.strip() for l in open(root / f"{a.split}.txt") if l.strip()]
@@ -87,6 +100,8 @@ def main() -> None:
         if not lab_path.exists():
             continue
         labels = json.loads(lab_path.read_text())
+        if a.whole_window and len(labels["actions"]) == 1:
+            labels["actions"][0].update(start=0.0, end=labels["duration"])
         x = np.load(root / "new_joint_vecs" / f"{n}.npy")
         if not 40 <= len(x) < 200:
             continue
@@ -129,7 +144,9 @@ def main() -> None:
     print(f"{a.split}: {len(length)} whole clips, model {be.dir} ({be.manifest.get('model_version', '?')}), "
           f"temperature {a.temperature if a.temperature is not None else be.sampling['temperature']}, "
           f"{'the clip length' if a.clip_length else 'the model ends each motion'}, sentence: {a.sentence}, "
-          f"attribute guidance {a.attribute_guidance} ({a.guided_phrases})")
+          f"attribute guidance {a.attribute_guidance} ({a.guided_phrases})"
+          + (f", residual sampling {be.residual['sampling']}" if be.residual is not None else "")
+          + (", one action's window = the whole motion" if a.whole_window else ""))
     for k in sorted(rates):
         print(f"  {k:<24} {np.mean(rates[k]):.3f}  ({len(rates[k])} motions)")
     print(f"generated length / clip length: median {np.median(length):.2f}, 10-90 % {np.percentile(length, 10):.2f}-{np.percentile(length, 90):.2f}")

@@ -181,6 +181,25 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   post({ type: "ready", manifest, fromCache: allCached, loadMs: performance.now() - t0, filesMs });
 }
 
+/** One motion nobody asked for, run once after "ready": a fresh page runs ORT's WebAssembly in V8's
+ * baseline code until the functions a generation uses are hot and optimised, so without it the first
+ * motion a person asks for takes about twice as long as the next ones (docs/bench.md); Chrome also
+ * caches the optimised code for the next visit only once enough of it exists. A request that
+ * arrives meanwhile stops it at its next step. */
+const WARM_UP_PROMPT = "a person walks forward and waves";
+async function warmUp(): Promise<void> {
+  if (!model || running || pending) return;
+  running = true;
+  const id = latest;
+  try {
+    await model.generator.generateMany([WARM_UP_PROMPT], 0, null, { shouldStop: () => latest !== id });
+  } catch {
+    // nothing was asked for: a failure here costs only its time, and the request that meets it reports it
+  }
+  running = false;
+  void pump();
+}
+
 async function pump(): Promise<void> {
   if (running) return;
   running = true;
@@ -226,7 +245,7 @@ async function timeline(m: Model, req: TimelineRequest, t0: number): Promise<voi
 self.onmessage = (ev: MessageEvent<ToWorker>): void => {
   const msg = ev.data;
   if (msg.type === "init") {
-    init(msg.modelsUrl, msg.threads).catch((e: unknown) => {
+    init(msg.modelsUrl, msg.threads).then(warmUp, (e: unknown) => {
       const err = e instanceof LoadError ? e : new LoadError(String((e as Error).message ?? e), "Reload the page; if it persists, re-run the ONNX export.");
       post({ type: "error", id: null, message: err.message, hint: err.hint });
     });
