@@ -1,6 +1,6 @@
 // A model folder's graphs opened in onnxruntime-web in Node as the app opens them
-// (web/src/prepared.ts, compiled here once: a prepared graph with its weights rebuilt, optimiser off;
-// any other at the level asked, "all" by default).
+// (web/src/prepared.ts `openGraph`, compiled here once: a prepared graph with its weights rebuilt,
+// optimiser off; any other as exported, every optimisation).
 //   const { open } = await graphs(ort, dir); const s = await open("generator_step");
 import { execFileSync } from "node:child_process";
 import { mkdtempSync, readFileSync } from "node:fs";
@@ -24,12 +24,11 @@ export async function graphs(ort, dir) {
     const e = manifest.files[k];
     return { graph: new Uint8Array(readFileSync(path.join(dir, e.path))), weights: e.weights && new Uint8Array(readFileSync(path.join(dir, e.weights.path))) };
   };
-  /** key's session; level: the optimisation level of a graph that is not prepared. */
-  const open = (k, level = "all") => {
+  /** key's session, as the app opens it. */
+  const open = (k) => {
     const e = manifest.files[k];
     const { graph, weights } = read(k);
-    if (e.weights) return openGraph(ort, graph, { entry: e.weights, fp32: fp32Weights(weights, e.weights.blocks) });
-    return ort.InferenceSession.create(graph, { executionProviders: ["wasm"], graphOptimizationLevel: level });
+    return openGraph(ort, graph, e.weights && { entry: e.weights, fp32: fp32Weights(weights, e.weights.blocks) });
   };
   return { manifest, read, open, fp32Weights, openGraph };
 }

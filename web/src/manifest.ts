@@ -22,7 +22,12 @@ export interface GraphEntry extends FileEntry {
   weights?: GraphWeights;
 }
 
-export type FileKey = "text_encoder" | "word_kv" | "generator_step" | "generator_prefill" | "vq_decoder" | "residual_step" | "tokenizer" | "tokenizer_config" | "golden";
+/** The graph files (residual_step only with a residual generator, generator_prefill optional), in the
+ * order the worker reads their sessions back. */
+export const GRAPH_KEYS = ["text_encoder", "word_kv", "generator_step", "vq_decoder", "residual_step", "generator_prefill"] as const;
+export type GraphKey = (typeof GRAPH_KEYS)[number];
+export type FileKey = GraphKey | "tokenizer" | "tokenizer_config" | "golden";
+export const isGraphKey = (k: FileKey): k is GraphKey => (GRAPH_KEYS as readonly string[]).includes(k);
 
 /** residual_step.onnx's inputs (docs/contract.md "Residual codes"): words / word_mask only with word attention. */
 export type ResidualInputs = ["codes", "layer", "sentence", "words", "word_mask", "code_mask"] | ["codes", "layer", "sentence", "code_mask"];
@@ -300,12 +305,11 @@ export function parseManifest(m: Json): Manifest {
   return m as Manifest;
 }
 
-const GRAPH_KEYS: readonly FileKey[] = ["text_encoder", "word_kv", "generator_step", "generator_prefill", "vq_decoder", "residual_step"];
 
 /** A prepared graph's `weights` entry (src/prepared.ts): its file and blocks. */
 function checkWeights(m: Json, key: FileKey): void {
   const w = `files.${key}.weights`;
-  if (!GRAPH_KEYS.includes(key)) throw new ManifestError(`manifest.json: "${w}": only a graph has weights`);
+  if (!isGraphKey(key)) throw new ManifestError(`manifest.json: "${w}": only a graph has weights`);
   str(m, `${w}.path`);
   str(m, `${w}.external`);
   const bytes = int(m, `${w}.bytes`, 0);

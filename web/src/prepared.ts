@@ -45,14 +45,13 @@ export function fp32Weights(weights: Uint8Array, blocks: WeightsBlock[]): Float3
   const out = new Float32Array(n);
   let p = 0; // byte offset in the weights file
   let o = 0; // entry offset in out
-  const need = (bytes: number, b: WeightsBlock): void => {
-    if (p + bytes > weights.byteLength) throw new Error(`weights block ${JSON.stringify(b)} reads past the file's ${weights.byteLength} bytes`);
-  };
   for (const b of blocks) {
+    if ((b.kind === "i8" || b.kind === "f16") && p + blockBytes(b) > weights.byteLength) {
+      throw new Error(`weights block ${JSON.stringify(b)} reads past the file's ${weights.byteLength} bytes`);
+    }
     if (b.kind === "i8") {
       const [A, B, C] = b.shape as [number, number, number];
       const m = A * B * C;
-      need(m + pad4(m) + 4 * A * C, b);
       out.set(new Int8Array(weights.buffer, weights.byteOffset + p, m), o); // int8 -> fp32, exact
       p += m + pad4(m);
       const s = new Float32Array(weights.slice(p, p + 4 * A * C).buffer);
@@ -68,7 +67,6 @@ export function fp32Weights(weights: Uint8Array, blocks: WeightsBlock[]): Float3
       o += m;
     } else if (b.kind === "f16") {
       const n16 = b.shape[0]!;
-      need(2 * n16 + pad4(2 * n16), b);
       const v = new Uint16Array(weights.slice(p, p + 2 * n16).buffer);
       for (let i = 0; i < n16; i++) out[o + i] = halfToFloat(v[i]!);
       p += 2 * n16 + pad4(2 * n16);

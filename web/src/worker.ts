@@ -8,7 +8,7 @@
 import * as ort from "onnxruntime-web/wasm";
 import ortWasmUrl from "onnxruntime-web/ort-wasm-simd-threaded.wasm?url";
 import ortMjsUrl from "onnxruntime-web/ort-wasm-simd-threaded.mjs?url";
-import { appFiles, parseManifest, ManifestError, type FileKey, type Manifest } from "./manifest";
+import { appFiles, parseManifest, ManifestError, GRAPH_KEYS, isGraphKey, type FileEntry, type FileKey, type GraphKey, type Manifest } from "./manifest";
 import { loadFile, LoadError, pruneCache } from "./loader";
 import { PromptTokenizer } from "./text";
 import { MotionGenerator } from "./pipeline";
@@ -21,10 +21,6 @@ interface Model {
   manifest: Manifest;
   generator: MotionGenerator;
 }
-
-const GRAPHS = ["text_encoder", "word_kv", "generator_step", "vq_decoder", "residual_step", "generator_prefill"] as const; // residual_step: only when the manifest has a residual generator; generator_prefill: opened when a timeline first needs it
-type GraphKey = (typeof GRAPHS)[number];
-const isGraph = (k: FileKey): k is GraphKey => (GRAPHS as readonly string[]).includes(k);
 
 const post = (m: FromWorker, transfer: Transferable[] = []): void => (self as unknown as Worker).postMessage(m, transfer);
 
@@ -97,7 +93,7 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   post({ type: "manifest", manifest });
   const all = appFiles(manifest); // residual_step.onnx only with a residual generator
   const keys = all.filter((k) => k !== "generator_prefill"); // what "ready" waits for
-  const weightsOf = (k: FileKey) => (isGraph(k) ? manifest.files[k]?.weights : undefined); // a prepared graph's weights file
+  const weightsOf = (k: FileKey) => (isGraphKey(k) ? manifest.files[k]?.weights : undefined); // a prepared graph's weights file
   const total = keys.reduce((s, k) => s + manifest.files[k]!.bytes + (weightsOf(k)?.bytes ?? 0), 0);
   const loaded: Record<string, number> = {};
   let allCached = true;
@@ -131,7 +127,7 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
       data[k] = r.data;
       if (rw) fp32[k as GraphKey] = rebuild(rw.data, w!.blocks);
       allCached &&= r.fromCache && (rw?.fromCache ?? true);
-      if (isGraph(k)) {
+      if (isGraphKey(k)) {
         const s = queue.then(() => open(k));
         s.catch(() => undefined); // handled below, after the downloads
         queue = s.catch(() => undefined);
@@ -151,16 +147,16 @@ async function init(modelsUrl: string, threads: number): Promise<void> {
   } catch (e) {
     throw new LoadError(`the tokenizer files could not be read: ${(e as Error).message}`, "Re-run the ONNX export.");
   }
-  const [textEncoder, wordKv, generatorStep, vqDecoder, residualStep] = await Promise.all(GRAPHS.map((k) => sessions[k] ?? Promise.resolve(undefined)));
+  const [textEncoder, wordKv, generatorStep, vqDecoder, residualStep] = await Promise.all(GRAPH_KEYS.map((k) => sessions[k] ?? Promise.resolve(undefined)));
   for (const k of keys) {
     delete data[k]; // the sessions hold their own copies
-    if (isGraph(k)) delete fp32[k];
+    if (isGraphKey(k)) delete fp32[k];
   }
   // The prefill graph is downloaded, checked and cached after "ready" (so a return visit has it);
   // its session, which holds the step's weights a second time, is opened when a timeline first
   // continues a segment. A failure is reported by that segment.
   const pf = manifest.files.generator_prefill;
-  const later = (f: { path: string; bytes: number; sha256: string }) => new Promise<void>((resolve) => setTimeout(resolve, 0)).then(() => loadFile(base, f, new AbortController().signal, () => undefined));
+  const later = (f: FileEntry) => new Promise<void>((resolve) => setTimeout(resolve, 0)).then(() => loadFile(base, f, new AbortController().signal, () => undefined));
   const prefillFile = pf ? Promise.all([later(pf), pf.weights ? later(pf.weights) : undefined]) : undefined;
   prefillFile?.catch(() => undefined);
   let prefillSession: Promise<ort.InferenceSession> | undefined;

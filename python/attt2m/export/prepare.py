@@ -169,6 +169,27 @@ def load_prepared(graph: Path, weights: bytes, blocks: list[dict]) -> bytes:
     return m.SerializeToString()
 
 
+def graph_source(model_dir: str | Path, entry: dict) -> str | bytes:
+    """A graph of an export folder as onnxruntime takes it: its path, or a prepared graph's bytes with
+    its weights filled in (the web does the same: web/src/prepared.ts)."""
+    d = Path(model_dir)
+    if "weights" not in entry:
+        return str(d / entry["path"])
+    w = entry["weights"]
+    return load_prepared(d / entry["path"], (d / w["path"]).read_bytes(), w["blocks"])
+
+
+def standalone(model_dir: str | Path, entry: dict, out: str | Path) -> Path:
+    """A graph of an export folder as one self-contained ONNX file (for tools that open a graph by
+    its path): a prepared graph's `graph_source` written to `out`; any other graph's own path."""
+    src = graph_source(model_dir, entry)
+    if isinstance(src, str):
+        return Path(src)
+    out = Path(out)
+    out.write_bytes(src)
+    return out
+
+
 GRAPH_KEYS = ("text_encoder", "word_kv", "generator_step", "generator_prefill", "vq_decoder", "residual_step")
 
 
@@ -261,14 +282,3 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     raise SystemExit(main())
 
-
-def standalone(model_dir: str | Path, entry: dict, out: str | Path) -> Path:
-    """A graph of an export folder as one self-contained ONNX file: a prepared graph with its weights
-    filled in (for tools that open a graph by its path); any other graph's own path."""
-    d = Path(model_dir)
-    if "weights" not in entry:
-        return d / entry["path"]
-    w = entry["weights"]
-    out = Path(out)
-    out.write_bytes(load_prepared(d / entry["path"], (d / w["path"]).read_bytes(), w["blocks"]))
-    return out

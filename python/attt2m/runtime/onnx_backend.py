@@ -141,13 +141,10 @@ class OnnxBackend:
 
     def graph(self, entry: dict) -> str | bytes:
         """A graph for onnxruntime: its path, or a prepared graph's bytes with its weights rebuilt
-        (attt2m.export.prepare; the web does the same, web/src/prepared.ts)."""
-        if "weights" not in entry:
-            return str(self.dir / entry["path"])
-        from attt2m.export.prepare import load_prepared
+        (attt2m.export.prepare.graph_source)."""
+        from attt2m.export.prepare import graph_source
 
-        w = entry["weights"]
-        return load_prepared(self.dir / entry["path"], (self.dir / w["path"]).read_bytes(), w["blocks"])
+        return graph_source(self.dir, entry)
 
     def text(self, prompt: str) -> Text:
         enc = self.tokenizer.encode(prompt)
