@@ -20,6 +20,10 @@ SCHEMA_FILE = "manifest.schema.json"
 SCHEMA: dict = json.loads(resources.files("attt2m").joinpath(SCHEMA_FILE).read_text(encoding="utf-8"))
 FORMAT: str = SCHEMA["properties"]["format"]["const"]
 VERSION: int = SCHEMA["properties"]["version"]["const"]   # raised with every breaking change (docs/contract.md)
+_FILES: dict = SCHEMA["properties"]["files"]
+# The ONNX graphs a model folder may hold: the schema's `files` entries of the graph kind (which of
+# them every model has is the schema's `required`)
+GRAPH_KEYS: tuple[str, ...] = tuple(k for k, v in _FILES["properties"].items() if v == {"$ref": "#/$defs/graph"})
 
 
 class ManifestError(ValueError):

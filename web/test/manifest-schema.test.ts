@@ -7,7 +7,7 @@ import { existsSync, readFileSync } from "node:fs";
 import { fileURLToPath, pathToFileURL } from "node:url";
 import ts from "typescript";
 import { describe, expect, it } from "vitest";
-import { MANIFEST_VERSION, ManifestError, parseManifest } from "../src/manifest";
+import { GRAPH_KEYS, MANIFEST_VERSION, ManifestError, parseManifest } from "../src/manifest";
 
 type Json = null | boolean | number | string | Json[] | { [k: string]: Json };
 type Schema = { [k: string]: Json };
@@ -196,6 +196,12 @@ describe("manifest.schema.json and web/src/manifest.ts", () => {
       "files.golden: optional in the type, required in the schema",
       "precision: closed in the type (index signature), open in the schema (additionalProperties)",
     ]);
+  });
+
+  it("the worker's graphs are the schema's graph files", () => {
+    const files = (schema.properties as Schema).files as Schema;
+    const graphs = Object.entries(files.properties as Schema).filter(([, v]) => key(v) === key({ $ref: "#/$defs/graph" }));
+    expect([...GRAPH_KEYS].sort()).toEqual(graphs.map(([k]) => k).sort());
   });
 
   it("this app's version is the schema's", () => {

@@ -27,6 +27,8 @@ import numpy as np
 import onnx
 from onnx import numpy_helper
 
+from attt2m.manifest import GRAPH_KEYS
+
 MIN_EXTERNAL = 1024          # folded weights with fewer entries stay in the graph
 
 
@@ -190,7 +192,6 @@ def standalone(model_dir: str | Path, entry: dict, out: str | Path) -> Path:
     return out
 
 
-GRAPH_KEYS = ("text_encoder", "word_kv", "generator_step", "generator_prefill", "vq_decoder", "residual_step")
 
 
 def prepare_export(model_dir: str | Path, max_bytes: int | None = None) -> dict:

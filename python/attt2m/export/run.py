@@ -204,7 +204,7 @@ def export(vq: str | Path | None, gpt: str | Path, out: str | Path, *, evaluatio
 
     for stale in ("manifest.json", "golden.json"):  # a half-finished export must not look complete
         (out / stale).unlink(missing_ok=True)
-    for key in prepare_mod.GRAPH_KEYS:               # an earlier prepared export's weights files
+    for key in manifest_mod.GRAPH_KEYS:              # an earlier prepared export's weights files
         (out / f"{key}.weights").unlink(missing_ok=True)
     files = dict(FILES, **({"residual_step": RESIDUAL_FILE} if res_model is not None else {}))
     if res_model is None:

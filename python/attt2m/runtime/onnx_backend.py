@@ -20,12 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from attt2m.manifest import ManifestError, read_manifest, sha256, verify_files  # noqa: F401 (re-exported)
+from attt2m.manifest import GRAPH_KEYS, ManifestError, read_manifest, sha256, verify_files  # noqa: F401 (re-exported)
 from attt2m.models.residual_sample import residual_settings, sample_residual
 from attt2m.models.sample import check_guidance, sample_tokens, settings
 
 DEFAULT_MODELS = Path(__file__).resolve().parents[3] / "public" / "models"
-GRAPHS = ("text_encoder", "word_kv", "generator_step", "vq_decoder")
 
 
 @dataclass
@@ -135,9 +134,8 @@ class OnnxBackend:
         so.intra_op_num_threads = threads
         so.inter_op_num_threads = 1
         self.residual = m["residual"]                  # None: no residual generator
-        graphs = GRAPHS + tuple(k for k in ("generator_prefill", "residual_step") if k in m["files"])
         self.sessions = {k: ort.InferenceSession(self.graph(m["files"][k]), so, providers=["CPUExecutionProvider"])
-                         for k in graphs}
+                         for k in GRAPH_KEYS if k in m["files"]}
 
     def graph(self, entry: dict) -> str | bytes:
         """A graph for onnxruntime: its path, or a prepared graph's bytes with its weights rebuilt

@@ -73,6 +73,12 @@ def test_the_schema_is_package_data_and_names_the_version():
     assert versions == list(range(1, manifest_mod.VERSION + 1))
 
 
+def test_the_graph_keys_are_the_schema_s_graph_files(manifest):
+    assert set(manifest_mod.GRAPH_KEYS) == {"text_encoder", "word_kv", "generator_step", "generator_prefill",
+                                            "vq_decoder", "residual_step"}
+    assert {"text_encoder", "word_kv", "generator_step", "vq_decoder"} <= set(manifest["files"])
+
+
 def test_exported_and_shipped_manifests_validate_against_the_schema(manifest, exported):
     v = schema_validator()
     assert [e.message for e in v.iter_errors(manifest)] == []
