@@ -299,6 +299,36 @@ def test_distillation_loss_is_the_kl_from_the_guided_teacher(data, vq_run, guide
         assert (float(kl.detach()) < 1e-6) == (g == 1.0), (g, m["loss"])
 
 
+def test_a_teacher_that_reads_the_caption(data, vq_run, guided_teacher, tmp_path):
+    """teacher_reads_caption at attribute_mask_share 1: the student reads every caption's
+    attribute-free sentence, the teacher the caption's own (the batch's last tensor), and the loss is
+    the KL between those two; without masking or a teacher it is refused."""
+    import torch.nn.functional as F
+
+    from attt2m.models.gla import empty_condition
+
+    t = _trainer(data, vq_run, tmp_path / "s", guided_teacher, teacher=str(guided_teacher), teacher_guidance=2.0,
+                 cond_drop=0.0, attribute_mask_share=1.0, teacher_reads_caption=True)
+    t.model.eval()
+    batch = t.local_batch(t.train_data, loop.step_generator(0, 0))
+    target, sent, words, mask, caption_sent = batch
+    assert not torch.equal(sent, caption_sent)                      # the student's sentences are not the captions'
+    kl, _ = t.loss(batch)
+    inp = target[:, :-1]
+    with torch.no_grad():
+        z_c = t.teacher(inp, caption_sent, words, mask)
+        z_u = t.teacher(inp, *empty_condition(caption_sent, words), mask)
+        z_s = t.model(inp, sent, words, mask)
+    p = F.softmax(z_u + 2.0 * (z_c - z_u), -1)
+    real = target != t.cfg.model.pad_id
+    ref = (p * (p.log() - F.log_softmax(z_s, -1))).sum(-1)[real].mean()
+    assert float(kl.detach()) == pytest.approx(float(ref), rel=1e-4, abs=1e-7)
+    for fields in ({"attribute_mask_share": 0.0}, {"teacher": ""}):
+        with pytest.raises(ValueError, match="teacher_reads_caption: needs a teacher and attribute_mask_share"):
+            _trainer(data, vq_run, tmp_path / "bad", guided_teacher, **{"teacher": str(guided_teacher), "cond_drop": 0.0,
+                     "attribute_mask_share": 1.0, "teacher_reads_caption": True, **fields})
+
+
 def test_distillation_refuses_what_it_cannot_learn_from(data, vq_run, guided_teacher, tmp_path):
     with pytest.raises(ValueError, match="cond_drop must be 0"):
         _trainer(data, vq_run, tmp_path / "a", guided_teacher, teacher=str(guided_teacher), cond_drop=0.1)

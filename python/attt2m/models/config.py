@@ -151,6 +151,9 @@ class TrainGPTConfig:
     attribute_mask_share: float = 0.0  # attribute masking (not in the paper; training/gpt.py): this share of the
                                   # samples reads the sentence feature of its caption without the speed,
                                   # repetition, direction, path and side phrases (data.text.attribute_free)
+    teacher_reads_caption: bool = False  # with a teacher and attribute masking: the teacher reads the caption's own
+                                  # sentence feature where the student reads the attribute-free one, so the
+                                  # student learns to take the attributes from the words (training/gpt.py)
     seed: int = 0
     log_every: int = 10
     eval_every: int = 250

@@ -37,13 +37,16 @@ class GPTData:
     Attribute masking (not in the paper; `TrainGPTConfig.attribute_mask_share` > 0): each sample's
     sentence feature is, with that probability, the one of its caption without the attribute
     phrases (`attribute_free`: speed, repetitions, direction, path, side), its words unchanged, so
-    the attributes have to come through the motion-word cross-attention. At 0 no draw is added."""
+    the attributes have to come through the motion-word cross-attention. At 0 no draw is added.
+    With `caption_sentence_too` the batch ends with every sample's own caption's sentence feature
+    (B, 384) as well, for a teacher that reads the whole caption (`teacher_reads_caption`)."""
 
     def __init__(self, items, text_cache, cfg_model, continuations=None, share: float = 0.0,
-                 attribute_mask: float = 0.0):
+                 attribute_mask: float = 0.0, caption_sentence_too: bool = False):
         self.items, self.text, self.cfg = items, text_cache, cfg_model
         self.cont, self.share = continuations or [], float(share)
         self.attribute_mask = float(attribute_mask)
+        self.caption_sentence_too = caption_sentence_too
         if not self.items:
             raise ValueError("GPT data: no (caption, codes) pairs")
 
@@ -51,7 +54,7 @@ class GPTData:
         K, end, pad, M = self.cfg.codebook_size, self.cfg.end_id, self.cfg.pad_id, self.cfg.max_codes
         target = torch.full((B, M + 1), pad, dtype=torch.long)             # codes, end, pad...
         prefix = torch.zeros(B, dtype=torch.long)                           # continuation: prefix codes per row
-        feats = []
+        feats, caps = [], []
         for b in range(B):
             if self.share > 0 and self.cont and float(torch.rand(1, generator=gen)) < self.share:
                 phases, captions = self.cont[int(torch.randint(0, len(self.cont), (1,), generator=gen))]
@@ -62,6 +65,7 @@ class GPTData:
                 target[b, len(seq)] = end
                 prefix[b] = len(pre) + 1                                   # the prefix and its end token
                 feats.append(self.features(cap, gen))
+                caps.append(cap)
                 continue
             phases, captions = self.items[int(torch.randint(0, len(self.items), (1,), generator=gen))]
             codes = phases[int(torch.randint(0, len(phases), (1,), generator=gen))][:M]   # clips <= 196 frames
@@ -69,9 +73,13 @@ class GPTData:
             target[b, :len(codes)] = torch.from_numpy(codes.astype(np.int64))
             target[b, len(codes)] = end
             feats.append(self.features(cap, gen))
+            caps.append(cap)
+        out = (target, *caption_batch(feats))                               # + sentence, words, word_mask
         if self.share > 0:
-            return (target, *caption_batch(feats), prefix)                 # + sentence, words, word_mask, prefix
-        return (target, *caption_batch(feats))                            # + sentence, words, word_mask
+            out += (prefix,)                                                # + prefix
+        if self.caption_sentence_too:                                       # + the captions' own sentences (B, 384)
+            out += (torch.from_numpy(np.stack([self.text[c][1] for c in caps]).astype(np.float32)),)
+        return out
 
     def features(self, cap: str, gen: torch.Generator):
         """(words (N, 384), sentence (384,)) of a caption; the sentence attribute-free at attribute_mask."""
@@ -165,7 +173,10 @@ class GPTTrainer(Trainer):
         if share and not cont:
             raise ValueError(f"continuation_share {share}: {self.data_dir}/train has no clip with consecutive timed "
                              "captions to continue (build the corpus with this version of attt2m corpus build)")
-        self.train_data = GPTData(self.codes("train", vq_meta), text, cfg.model, cont, share, cfg.attribute_mask_share)
+        if cfg.teacher_reads_caption and not (cfg.teacher and cfg.attribute_mask_share > 0):
+            raise ValueError("teacher_reads_caption: needs a teacher and attribute_mask_share > 0")
+        self.train_data = GPTData(self.codes("train", vq_meta), text, cfg.model, cont, share, cfg.attribute_mask_share,
+                                  caption_sentence_too=cfg.teacher_reads_caption)
         self.val_data = self._maybe(lambda: GPTData(self.codes("val", vq_meta), text, cfg.model,
                                                     self.continuations("val", vq_meta) if share else None, share))
 
@@ -233,6 +244,7 @@ class GPTTrainer(Trainer):
         from attt2m.models.gla import empty_condition, with_empty_condition
 
         target, sent, words, mask, *rest = (t.to(self.device) for t in batch)
+        teacher_sent = rest.pop() if len(rest) > (self.cfg.continuation_share > 0) else sent   # teacher_reads_caption
         inp = target[:, :-1]
         if rest:                                                             # continuation: the prefix codes are
             pos = torch.arange(target.shape[1], device=target.device)        # inputs only, no loss on them
@@ -252,7 +264,7 @@ class GPTTrainer(Trainer):
         if self.teacher is None:
             return ce, {"loss": float(ce.detach()), "acc": float(acc)}
         with torch.no_grad():                                                # the teacher's guided distribution
-            z = self.teacher(torch.cat([inp, inp]), *with_empty_condition(sent, words, mask))
+            z = self.teacher(torch.cat([inp, inp]), *with_empty_condition(teacher_sent, words, mask))
             z_c, z_u = z.chunk(2)                                            # (B, M+1, K+1) each
             log_p = F.log_softmax(z_u + self.cfg.teacher_guidance * (z_c - z_u), dim=-1)
         kl = (log_p.exp() * (log_p - F.log_softmax(logits, dim=-1))).sum(-1)  # KL(teacher || student) (B, M+1)
