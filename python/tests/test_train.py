@@ -76,6 +76,29 @@ def test_gpt_run_tokenises_and_trains(data, vq_run, tmp_path):
     assert all(l == l and l < 10 for _, l in losses(out))
 
 
+def test_the_codes_cache_is_keyed_by_the_vq_weights_not_its_folder(data, vq_run, tmp_path, capsys):
+    """A generator run given a copy of the VQ run in another folder (as `attt2m weights restore`
+    makes one) reads the codes cache copied beside it; a VQ-VAE with other weights tokenises again."""
+    args = ["--data", str(data), "--preset", "tiny", "--set", "d_model=16", "--set", "steps=1"]
+    first = tmp_path / "first"
+    assert cli.main(["gpt", "--vq", str(vq_run), "--out", str(first), *args]) == 0
+    copy, other = tmp_path / "vq_copy", tmp_path / "vq_other"
+    shutil.copytree(vq_run, copy)
+    shutil.copytree(vq_run, other)
+    ck = torch.load(other / "ckpt.pt", weights_only=False)
+    name = next(k for k, v in ck["model"].items() if v.is_floating_point())
+    ck["model"][name] = ck["model"][name] + 1e-3
+    torch.save(ck, other / "ckpt.pt")
+    for vq, tokenises in ((copy, False), (other, True)):
+        out = tmp_path / f"run_{vq.name}"
+        out.mkdir()
+        for f in first.glob("codes_*.pt"):
+            shutil.copy2(f, out)
+        capsys.readouterr()
+        assert cli.main(["gpt", "--vq", str(vq), "--out", str(out), *args]) == 0
+        assert ("tokenising" in capsys.readouterr().err) == tokenises, vq
+
+
 @pytest.mark.parametrize("stage", ["vq", "gpt"])
 def test_kill9_resume_repeats_the_uninterrupted_run(stage, data, vq_run, tmp_path):
     extra = ["--vq", str(vq_run)] if stage == "gpt" else []

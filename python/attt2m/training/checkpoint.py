@@ -5,6 +5,7 @@ and `from_onnx`'s rebuilt ones). A checkpoint is a dict with `stage` ("vq" | "gp
 scheduler and RNG states (attt2m.training.loop)."""
 from __future__ import annotations
 
+import hashlib
 import os
 import pickle
 from pathlib import Path
@@ -49,6 +50,19 @@ def open_checkpoint(path, stage: str, device="cpu"):
     return p, ck
 
 
+def state_digest(tensors, *arrays) -> str:
+    """Named tensors [(name, tensor), ...] and plain arrays, hashed by value (names, dtypes, shapes and
+    bytes): the same weights restored or copied to another folder or host give the same digest."""
+    h = hashlib.sha256()
+    for k, t in tensors:
+        t = t.detach().cpu().contiguous()
+        h.update(f"{k}:{t.dtype}:{tuple(t.shape)};".encode())
+        h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+    for a in arrays:
+        h.update(np.asarray(a, np.float32).tobytes())
+    return h.hexdigest()[:16]
+
+
 def refuse_decoder_only(reason: str | None, flag: str, path) -> None:
     """A VQ checkpoint from `from_onnx --decoder-only` (`reason` set) must not tokenise or start a run."""
     if reason:
@@ -57,7 +71,8 @@ def refuse_decoder_only(reason: str | None, flag: str, path) -> None:
 
 
 def load_vq(path, device="cpu"):
-    """A trained VQ-VAE from RUN/vq (or its ckpt.pt), frozen. -> (model, meta {config, mean, std, step, path})."""
+    """A trained VQ-VAE from RUN/vq (or its ckpt.pt), frozen. -> (model, meta {config, mean, std, step, path,
+    weights: the state_digest of its weights and Mean/Std})."""
     from attt2m.motion.skeleton import get_skeleton
     from attt2m.models.vqvae import VQVAE
 
@@ -70,6 +85,7 @@ def load_vq(path, device="cpu"):
         q.requires_grad_(False)
     return m, {"config": ck["config"], "mean": np.asarray(ck["mean"], np.float32),
                "std": np.asarray(ck["std"], np.float32), "step": ck["step"], "path": str(p.resolve()),
+               "weights": state_digest(sorted(ck["model"].items()), ck["mean"], ck["std"]),   # keys the codes caches
                "decoder_only": ck.get("decoder_only")}             # from_onnx --decoder-only: not to tokenise with
 
 

@@ -206,8 +206,9 @@ class GPTTrainer(Trainer):
         return teacher
 
     def codes(self, split, vq_meta):
-        """The split tokenised by the VQ-VAE, cached in OUT/codes_{split}.pt keyed by VQ checkpoint + data."""
-        key = f"{vq_meta['path']}:{vq_meta['step']}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, split)}:{self.cfg.phases}"
+        """The split tokenised by the VQ-VAE, cached in OUT/codes_{split}.pt keyed by the VQ's weights (their digest,
+        wherever the run lies) + data."""
+        key = f"{vq_meta['weights']}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, split)}:{self.cfg.phases}"
 
         def make():
             entries = load_split(self.data_dir, split, self.skel)
@@ -223,7 +224,7 @@ class GPTTrainer(Trainer):
         from attt2m.models.sample import PREFIX_CODES
 
         cfg = self.cfg
-        key = (f"{vq_meta['path']}:{vq_meta['step']}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, split)}:"
+        key = (f"{vq_meta['weights']}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, split)}:"
                f"{cfg.phases}:{cfg.model.max_codes}:{PREFIX_CODES}")
 
         def make():

@@ -107,7 +107,7 @@ class ResidualTrainer(Trainer):
 
     def codes(self, split, vq_meta):
         """The split's codes of every layer, cached in OUT/codes_{split}.pt keyed by VQ checkpoint + data."""
-        key = (f"residual:{vq_meta['path']}:{vq_meta['step']}:{self.data_dir.resolve()}:"
+        key = (f"residual:{vq_meta['weights']}:{self.data_dir.resolve()}:"
                f"{data_fingerprint(self.data_dir, split)}:{self.cfg.phases}")
 
         def make():

@@ -9,7 +9,6 @@ With residual layers (`VQConfig.residual_layers`) the loss sums every layer's co
 dropout runs in the joint steps, and the metrics add each layer's `perplexity_r` and `layers_kept`."""
 from __future__ import annotations
 
-import hashlib
 import sys
 
 import numpy as np
@@ -17,6 +16,7 @@ import torch
 import torch.distributed as dist
 
 from attt2m.data.text import caption_batch
+from attt2m.training.checkpoint import state_digest
 from attt2m.training.loop import Trainer, data_fingerprint, load_split, total_steps
 
 
@@ -211,11 +211,8 @@ class VQTrainer(Trainer):
     def frozen_codes(self) -> list:
         """The frozen encoder's codes of every training clip at every phase, cached in OUT/clip_codes.pt
         keyed by the encoder's weights and the data (a resumed run does not tokenise again)."""
-        h = hashlib.sha1()
-        for m in self.model._code_side():
-            for k, v in m.state_dict().items():
-                h.update(k.encode() + v.detach().cpu().contiguous().numpy().tobytes())
-        key = f"{h.hexdigest()}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, 'train')}"
+        weights = state_digest((k, v) for m in self.model._code_side() for k, v in m.state_dict().items())
+        key = f"{weights}:{self.data_dir.resolve()}:{data_fingerprint(self.data_dir, 'train')}"
 
         def make():
             data, fpc = self.train_data, self.model.frames_per_code
