@@ -192,8 +192,6 @@ def standalone(model_dir: str | Path, entry: dict, out: str | Path) -> Path:
     return out
 
 
-
-
 def prepare_export(model_dir: str | Path, max_bytes: int | None = None) -> dict:
     """Every graph of an export folder prepared in place, its manifest's entries updated (each graph's
     `weights`); the model_version is kept (the model computes what it computed). The files must total

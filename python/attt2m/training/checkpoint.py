@@ -71,8 +71,7 @@ def refuse_decoder_only(reason: str | None, flag: str, path) -> None:
 
 
 def load_vq(path, device="cpu"):
-    """A trained VQ-VAE from RUN/vq (or its ckpt.pt), frozen. -> (model, meta {config, mean, std, step, path,
-    weights: the state_digest of its weights and Mean/Std})."""
+    """A trained VQ-VAE from RUN/vq (or its ckpt.pt), frozen. -> (model, meta {config, mean, std, step, path})."""
     from attt2m.motion.skeleton import get_skeleton
     from attt2m.models.vqvae import VQVAE
 
@@ -85,7 +84,6 @@ def load_vq(path, device="cpu"):
         q.requires_grad_(False)
     return m, {"config": ck["config"], "mean": np.asarray(ck["mean"], np.float32),
                "std": np.asarray(ck["std"], np.float32), "step": ck["step"], "path": str(p.resolve()),
-               "weights": state_digest(sorted(ck["model"].items()), ck["mean"], ck["std"]),   # keys the codes caches
                "decoder_only": ck.get("decoder_only")}             # from_onnx --decoder-only: not to tokenise with
 
 

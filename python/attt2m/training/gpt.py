@@ -178,7 +178,8 @@ class GPTTrainer(Trainer):
         self.train_data = GPTData(self.codes("train", vq_meta), text, cfg.model, cont, share, cfg.attribute_mask_share,
                                   caption_sentence_too=cfg.teacher_reads_caption)
         self.val_data = self._maybe(lambda: GPTData(self.codes("val", vq_meta), text, cfg.model,
-                                                    self.continuations("val", vq_meta) if share else None, share))
+                                                    self.continuations("val", vq_meta) if share else None, share,
+                                                    caption_sentence_too=cfg.teacher_reads_caption))
 
     def init_state(self, ck: dict, path) -> dict:
         if self.cfg.init_global_layers:
@@ -245,7 +246,7 @@ class GPTTrainer(Trainer):
         from attt2m.models.gla import empty_condition, with_empty_condition
 
         target, sent, words, mask, *rest = (t.to(self.device) for t in batch)
-        teacher_sent = rest.pop() if len(rest) > (self.cfg.continuation_share > 0) else sent   # teacher_reads_caption
+        teacher_sent = rest.pop() if self.cfg.teacher_reads_caption else sent   # the batch's last: the captions' own
         inp = target[:, :-1]
         if rest:                                                             # continuation: the prefix codes are
             pos = torch.arange(target.shape[1], device=target.device)        # inputs only, no loss on them

@@ -25,7 +25,8 @@ import torch
 import torch.distributed as dist
 
 from attt2m.models.config import to_dict
-from attt2m.training.checkpoint import CKPT, atomic_save, load_gpt, open_checkpoint, read_checkpoint, refuse_decoder_only
+from attt2m.training.checkpoint import (CKPT, atomic_save, load_gpt, open_checkpoint, read_checkpoint, refuse_decoder_only,
+                                        state_digest)
 
 
 # ---------------------------------------------------------------- helpers
@@ -186,7 +187,7 @@ class Trainer:
         """The VQ-VAE (`--vq`) whose codes a generator stage learns: frozen, refused when decoder-only
         (its encoder would tokenise the clips); `sizes(vq config, path)` -> {this stage's model field:
         the VQ's value} overwrite the model config, each change said once. Sets self.vq, self.skel,
-        self.mean, self.std; -> the VQ's meta."""
+        self.mean, self.std; -> the VQ's meta, with `weights`: the state_digest of its weights and Mean/Std."""
         from attt2m.motion.skeleton import get_skeleton
         from attt2m.training.checkpoint import load_vq
 
@@ -199,6 +200,7 @@ class Trainer:
                 setattr(self.cfg.model, k, v)
         self.skel = get_skeleton(meta["config"]["model"]["skeleton"])
         self.mean, self.std = meta["mean"], meta["std"]
+        meta["weights"] = state_digest(sorted(self.vq.state_dict().items()), self.mean, self.std)  # keys the codes caches
         return meta
 
     def text_cache(self, **kw):
